@@ -88,9 +88,22 @@ pub struct ItemRecord {
 
 /// Everything the ledger holds about one item of a job, under one sled key.
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
-struct ItemLedger {
-    record: Option<ItemRecord>,
-    stages: std::collections::BTreeMap<String, LedgerEntry>,
+pub struct ItemLedger {
+    /// Set once the item is done or failed.
+    pub record: Option<ItemRecord>,
+    /// Per stage id.
+    pub stages: std::collections::BTreeMap<String, LedgerEntry>,
+}
+
+/// The sled key of an item's ledger.
+pub fn ledger_key(job: &str, item: &str) -> Vec<u8> {
+    key2(job, item)
+}
+
+/// The stored form of an item's ledger.
+pub fn encode_ledger(l: &ItemLedger) -> Vec<u8> {
+    // Serializing plain structs of strings and numbers cannot fail.
+    serde_json::to_vec(l).unwrap_or_default()
 }
 
 /// Appends `[32-byte cache key][u32 length][record]` to a bundle.
@@ -260,11 +273,11 @@ impl Store {
             source,
         })?;
         let db_path = root.join("db");
-        // sled's page cache; `PANODECOMP_SLED_CACHE_MIB` overrides the default of 32 MiB.
+        // sled's page cache; `PANODECOMP_SLED_CACHE_MIB` overrides the default of 8 MiB.
         let cache_mib: u64 = std::env::var("PANODECOMP_SLED_CACHE_MIB")
             .ok()
             .and_then(|v| v.parse().ok())
-            .unwrap_or(32);
+            .unwrap_or(8);
         let db = sled::Config::new().path(&db_path).cache_capacity(cache_mib * 1024 * 1024).open().map_err(|e| {
             let locked = matches!(&e, sled::Error::Io(io) if io.kind() == std::io::ErrorKind::WouldBlock)
                 || e.to_string().contains("lock");
@@ -389,15 +402,10 @@ impl Store {
         Ok(Some(bytes))
     }
 
-    /// Stores one stage's artifacts under its cache key, in the bundle of the item's input
-    /// (`root`, the BLAKE3 of the input content). One sled key per input rather than per
-    /// stage: sled's memory grows with its key count (about 17 bytes a key, measured).
-    pub fn put_artifacts(
-        &self,
-        root: &[u8; 32],
-        key: &[u8; 32],
-        a: &Artifacts,
-    ) -> Result<(), StoreError> {
+    /// Encodes one stage's artifacts as a record for [`Store::put_artifact_records`]; blobs
+    /// larger than [`RECORD_INLINE_MAX`] are stored first (files or inline blobs, both
+    /// content-addressed, so this is safe from any thread).
+    pub fn prepare_artifacts(&self, a: &Artifacts) -> Result<Vec<u8>, StoreError> {
         let mut entries = Vec::with_capacity(a.entries.len());
         for (name, bytes) in &a.entries {
             let inline = bytes.len() <= RECORD_INLINE_MAX;
@@ -413,16 +421,29 @@ impl Store {
                 inline: inline.then(|| bytes.clone()),
             });
         }
-        let record = encode_record(&entries);
+        Ok(encode_record(&entries))
+    }
+
+    /// Stores records from [`Store::prepare_artifacts`] under their cache keys, in the bundle
+    /// of their input (`root`, the BLAKE3 of the input content): one sled write per input
+    /// however many stages it carries. One sled key per input rather than per stage: sled's
+    /// memory grows with its key count.
+    pub fn put_artifact_records(
+        &self,
+        root: &[u8; 32],
+        records: &[([u8; 32], Vec<u8>)],
+    ) -> Result<(), StoreError> {
         self.artifacts
             .fetch_and_update(root, |old| {
                 let mut out = Vec::new();
                 for (k, r) in parse_bundle(old.unwrap_or(&[])) {
-                    if &k != key {
+                    if !records.iter().any(|(key, _)| key == &k) {
                         push_bundle(&mut out, &k, r);
                     }
                 }
-                push_bundle(&mut out, key, &record);
+                for (key, record) in records {
+                    push_bundle(&mut out, key, record);
+                }
                 Some(out)
             })
             .map_err(self.e())?;
@@ -490,72 +511,24 @@ impl Store {
         Ok(Some(a))
     }
 
-    fn get_item_ledger(&self, job: &str, item: &str) -> Result<ItemLedger, StoreError> {
+    /// Everything the ledger holds about one item (empty when the item is new).
+    pub fn load_ledger(&self, job: &str, item: &str) -> Result<ItemLedger, StoreError> {
         Ok(self
-            .get_json::<ItemLedger>(&self.ledger, &key2(job, item))?
+            .get_json::<ItemLedger>(&self.ledger, &ledger_key(job, item))?
             .unwrap_or_default())
     }
 
-    /// Read-modify-write of an item's ledger (atomic: stages of one item may finish at the
-    /// same time on different workers).
-    fn update_item_ledger(
+    /// Writes item ledgers from [`encode_ledger`], keyed by [`ledger_key`], in one batch.
+    pub fn put_ledgers<'a>(
         &self,
-        job: &str,
-        item: &str,
-        f: impl Fn(&mut ItemLedger),
+        entries: impl IntoIterator<Item = (&'a [u8], &'a [u8])>,
     ) -> Result<(), StoreError> {
-        self.ledger
-            .fetch_and_update(key2(job, item), |old| {
-                let mut l: ItemLedger = old
-                    .and_then(|b| serde_json::from_slice(b).ok())
-                    .unwrap_or_default();
-                f(&mut l);
-                serde_json::to_vec(&l).ok()
-            })
-            .map_err(self.e())?;
+        let mut batch = sled::Batch::default();
+        for (k, v) in entries {
+            batch.insert(k, v);
+        }
+        self.ledger.apply_batch(batch).map_err(self.e())?;
         Ok(())
-    }
-
-    pub fn get_ledger(
-        &self,
-        job: &str,
-        item: &str,
-        stage: &str,
-    ) -> Result<Option<LedgerEntry>, StoreError> {
-        Ok(self.get_item_ledger(job, item)?.stages.remove(stage))
-    }
-
-    pub fn put_ledger(
-        &self,
-        job: &str,
-        item: &str,
-        stage: &str,
-        e: &LedgerEntry,
-    ) -> Result<(), StoreError> {
-        self.update_item_ledger(job, item, |l| {
-            l.stages.insert(stage.to_string(), e.clone());
-        })
-    }
-
-    /// All ledger entries of one item: (stage, entry).
-    pub fn item_ledger(
-        &self,
-        job: &str,
-        item: &str,
-    ) -> Result<Vec<(String, LedgerEntry)>, StoreError> {
-        Ok(self
-            .get_item_ledger(job, item)?
-            .stages
-            .into_iter()
-            .collect())
-    }
-
-    pub fn get_item(&self, job: &str, item: &str) -> Result<Option<ItemRecord>, StoreError> {
-        Ok(self.get_item_ledger(job, item)?.record)
-    }
-
-    pub fn put_item(&self, job: &str, item: &str, r: &ItemRecord) -> Result<(), StoreError> {
-        self.update_item_ledger(job, item, |l| l.record = Some(r.clone()))
     }
 
     /// All item records of a job.

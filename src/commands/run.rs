@@ -211,7 +211,7 @@ pub fn status(args: StatusArgs) -> anyhow::Result<ExitCode> {
                 let per_item: Vec<_> = items
                     .iter()
                     .map(|(item, r)| {
-                        let ledger = store.item_ledger(id, item).unwrap_or_default();
+                        let ledger = store.load_ledger(id, item).map(|l| l.stages).unwrap_or_default();
                         serde_json::json!({"item": item, "done": r.done, "error": r.error,
                             "stages": ledger.into_iter().map(|(s, e)| serde_json::json!({"stage": s, "state": e.state, "attempts": e.attempts, "cached": e.cached, "ms": e.duration_ms, "error": e.error})).collect::<Vec<_>>()})
                     })

@@ -7,9 +7,10 @@
 //! keys of its inputs), so a rerun recomputes nothing and a changed parameter reruns exactly
 //! that stage and what depends on it. Failures fail the item alone (panics included), retry
 //! with backoff when retrying can help, and end in the dead-letter list. When all stages are
-//! done the sink writes the item's files and a committer thread records the item done,
-//! flushing the ledger (group commit) before the item counts as done.
+//! done the sink writes the item's files and the committer thread (`commit`), the job's one sled
+//! writer, records the item done, flushing the ledger (group commit) before it counts.
 
+mod commit;
 pub mod fair;
 pub mod progress;
 pub mod queue;
@@ -18,8 +19,10 @@ use crate::artifacts::Artifacts;
 use crate::pipeline::{Pipeline, INPUT_STAGE};
 use crate::registry::{Item, Locator, Registry, Stage, StageError, StageInput, StageKind};
 use crate::store::{
-    hex, now_ms, DeadLetter, ItemRecord, LedgerEntry, StageState, Store, StoreError,
+    encode_ledger, hex, ledger_key, now_ms, DeadLetter, ItemLedger, ItemRecord, LedgerEntry,
+    StageState, Store, StoreError,
 };
+use commit::{Commit, CommitCtx, Outcome};
 use fair::FairShare;
 use progress::{JobProgress, StageCounters};
 use queue::BoundedQueue;
@@ -100,6 +103,10 @@ struct ItemState {
     remaining: Vec<usize>,
     finished: usize,
     closed: bool,
+    /// The item's ledger; every change is sent whole to the committer.
+    ledger: ItemLedger,
+    /// Whether an earlier run left the item in the dead-letter list.
+    was_dead: bool,
 }
 
 struct ItemCtx {
@@ -147,21 +154,6 @@ impl InFlight {
             g = self.cv.wait(g).unwrap_or_else(|p| p.into_inner());
         }
     }
-}
-
-enum Commit {
-    Done {
-        item: String,
-        root: String,
-    },
-    Failed {
-        item: String,
-        root: String,
-        stage: String,
-        error: String,
-        attempts: u32,
-    },
-    Abandoned,
 }
 
 struct Engine {
@@ -315,7 +307,7 @@ pub fn run_job(
         let summary = summary.clone();
         std::thread::Builder::new()
             .name("committer".into())
-            .spawn(move || committer_loop(&cc, rx, &summary))
+            .spawn(move || commit::committer_loop(&cc, rx, &summary))
             .map_err(|source| RunError::Sink {
                 path: "committer thread".into(),
                 source,
@@ -369,6 +361,8 @@ pub fn run_job(
                         remaining,
                         finished: 0,
                         closed: false,
+                        ledger: ItemLedger::default(),
+                        was_dead: false,
                     }),
                 });
                 let input = 0usize;
@@ -400,101 +394,6 @@ pub fn run_job(
     let mut s = summary.lock().unwrap_or_else(|p| p.into_inner()).clone();
     s.elapsed_s = started.elapsed().as_secs_f64();
     Ok(s)
-}
-
-/// What the committer needs: not the engine, whose sender must drop to end the loop.
-struct CommitCtx {
-    store: Store,
-    job: String,
-    in_flight: Arc<InFlight>,
-    progress: Arc<JobProgress>,
-}
-
-fn committer_loop(
-    engine: &CommitCtx,
-    rx: crossbeam::channel::Receiver<Commit>,
-    summary: &Mutex<Summary>,
-) {
-    while let Ok(first) = rx.recv() {
-        let mut batch = vec![first];
-        while let Ok(c) = rx.try_recv() {
-            batch.push(c);
-            if batch.len() >= 4096 {
-                break;
-            }
-        }
-        for c in &batch {
-            let r = match c {
-                Commit::Done { item, root } => engine
-                    .store
-                    .put_item(
-                        &engine.job,
-                        item,
-                        &ItemRecord {
-                            done: true,
-                            root_hash: root.clone(),
-                            finished_ms: now_ms(),
-                            error: None,
-                            failed_stage: None,
-                        },
-                    )
-                    .and_then(|_| engine.store.remove_dead(&engine.job, item)),
-                Commit::Failed {
-                    item,
-                    root,
-                    stage,
-                    error,
-                    attempts,
-                } => engine
-                    .store
-                    .put_item(
-                        &engine.job,
-                        item,
-                        &ItemRecord {
-                            done: false,
-                            root_hash: root.clone(),
-                            finished_ms: now_ms(),
-                            error: Some(error.clone()),
-                            failed_stage: Some(stage.clone()),
-                        },
-                    )
-                    .and_then(|_| {
-                        engine.store.put_dead(
-                            &engine.job,
-                            &DeadLetter {
-                                item: item.clone(),
-                                stage: stage.clone(),
-                                error: error.clone(),
-                                attempts: *attempts,
-                                at_ms: now_ms(),
-                            },
-                        )
-                    }),
-                Commit::Abandoned => Ok(()),
-            };
-            if let Err(e) = r {
-                tracing::error!(error = %e, "ledger write failed");
-            }
-        }
-        if let Err(e) = engine.store.flush() {
-            tracing::error!(error = %e, "ledger flush failed");
-        }
-        let mut s = summary.lock().unwrap_or_else(|p| p.into_inner());
-        for c in &batch {
-            match c {
-                Commit::Done { .. } => {
-                    s.done += 1;
-                    engine.progress.item_done();
-                }
-                Commit::Failed { .. } => {
-                    s.failed += 1;
-                    engine.progress.item_failed();
-                }
-                Commit::Abandoned => s.interrupted += 1,
-            }
-            engine.in_flight.release();
-        }
-    }
 }
 
 fn worker_loop(engine: &Arc<Engine>, si: usize, summary: &Mutex<Summary>) {
@@ -548,7 +447,7 @@ impl Engine {
         let _e = span.enter();
         // Key and inputs (and, for the ingest stage, the input file's bytes).
         let mut content: Option<Vec<u8>> = None;
-        let (key, upstream, root) = {
+        let (key, upstream, root, prev) = {
             let mut g = ctx.state.lock().unwrap_or_else(|p| p.into_inner());
             if g.closed {
                 return;
@@ -564,9 +463,16 @@ impl Engine {
                     r
                 }
             };
-            if si == 0 {
+            if si == 0 && msg.attempt == 1 {
                 // An item recorded done with the same content is not touched again.
-                if let Ok(Some(rec)) = self.store.get_item(&self.job, &ctx.item.id) {
+                let ledger = match self.store.load_ledger(&self.job, &ctx.item.id) {
+                    Ok(l) => l,
+                    Err(e) => {
+                        tracing::warn!(error = %e, "unreadable ledger; starting the item afresh");
+                        ItemLedger::default()
+                    }
+                };
+                if let Some(rec) = &ledger.record {
                     if rec.done && rec.root_hash == hex(&root) {
                         g.closed = true;
                         drop(g);
@@ -575,8 +481,11 @@ impl Engine {
                         self.in_flight.release();
                         return;
                     }
+                    g.was_dead = !rec.done;
                 }
+                g.ledger = ledger;
             }
+            let prev = g.ledger.stages.get(&st.id).cloned();
             let mut h = blake3::Hasher::new();
             h.update(&st.salt);
             if st.inputs.is_empty() {
@@ -589,14 +498,9 @@ impl Engine {
                     upstream.push((self.stages[i].id.clone(), a));
                 }
             }
-            (*h.finalize().as_bytes(), upstream, root)
+            (*h.finalize().as_bytes(), upstream, root, prev)
         };
         let key_hex = hex(&key);
-        let prev = self
-            .store
-            .get_ledger(&self.job, &ctx.item.id, &st.id)
-            .ok()
-            .flatten();
         let attempts_before = prev.as_ref().map(|p| p.attempts).unwrap_or(0);
         let t0 = Instant::now();
         let cached = match self.store.get_artifacts(&root, &key) {
@@ -610,11 +514,10 @@ impl Engine {
             Some(a) => Ok((a, true)),
             None => {
                 let started_ms = now_ms();
-                let _ = self.store.put_ledger(
-                    &self.job,
-                    &ctx.item.id,
+                self.record_stage(
+                    &ctx,
                     &st.id,
-                    &LedgerEntry {
+                    LedgerEntry {
                         state: StageState::Running,
                         attempts: attempts_before + 1,
                         error: None,
@@ -668,11 +571,10 @@ impl Engine {
                     && !self.stop.load(Ordering::Relaxed)
                 {
                     tracing::warn!(error = %e, attempt = msg.attempt, "stage failed; retrying");
-                    let _ = self.store.put_ledger(
-                        &self.job,
-                        &ctx.item.id,
+                    self.record_stage(
+                        &ctx,
                         &st.id,
-                        &LedgerEntry {
+                        LedgerEntry {
                             state: StageState::Pending,
                             attempts,
                             error: Some(e.to_string()),
@@ -692,15 +594,17 @@ impl Engine {
             }
             Ok((artifacts, was_cached)) => {
                 if !was_cached {
-                    if let Err(e) = self.store.put_artifacts(&root, &key, &artifacts) {
-                        tracing::error!(error = %e, "cache write failed");
+                    match self.store.prepare_artifacts(&artifacts) {
+                        Ok(record) => {
+                            let _ = self.commits.send(Commit::Artifacts { root, key, record });
+                        }
+                        Err(e) => tracing::error!(error = %e, "cache write failed"),
                     }
                 }
-                let _ = self.store.put_ledger(
-                    &self.job,
-                    &ctx.item.id,
+                self.record_stage(
+                    &ctx,
                     &st.id,
-                    &LedgerEntry {
+                    LedgerEntry {
                         state: StageState::Done,
                         attempts: if was_cached {
                             attempts_before
@@ -802,21 +706,8 @@ impl Engine {
         }
         if complete {
             match self.sink(&ctx) {
-                Ok(()) => {
-                    let _ = self.commits.send(Commit::Done {
-                        item: ctx.item.id.clone(),
-                        root: hex(&root),
-                    });
-                }
-                Err(e) => {
-                    let _ = self.commits.send(Commit::Failed {
-                        item: ctx.item.id.clone(),
-                        root: hex(&root),
-                        stage: "sink".into(),
-                        error: e.to_string(),
-                        attempts: 1,
-                    });
-                }
+                Ok(()) => self.finish(&ctx, &root, None),
+                Err(e) => self.finish(&ctx, &root, Some(("sink".into(), e.to_string(), 1))),
             }
         }
     }
@@ -839,11 +730,10 @@ impl Engine {
             "{}: stage `{}` failed after {attempt} attempt(s): {e}",
             ctx.item.id, st.id
         );
-        let _ = self.store.put_ledger(
-            &self.job,
-            &ctx.item.id,
+        self.record_stage(
+            ctx,
             &st.id,
-            &LedgerEntry {
+            LedgerEntry {
                 state: StageState::Failed,
                 attempts,
                 error: Some(msg.clone()),
@@ -865,12 +755,50 @@ impl Engine {
         if let Err(e) = self.sink(ctx) {
             tracing::warn!(error = %e, "writing the finished stages of a failed item");
         }
-        let _ = self.commits.send(Commit::Failed {
+        self.finish(ctx, root, Some((st.id.clone(), msg, attempt)));
+    }
+
+    /// Records a stage's ledger entry: in the item's ledger, and sent whole to the
+    /// committer while the item's lock is held, so its versions reach it in order.
+    fn record_stage(&self, ctx: &ItemCtx, stage: &str, e: LedgerEntry) {
+        let mut g = ctx.state.lock().unwrap_or_else(|p| p.into_inner());
+        g.ledger.stages.insert(stage.to_string(), e);
+        let _ = self.commits.send(Commit::Ledger {
+            key: ledger_key(&self.job, &ctx.item.id),
+            bytes: encode_ledger(&g.ledger),
+        });
+    }
+
+    /// Ends an item: done, or failed at `(stage, error, attempts)`. The committer writes its
+    /// final ledger with its artifacts and counts it after the flush.
+    fn finish(&self, ctx: &ItemCtx, root: &[u8; 32], failed: Option<(String, String, u32)>) {
+        let mut g = ctx.state.lock().unwrap_or_else(|p| p.into_inner());
+        let finished_ms = now_ms();
+        g.ledger.record = Some(ItemRecord {
+            done: failed.is_none(),
+            root_hash: hex(root),
+            finished_ms,
+            error: failed.as_ref().map(|f| f.1.clone()),
+            failed_stage: failed.as_ref().map(|f| f.0.clone()),
+        });
+        let outcome = match failed {
+            None => Outcome::Done {
+                was_dead: g.was_dead,
+            },
+            Some((stage, error, attempts)) => Outcome::Failed(DeadLetter {
+                item: ctx.item.id.clone(),
+                stage,
+                error,
+                attempts,
+                at_ms: finished_ms,
+            }),
+        };
+        let _ = self.commits.send(Commit::Finished {
+            key: ledger_key(&self.job, &ctx.item.id),
+            bytes: encode_ledger(&g.ledger),
+            root: *root,
             item: ctx.item.id.clone(),
-            root: hex(root),
-            stage: st.id.clone(),
-            error: msg,
-            attempts: attempt,
+            outcome,
         });
     }
 

@@ -1,0 +1,117 @@
+//! The committer buffers ledger changes of unfinished items, but only for a bounded time: a
+//! long stage's `running` entry (and the finished stages before it) reach sled while the
+//! stage is still computing, and the finished item's ledger is complete.
+
+use panodecomp::artifacts::Artifacts;
+use panodecomp::pipeline::{Pipeline, QueueConfig, RetryPolicy, SinkConfig, SourceSpec, StageSpec};
+use panodecomp::registry::{Registry, Stage, StageError, StageInput, StageKind};
+use panodecomp::runtime::{self, fair::FairShare, progress::JobProgress, RunOptions};
+use panodecomp::store::{StageState, Store};
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// `fast` (ingest) or `slow` (sleeps 2 s).
+struct Kind(&'static str);
+struct Work(&'static str);
+
+impl StageKind for Kind {
+    fn name(&self) -> &'static str {
+        self.0
+    }
+    fn version(&self) -> u32 {
+        1
+    }
+    fn description(&self) -> &'static str {
+        "test"
+    }
+    fn is_ingest(&self) -> bool {
+        self.0 == "fast"
+    }
+    fn check_params(&self, _: &serde_json::Value) -> Result<serde_json::Value, String> {
+        Ok(serde_json::json!({}))
+    }
+    fn instantiate(&self, _: &serde_json::Value) -> Result<Box<dyn Stage>, StageError> {
+        Ok(Box::new(Work(self.0)))
+    }
+}
+
+impl Stage for Work {
+    fn process(&mut self, input: &StageInput<'_>) -> Result<Artifacts, StageError> {
+        if self.0 == "slow" {
+            std::thread::sleep(Duration::from_secs(2));
+        }
+        Ok(Artifacts::new().with("@id", input.item.id.as_bytes().to_vec()))
+    }
+}
+
+#[test]
+fn a_long_stage_is_recorded_running_while_it_computes() {
+    let d = std::env::temp_dir().join(format!("pd-ckpt-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("dir");
+    let manifest = d.join("m.txt");
+    std::fs::write(&manifest, "only-item\n").expect("manifest");
+    let mut reg = Registry::empty();
+    reg.register(Arc::new(Kind("fast")));
+    reg.register(Arc::new(Kind("slow")));
+    let spec = |id: &str, kind: &str, inputs: &[&str]| StageSpec {
+        id: id.into(),
+        kind: kind.into(),
+        params: serde_json::json!({}),
+        workers: 1,
+        threads: 1,
+        inputs: inputs.iter().map(|s| s.to_string()).collect(),
+    };
+    let p = Pipeline {
+        name: "ckpt".into(),
+        source: SourceSpec::Manifest(manifest),
+        size: (256, 512),
+        queue: QueueConfig {
+            capacity: 4,
+            max_mib: 4,
+        },
+        retry: RetryPolicy::default(),
+        stages: vec![spec("input", "fast", &[]), spec("slow", "slow", &["input"])],
+        sink: SinkConfig {
+            dir: d.join("out"),
+            stages: Some(vec![]),
+        },
+    };
+    let store = Store::open(&d.join("state")).expect("store");
+    let opts = RunOptions {
+        job_id: "ckpt".into(),
+        stop: Arc::new(AtomicBool::new(false)),
+        share: FairShare::new(2),
+        progress: JobProgress::new(),
+    };
+    let runner = {
+        let store = store.clone();
+        std::thread::spawn(move || runtime::run_job(&store, &reg, &p, &opts))
+    };
+    // Well within the slow stage's 2 s and well past the committer's checkpoint.
+    let t0 = Instant::now();
+    let mut seen = None;
+    while t0.elapsed() < Duration::from_millis(1500) {
+        let l = store.load_ledger("ckpt", "only-item").expect("ledger");
+        if l.stages.get("slow").map(|e| e.state) == Some(StageState::Running) {
+            seen = Some((t0.elapsed(), l));
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let (at, during) =
+        seen.expect("the running entry of the slow stage reached the ledger within 1.5 s");
+    assert!(at < Duration::from_millis(1500));
+    assert_eq!(during.stages["input"].state, StageState::Done);
+    assert_eq!(during.stages["slow"].attempts, 1);
+    assert!(during.record.is_none(), "not finished yet");
+
+    let s = runner.join().expect("runner").expect("run");
+    assert_eq!(s.done, 1);
+    let after = store.load_ledger("ckpt", "only-item").expect("ledger");
+    assert_eq!(after.stages["slow"].state, StageState::Done);
+    assert!(after.stages["slow"].duration_ms >= 2000.0);
+    assert!(after.record.as_ref().is_some_and(|r| r.done));
+    let _ = std::fs::remove_dir_all(&d);
+}
