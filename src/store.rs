@@ -4,7 +4,9 @@
 //! that input, each under its cache key), `blobs` (blobs up to 64 KiB), `ledger`
 //! (job/item -> the item's done/failed record and, per stage, state, attempts, error,
 //! timings), `dead` (the dead-letter list), `jobs` (job records). One sled key per item in
-//! `ledger` and per input in `artifacts`, because sled's memory grows with its key count.
+//! `ledger` and per input in `artifacts`, because sled's memory grows with its key count;
+//! during a run both are written by the job's one committer thread (`runtime::commit`),
+//! which writes each key about once per item.
 //!
 //! Blobs are addressed by their BLAKE3 hash and verified on every read, so a truncated or
 //! altered blob is detected and treated as a cache miss (recomputed, never served). Blobs up

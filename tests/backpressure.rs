@@ -1,9 +1,11 @@
 //! Bounded memory with a slow stage: queues bound bytes as well as items, so a fast stage
 //! producing large artifacts is held back by a slow consumer instead of filling memory.
 
+mod common;
+
 use panodecomp::artifacts::Artifacts;
-use panodecomp::pipeline::{Pipeline, QueueConfig, RetryPolicy, SinkConfig, SourceSpec, StageSpec};
-use panodecomp::registry::{Registry, Stage, StageError, StageInput, StageKind};
+use panodecomp::pipeline::QueueConfig;
+use panodecomp::registry::{StageError, StageInput};
 use panodecomp::runtime::{self, fair::FairShare, progress::JobProgress, RunOptions};
 use panodecomp::store::Store;
 use std::io::Write;
@@ -11,49 +13,16 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
-struct Kind(&'static str, bool);
-struct Big;
-struct Slow;
-
-impl StageKind for Kind {
-    fn name(&self) -> &'static str {
-        self.0
-    }
-    fn version(&self) -> u32 {
-        1
-    }
-    fn description(&self) -> &'static str {
-        "test"
-    }
-    fn is_ingest(&self) -> bool {
-        self.1
-    }
-    fn check_params(&self, _: &serde_json::Value) -> Result<serde_json::Value, String> {
-        Ok(serde_json::json!({}))
-    }
-    fn instantiate(&self, _: &serde_json::Value) -> Result<Box<dyn Stage>, StageError> {
-        Ok(if self.1 {
-            Box::new(Big)
-        } else {
-            Box::new(Slow)
-        })
-    }
+/// 1 MiB per item, distinct per item.
+fn big(input: &StageInput<'_>) -> Result<Artifacts, StageError> {
+    let mut v = vec![0u8; 1 << 20];
+    v[..input.item.id.len()].copy_from_slice(input.item.id.as_bytes());
+    Ok(Artifacts::new().with("@big", v))
 }
 
-impl Stage for Big {
-    fn process(&mut self, input: &StageInput<'_>) -> Result<Artifacts, StageError> {
-        // 1 MiB per item, distinct per item.
-        let mut v = vec![0u8; 1 << 20];
-        v[..input.item.id.len()].copy_from_slice(input.item.id.as_bytes());
-        Ok(Artifacts::new().with("@big", v))
-    }
-}
-
-impl Stage for Slow {
-    fn process(&mut self, input: &StageInput<'_>) -> Result<Artifacts, StageError> {
-        std::thread::sleep(Duration::from_millis(25));
-        Ok(Artifacts::new().with("@n", input.get("@big")?.len().to_le_bytes().to_vec()))
-    }
+fn slow(input: &StageInput<'_>) -> Result<Artifacts, StageError> {
+    std::thread::sleep(Duration::from_millis(25));
+    Ok(Artifacts::new().with("@n", input.get("@big")?.len().to_le_bytes().to_vec()))
 }
 
 #[test]
@@ -67,33 +36,19 @@ fn a_slow_stage_back_pressures_its_upstream_within_the_byte_bound() {
         writeln!(f, "item{k}").expect("w");
     }
     drop(f);
-    let mut reg = Registry::empty();
-    reg.register(Arc::new(Kind("big", true)));
-    reg.register(Arc::new(Kind("slow", false)));
-    let spec = |id: &str, kind: &str, inputs: &[&str]| StageSpec {
-        id: id.into(),
-        kind: kind.into(),
-        params: serde_json::json!({}),
-        workers: 1,
-        threads: 1,
-        inputs: inputs.iter().map(|s| s.to_string()).collect(),
+    let reg = common::registry(&[("big", true, big), ("slow", false, slow)]);
+    // 64 items would fit the item bound; the 4 MiB byte bound must hold it to 4.
+    let queue = QueueConfig {
+        capacity: 64,
+        max_mib: 4,
     };
-    let p = Pipeline {
-        name: "bp".into(),
-        source: SourceSpec::Manifest(manifest),
-        size: (256, 512),
-        // 64 items would fit the item bound; the 4 MiB byte bound must hold it to 4.
-        queue: QueueConfig {
-            capacity: 64,
-            max_mib: 4,
-        },
-        retry: RetryPolicy::default(),
-        stages: vec![spec("input", "big", &[]), spec("slow", "slow", &["input"])],
-        sink: SinkConfig {
-            dir: d.join("out"),
-            stages: Some(vec![]),
-        },
-    };
+    let p = common::manifest_pipeline(
+        "bp",
+        &manifest,
+        &d.join("out"),
+        queue,
+        &[("input", "big", &[]), ("slow", "slow", &["input"])],
+    );
     let store = Store::open(&d.join("state")).expect("store");
     let progress = JobProgress::new();
     let done = Arc::new(AtomicBool::new(false));

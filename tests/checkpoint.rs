@@ -2,47 +2,24 @@
 //! long stage's `running` entry (and the finished stages before it) reach sled while the
 //! stage is still computing, and the finished item's ledger is complete.
 
+mod common;
+
 use panodecomp::artifacts::Artifacts;
-use panodecomp::pipeline::{Pipeline, QueueConfig, RetryPolicy, SinkConfig, SourceSpec, StageSpec};
-use panodecomp::registry::{Registry, Stage, StageError, StageInput, StageKind};
+use panodecomp::pipeline::QueueConfig;
+use panodecomp::registry::{StageError, StageInput};
 use panodecomp::runtime::{self, fair::FairShare, progress::JobProgress, RunOptions};
 use panodecomp::store::{StageState, Store};
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-/// `fast` (ingest) or `slow` (sleeps 2 s).
-struct Kind(&'static str);
-struct Work(&'static str);
-
-impl StageKind for Kind {
-    fn name(&self) -> &'static str {
-        self.0
-    }
-    fn version(&self) -> u32 {
-        1
-    }
-    fn description(&self) -> &'static str {
-        "test"
-    }
-    fn is_ingest(&self) -> bool {
-        self.0 == "fast"
-    }
-    fn check_params(&self, _: &serde_json::Value) -> Result<serde_json::Value, String> {
-        Ok(serde_json::json!({}))
-    }
-    fn instantiate(&self, _: &serde_json::Value) -> Result<Box<dyn Stage>, StageError> {
-        Ok(Box::new(Work(self.0)))
-    }
+fn fast(input: &StageInput<'_>) -> Result<Artifacts, StageError> {
+    Ok(Artifacts::new().with("@id", input.item.id.as_bytes().to_vec()))
 }
 
-impl Stage for Work {
-    fn process(&mut self, input: &StageInput<'_>) -> Result<Artifacts, StageError> {
-        if self.0 == "slow" {
-            std::thread::sleep(Duration::from_secs(2));
-        }
-        Ok(Artifacts::new().with("@id", input.item.id.as_bytes().to_vec()))
-    }
+fn slow(input: &StageInput<'_>) -> Result<Artifacts, StageError> {
+    std::thread::sleep(Duration::from_secs(2));
+    fast(input)
 }
 
 #[test]
@@ -52,32 +29,18 @@ fn a_long_stage_is_recorded_running_while_it_computes() {
     std::fs::create_dir_all(&d).expect("dir");
     let manifest = d.join("m.txt");
     std::fs::write(&manifest, "only-item\n").expect("manifest");
-    let mut reg = Registry::empty();
-    reg.register(Arc::new(Kind("fast")));
-    reg.register(Arc::new(Kind("slow")));
-    let spec = |id: &str, kind: &str, inputs: &[&str]| StageSpec {
-        id: id.into(),
-        kind: kind.into(),
-        params: serde_json::json!({}),
-        workers: 1,
-        threads: 1,
-        inputs: inputs.iter().map(|s| s.to_string()).collect(),
+    let reg = common::registry(&[("fast", true, fast), ("slow", false, slow)]);
+    let queue = QueueConfig {
+        capacity: 4,
+        max_mib: 4,
     };
-    let p = Pipeline {
-        name: "ckpt".into(),
-        source: SourceSpec::Manifest(manifest),
-        size: (256, 512),
-        queue: QueueConfig {
-            capacity: 4,
-            max_mib: 4,
-        },
-        retry: RetryPolicy::default(),
-        stages: vec![spec("input", "fast", &[]), spec("slow", "slow", &["input"])],
-        sink: SinkConfig {
-            dir: d.join("out"),
-            stages: Some(vec![]),
-        },
-    };
+    let p = common::manifest_pipeline(
+        "ckpt",
+        &manifest,
+        &d.join("out"),
+        queue,
+        &[("input", "fast", &[]), ("slow", "slow", &["input"])],
+    );
     let store = Store::open(&d.join("state")).expect("store");
     let opts = RunOptions {
         job_id: "ckpt".into(),

@@ -87,3 +87,94 @@ pub fn tree(dir: &Path) -> Vec<(String, Vec<u8>)> {
     v.sort();
     v
 }
+
+/// A pipeline over a manifest whose stages are `(id, kind, inputs)` with one worker each,
+/// writing no files.
+pub fn manifest_pipeline(
+    name: &str,
+    manifest: &Path,
+    out: &Path,
+    queue: panodecomp::pipeline::QueueConfig,
+    stages: &[(&str, &str, &[&str])],
+) -> panodecomp::pipeline::Pipeline {
+    use panodecomp::pipeline::{Pipeline, RetryPolicy, SinkConfig, SourceSpec, StageSpec};
+    Pipeline {
+        name: name.into(),
+        source: SourceSpec::Manifest(manifest.to_path_buf()),
+        size: (256, 512),
+        queue,
+        retry: RetryPolicy::default(),
+        stages: stages
+            .iter()
+            .map(|(id, kind, inputs)| StageSpec {
+                id: id.to_string(),
+                kind: kind.to_string(),
+                params: serde_json::json!({}),
+                workers: 1,
+                threads: 1,
+                inputs: inputs.iter().map(|s| s.to_string()).collect(),
+            })
+            .collect(),
+        sink: SinkConfig {
+            dir: out.to_path_buf(),
+            stages: Some(vec![]),
+        },
+    }
+}
+
+/// What a test stage computes.
+pub type StageFn = fn(
+    &panodecomp::registry::StageInput<'_>,
+)
+    -> Result<panodecomp::artifacts::Artifacts, panodecomp::registry::StageError>;
+
+/// A stage kind for engine tests: a name, whether it ingests, and what it computes.
+pub struct FnKind {
+    pub name: &'static str,
+    pub ingest: bool,
+    pub run: StageFn,
+}
+
+struct FnStage(StageFn);
+
+impl panodecomp::registry::Stage for FnStage {
+    fn process(
+        &mut self,
+        input: &panodecomp::registry::StageInput<'_>,
+    ) -> Result<panodecomp::artifacts::Artifacts, panodecomp::registry::StageError> {
+        (self.0)(input)
+    }
+}
+
+impl panodecomp::registry::StageKind for FnKind {
+    fn name(&self) -> &'static str {
+        self.name
+    }
+    fn version(&self) -> u32 {
+        1
+    }
+    fn description(&self) -> &'static str {
+        "test stage"
+    }
+    fn is_ingest(&self) -> bool {
+        self.ingest
+    }
+    fn check_params(&self, _: &serde_json::Value) -> Result<serde_json::Value, String> {
+        Ok(serde_json::json!({}))
+    }
+    fn instantiate(
+        &self,
+        _: &serde_json::Value,
+    ) -> Result<Box<dyn panodecomp::registry::Stage>, panodecomp::registry::StageError> {
+        Ok(Box::new(FnStage(self.run)))
+    }
+}
+
+/// A registry of test stages `(name, ingest, run)`.
+pub fn registry(kinds: &[(&'static str, bool, StageFn)]) -> panodecomp::registry::Registry {
+    let mut r = panodecomp::registry::Registry::empty();
+    for &(name, ingest, run) in kinds {
+        r.register(std::sync::Arc::new(FnKind { name, ingest, run }));
+    }
+    r
+}
