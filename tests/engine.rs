@@ -135,6 +135,34 @@ fn bad_inputs_are_recorded_with_reasons_and_everything_else_completes() {
     assert_eq!(v["failed"], 5);
     assert_eq!(v["done"], 3);
     assert_eq!(v["dead_letters"].as_array().map(|a| a.len()), Some(5));
+
+    // Fixing one input and running again: that item is done and leaves the dead letters,
+    // the others fail again, the good ones are not touched.
+    pano_core::io::write_png8(&d.join("in/bad_square.png"), &panorama(7, 32)).expect("fix");
+    let r = run(&p, &state);
+    assert_eq!(r.code, Some(3), "{}", r.stderr);
+    assert_eq!(counts(&r).0, 1, "the fixed item is done: {}", r.stderr);
+    assert_eq!(
+        counts(&r).1,
+        3,
+        "the good items are already done: {}",
+        r.stderr
+    );
+    assert!(d.join("out/bad_square/preview.jpg").is_file());
+    let st = Command::new(bin())
+        .args(["status", "--json", "--state"])
+        .arg(&state)
+        .arg(&id)
+        .output()
+        .expect("status");
+    let v: serde_json::Value = serde_json::from_slice(&st.stdout).expect("json");
+    assert_eq!(v["done"], 4);
+    let dead: Vec<&str> = v["dead_letters"]
+        .as_array()
+        .map(|a| a.iter().filter_map(|d| d["item"].as_str()).collect())
+        .unwrap_or_default();
+    assert_eq!(dead.len(), 4, "{dead:?}");
+    assert!(!dead.contains(&"bad_square"), "{dead:?}");
 }
 
 #[test]
