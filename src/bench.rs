@@ -104,6 +104,7 @@ fn trivial_pipeline(manifest: &Path, out: &Path) -> Pipeline {
             dir: out.to_path_buf(),
             stages: Some(vec![]),
         },
+        input_roots: Vec::new(),
     }
 }
 
@@ -301,6 +302,7 @@ pub fn run_bench(
                     dir: scratch.join("out-real"),
                     stages: Some(vec![]),
                 },
+                input_roots: Vec::new(),
             };
             let s = rayon::ThreadPoolBuilder::new()
                 .num_threads(1)

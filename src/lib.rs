@@ -7,10 +7,14 @@
 //! - [`source`]: streaming item sources;
 //! - [`store`]: the sled ledger and content-addressed cache;
 //! - [`runtime`]: stage actors, bounded queues, retries, the sink and group commit;
-//! - [`job`]: job identity and records, running a job in-process.
+//! - [`job`]: job identity and records, running a job in-process;
+//! - [`confine`]: the data-root policy of pool jobs;
+//! - [`pool`]: the long-running worker pool and its HTTP API;
+//! - [`bench`]: the engine benchmark.
 
 pub mod artifacts;
 pub mod bench;
+pub mod confine;
 pub mod job;
 pub mod kinds;
 pub mod pipeline;

@@ -249,6 +249,10 @@ pub struct Pipeline {
     pub retry: RetryPolicy,
     pub stages: Vec<StageSpec>,
     pub sink: SinkConfig,
+    /// When not empty (jobs of a pool), every input file must lie under one of these
+    /// folders; checked per item as the source reads it, symlinks resolved.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub input_roots: Vec<std::path::PathBuf>,
 }
 
 impl Pipeline {
@@ -497,6 +501,7 @@ impl Pipeline {
             retry,
             stages,
             sink,
+            input_roots: Vec::new(),
         })
     }
 

@@ -5,8 +5,10 @@
 //! Security: every endpoint but `/healthz` needs `Authorization: Bearer <token>`, the token
 //! being generated at first start and stored with 0600 permissions; a submitted pipeline may
 //! read and write only under the pool's data roots (no `..`, no absolute paths outside the
-//! roots, no symlink escapes).
+//! roots, no symlink escapes); stage parameters naming files to read (model weights,
+//! textures) may also point into the pool's model folders.
 
+use crate::confine::{check_under_roots, PathNotAllowed};
 use crate::job::{self, JobRecord, JobState};
 use crate::pipeline::{Pipeline, SourceSpec};
 use crate::registry::Registry;
@@ -19,7 +21,7 @@ use axum::routing::{get, post};
 use axum::{Json, Router};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
-use std::path::{Component, Path, PathBuf};
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 
@@ -30,8 +32,15 @@ pub const SERVER_FILE: &str = "server.json";
 
 #[derive(Debug, thiserror::Error)]
 pub enum PoolError {
-    #[error("path `{path}` is not allowed: {reason}")]
-    PathNotAllowed { path: String, reason: String },
+    #[error(transparent)]
+    Path(#[from] PathNotAllowed),
+    #[error("stage `{stage}`, parameter `{param}`: {source}")]
+    StageParam {
+        stage: String,
+        param: String,
+        #[source]
+        source: Box<PoolError>,
+    },
     #[error("token file {path}: {source}")]
     Token {
         path: String,
@@ -75,57 +84,34 @@ pub fn load_or_create_token(state: &Path) -> Result<String, PoolError> {
     Ok(token)
 }
 
-/// Resolves `path` and checks that it lies under one of `roots` (canonical paths).
-/// Rejects `..` components, and resolves symlinks of the part that exists, so a link
-/// pointing outside the roots is refused too.
-pub fn check_under_roots(path: &Path, roots: &[PathBuf]) -> Result<PathBuf, PoolError> {
-    let deny = |reason: &str| PoolError::PathNotAllowed {
-        path: path.display().to_string(),
-        reason: reason.to_string(),
-    };
-    if path.components().any(|c| matches!(c, Component::ParentDir)) {
-        return Err(deny("`..` is not allowed in submitted paths"));
-    }
-    if !path.is_absolute() {
-        return Err(deny(
-            "not absolute (relative paths are resolved against the first data root)",
-        ));
-    }
-    // Canonicalise the deepest existing ancestor, then append the rest.
-    let mut existing = path.to_path_buf();
-    let mut rest = Vec::new();
-    while !existing.exists() {
-        match (existing.file_name(), existing.parent()) {
-            (Some(n), Some(p)) => {
-                rest.push(n.to_os_string());
-                existing = p.to_path_buf();
-            }
-            _ => return Err(deny("no existing ancestor")),
+/// Applies the data-root policy to every path of a pipeline: source and sink under `roots`;
+/// path parameters of stages (relative ones taken from `cwd`, where the pool resolves them)
+/// under `roots` or `read_roots`. Each checked path is replaced by its canonical form.
+pub fn confine(
+    p: &mut Pipeline,
+    roots: &[PathBuf],
+    read_roots: &[PathBuf],
+    cwd: &Path,
+    registry: &Registry,
+) -> Result<(), PoolError> {
+    let readable: Vec<PathBuf> = roots.iter().chain(read_roots).cloned().collect();
+    for s in &mut p.stages {
+        let Some(kind) = registry.get(&s.kind) else {
+            continue;
+        };
+        for &param in kind.path_params() {
+            let Some(v) = s.params.get(param).and_then(|v| v.as_str()) else {
+                continue;
+            };
+            let path = cwd.join(v);
+            let ok = check_under_roots(&path, &readable).map_err(|e| PoolError::StageParam {
+                stage: s.id.clone(),
+                param: param.to_string(),
+                source: Box::new(e.into()),
+            })?;
+            s.params[param] = serde_json::Value::String(ok.display().to_string());
         }
     }
-    let mut resolved = existing.canonicalize().map_err(|e| deny(&e.to_string()))?;
-    for n in rest.into_iter().rev() {
-        resolved.push(n);
-    }
-    for r in roots {
-        if let Ok(rc) = r.canonicalize() {
-            if resolved.starts_with(&rc) {
-                return Ok(resolved);
-            }
-        }
-    }
-    Err(deny(&format!(
-        "outside the pool's data roots ({})",
-        roots
-            .iter()
-            .map(|r| r.display().to_string())
-            .collect::<Vec<_>>()
-            .join(", ")
-    )))
-}
-
-/// Applies the data-root policy to every path of a pipeline.
-pub fn confine(p: &mut Pipeline, roots: &[PathBuf]) -> Result<(), PoolError> {
     let is_glob = matches!(p.source, SourceSpec::Glob(_));
     match &mut p.source {
         SourceSpec::Dir(d) | SourceSpec::Glob(d) | SourceSpec::Manifest(d) => {
@@ -142,6 +128,8 @@ pub fn confine(p: &mut Pipeline, roots: &[PathBuf]) -> Result<(), PoolError> {
         SourceSpec::Synth(_) => {}
     }
     p.sink.dir = check_under_roots(&p.sink.dir, roots)?;
+    // Manifest lines and directory entries are checked per item when the job reads them.
+    p.input_roots = roots.to_vec();
     Ok(())
 }
 
@@ -156,6 +144,8 @@ pub struct Pool {
     pub store: Store,
     pub registry: Registry,
     pub roots: Vec<PathBuf>,
+    /// Folders stage path parameters may also read from (the pool's models).
+    pub read_roots: Vec<PathBuf>,
     pub share: Arc<FairShare>,
     token: String,
     running: Mutex<HashMap<String, Running>>,
@@ -194,6 +184,7 @@ impl Pool {
     pub fn new(
         store: Store,
         roots: Vec<PathBuf>,
+        read_roots: Vec<PathBuf>,
         workers: usize,
         metrics: Option<metrics_exporter_prometheus::PrometheusHandle>,
     ) -> Result<Arc<Pool>, PoolError> {
@@ -202,6 +193,7 @@ impl Pool {
             store,
             registry: Registry::standard(),
             roots,
+            read_roots,
             share: FairShare::new(workers),
             token,
             running: Mutex::new(HashMap::new()),
@@ -289,7 +281,9 @@ impl Pool {
         if let Some(o) = &req.out {
             p.sink.dir = abs(o);
         }
-        confine(&mut p, &self.roots).map_err(|e| (StatusCode::FORBIDDEN, e.to_string()))?;
+        let cwd = std::env::current_dir().unwrap_or_default();
+        confine(&mut p, &self.roots, &self.read_roots, &cwd, &self.registry)
+            .map_err(|e| (StatusCode::FORBIDDEN, e.to_string()))?;
         let mut record = JobRecord::new(p, req.pipeline_yaml);
         if let Ok(Some(old)) = self.store.get_job::<JobRecord>(&record.id) {
             if self

@@ -104,6 +104,11 @@ pub trait StageKind: Send + Sync {
     /// Checks parameters and returns them in canonical form (defaults filled in), which is
     /// what the cache key hashes.
     fn check_params(&self, params: &serde_json::Value) -> Result<serde_json::Value, String>;
+    /// Names of the parameters that are paths the stage reads (model weights, texture
+    /// folders): the pool confines them like source paths.
+    fn path_params(&self) -> &'static [&'static str] {
+        &[]
+    }
     /// Hash of the model weights the stage loads, if any.
     fn model_hash(&self, _params: &serde_json::Value) -> Result<Option<String>, StageError> {
         Ok(None)

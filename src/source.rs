@@ -1,6 +1,8 @@
 //! Sources: where a job's items come from, streamed one at a time (a million-line manifest
-//! is never held in memory).
+//! is never held in memory). Every item's id must be a plain name (it names the item's
+//! output folder), and a pool job's input files must lie under its data roots.
 
+use crate::confine::{check_under_roots, plain_name};
 use crate::pipeline::SourceSpec;
 use crate::registry::{Item, Locator};
 use std::io::BufRead;
@@ -19,6 +21,15 @@ pub enum SourceError {
     },
     #[error("source {path}: {reason}")]
     Invalid { path: String, reason: String },
+}
+
+impl SourceError {
+    /// The source entry concerned (a path, `manifest:line`, or an item id).
+    pub fn entry(&self) -> &str {
+        match self {
+            SourceError::Io { path, .. } | SourceError::Invalid { path, .. } => path,
+        }
+    }
 }
 
 /// The id of synthetic scene `index` of `seed` (also its output folder name).
@@ -45,10 +56,41 @@ fn is_image(p: &Path) -> bool {
         .is_some_and(|e| IMAGE_EXTENSIONS.contains(&e.as_str()))
 }
 
-/// Opens a source as an iterator of items (or per-line errors for unusable manifest lines).
-pub fn open(
-    spec: &SourceSpec,
-) -> Result<Box<dyn Iterator<Item = Result<Item, SourceError>> + Send>, SourceError> {
+/// The items of a source, or per-entry errors.
+pub type Items = Box<dyn Iterator<Item = Result<Item, SourceError>> + Send>;
+
+/// Opens a source as an iterator of items (or per-entry errors: unusable manifest lines,
+/// ids that cannot name a folder, files outside `input_roots` when it is not empty).
+pub fn open(spec: &SourceSpec, input_roots: &[PathBuf]) -> Result<Items, SourceError> {
+    let roots = input_roots.to_vec();
+    Ok(Box::new(
+        open_unchecked(spec)?.map(move |r| r.and_then(|item| check_item(item, &roots))),
+    ))
+}
+
+/// Refuses an item whose id cannot name an output folder, or whose file lies outside
+/// `roots` (when not empty); a file's path is replaced by its resolved form.
+fn check_item(item: Item, roots: &[PathBuf]) -> Result<Item, SourceError> {
+    plain_name(&item.id).map_err(|reason| SourceError::Invalid {
+        path: item.id.clone(),
+        reason,
+    })?;
+    match &item.locator {
+        Locator::File(p) if !roots.is_empty() => {
+            let resolved = check_under_roots(p, roots).map_err(|e| SourceError::Invalid {
+                path: p.display().to_string(),
+                reason: e.reason,
+            })?;
+            Ok(Item {
+                locator: Locator::File(resolved),
+                ..item
+            })
+        }
+        _ => Ok(item),
+    }
+}
+
+fn open_unchecked(spec: &SourceSpec) -> Result<Items, SourceError> {
     match spec {
         SourceSpec::Synth(s) => {
             let (seed, first, count) = (s.seed, s.first, s.count);

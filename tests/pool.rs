@@ -167,6 +167,74 @@ fn pool_security_submit_status_cancel_and_restart() {
         assert_eq!(code, Some(2), "symlink escape: {err}");
         assert!(err.contains("outside the pool's data roots"), "{err}");
     }
+    // A stage parameter naming a file to read outside the roots (and the pool's models).
+    {
+        write_panoramas(&outside, 1, 32);
+        let p = d.join("model.yaml");
+        std::fs::write(
+            &p,
+            format!(
+                "name: model\nsource:\n  dir: {}\nstages:\n  - id: hdr\n    kind: hdr\n    params: {{ model: {} }}\nsink:\n  dir: {}\n",
+                root.join("in").display(),
+                outside.join("pano_000.png").display(),
+                root.join("out").display()
+            ),
+        )
+        .expect("w");
+        let (code, _, err) = submit(&state, &p);
+        assert_eq!(code, Some(2), "model outside: {err}");
+        assert!(
+            err.contains("stage `hdr`, parameter `model`") && err.contains("is not allowed"),
+            "{err}"
+        );
+    }
+    // A manifest inside the roots whose lines point outside them: those entries fail with
+    // the reason, the others complete; an id that would leave the sink fails too.
+    {
+        std::fs::write(
+            root.join("list.txt"),
+            format!(
+                "in/pano_001.png\n{}\n../../escape\n",
+                outside.join("pano_000.png").display()
+            ),
+        )
+        .expect("manifest");
+        let p = d.join("manifest.yaml");
+        std::fs::write(
+            &p,
+            format!(
+                "name: manifest\nsource:\n  manifest: {}\n  size: 64x128\nstages: []\nsink:\n  dir: {}\n",
+                root.join("list.txt").display(),
+                root.join("out-m").display()
+            ),
+        )
+        .expect("w");
+        let (code, id, err) = submit(&state, &p);
+        assert_eq!(code, Some(0), "{err}");
+        let v = wait_state(&server, &id, "done_with_failures", 60);
+        assert_eq!(v["summary"]["done"], 1, "{v}");
+        let failed = v["failed_items"].as_array().cloned().unwrap_or_default();
+        assert_eq!(failed.len(), 2, "{v}");
+        let errors: Vec<String> = failed
+            .iter()
+            .map(|f| f["error"].as_str().unwrap_or_default().to_string())
+            .collect();
+        assert!(
+            errors
+                .iter()
+                .any(|e| e.contains("outside the pool's data roots")),
+            "{errors:?}"
+        );
+        assert!(
+            errors
+                .iter()
+                .any(|e| e.contains("cannot name an output folder")),
+            "{errors:?}"
+        );
+        assert!(root.join("out-m/pano_001").is_dir());
+        assert!(!root.join("out-m/pano_000").exists());
+        assert!(!d.join("escape").exists());
+    }
     // A real job: submit, see progress, let it finish.
     let p = d.join("job.yaml");
     write_pipeline(&p, &root.join("in"), &root.join("out"), 256, 1);

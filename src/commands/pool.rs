@@ -17,6 +17,10 @@ pub struct ServeArgs {
     /// current directory).
     #[arg(long = "root")]
     pub roots: Vec<PathBuf>,
+    /// A folder whose files stage parameters (model weights, textures) may read
+    /// (repeatable; default: `models` in the current directory, when it exists).
+    #[arg(long = "models")]
+    pub models: Vec<PathBuf>,
     /// Address to listen on (loopback only by default; port 0 picks a free port).
     #[arg(long, default_value = "127.0.0.1:7878")]
     pub addr: String,
@@ -65,7 +69,18 @@ pub fn serve(args: ServeArgs) -> anyhow::Result<ExitCode> {
     let handle = metrics_exporter_prometheus::PrometheusBuilder::new()
         .install_recorder()
         .ok();
-    let pool = Pool::new(store, roots.clone(), workers, handle)?;
+    let read_roots = if args.models.is_empty() {
+        std::fs::canonicalize("models").into_iter().collect()
+    } else {
+        args.models
+            .iter()
+            .map(|r| {
+                r.canonicalize()
+                    .with_context(|| format!("models folder {}", r.display()))
+            })
+            .collect::<anyhow::Result<Vec<_>>>()?
+    };
+    let pool = Pool::new(store, roots.clone(), read_roots, workers, handle)?;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()

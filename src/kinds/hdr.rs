@@ -41,6 +41,9 @@ impl StageKind for HdrKind {
         let (_, canon): (HdrParams, _) = typed_params(params)?;
         Ok(canon)
     }
+    fn path_params(&self) -> &'static [&'static str] {
+        &["model"]
+    }
     fn model_hash(&self, params: &serde_json::Value) -> Result<Option<String>, StageError> {
         let (p, _): (HdrParams, _) = typed_params(params).map_err(StageError::Failed)?;
         sha256_file(&p.model).map(Some).map_err(failed)

@@ -44,6 +44,9 @@ impl StageKind for SynthKind {
         crate::pipeline::parse_size(&p.size)?;
         Ok(canon)
     }
+    fn path_params(&self) -> &'static [&'static str] {
+        &["textures"]
+    }
     fn instantiate(&self, params: &serde_json::Value) -> Result<Box<dyn Stage>, StageError> {
         let (p, _): (SynthParams, _) = typed_params(params).map_err(StageError::Failed)?;
         let (h, w) = crate::pipeline::parse_size(&p.size).map_err(StageError::Failed)?;

@@ -49,6 +49,8 @@ pub enum Commit {
     },
     /// The item was given up on shutdown; it only frees its slot.
     Abandoned,
+    /// A source entry that is not a usable item: a dead letter and a failed count.
+    Rejected(DeadLetter),
 }
 
 /// How an item ended, for the dead-letter list and the counts.
@@ -141,6 +143,10 @@ impl Pending {
                 }
             }
             Commit::Abandoned => counted.push(Counted::Abandoned),
+            Commit::Rejected(d) => {
+                batch.dead_put.push(d);
+                counted.push(Counted::Failed);
+            }
         }
     }
 

@@ -332,7 +332,7 @@ pub fn run_job(
 
     // The source streams items into the ingest queue.
     let mut source_error = None;
-    match crate::source::open(&pipeline.source) {
+    match crate::source::open(&pipeline.source, &pipeline.input_roots) {
         Err(e) => source_error = Some(e),
         Ok(iter) => {
             for it in iter {
@@ -342,7 +342,19 @@ pub fn run_job(
                 let item = match it {
                     Ok(i) => i,
                     Err(e) => {
-                        tracing::error!(error = %e, "source entry skipped");
+                        // Recorded as a failed entry (dead letter), like a bad input.
+                        tracing::error!(error = %e, "source entry refused");
+                        engine.progress.add_discovered(1);
+                        if !engine.in_flight.acquire(&engine.stop) {
+                            break;
+                        }
+                        let _ = engine.commits.send(Commit::Rejected(DeadLetter {
+                            item: e.entry().to_string(),
+                            stage: "source".into(),
+                            error: e.to_string(),
+                            attempts: 1,
+                            at_ms: now_ms(),
+                        }));
                         continue;
                     }
                 };

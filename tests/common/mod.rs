@@ -119,6 +119,7 @@ pub fn manifest_pipeline(
             dir: out.to_path_buf(),
             stages: Some(vec![]),
         },
+        input_roots: Vec::new(),
     }
 }
 
