@@ -559,6 +559,20 @@ impl Store {
         Ok(())
     }
 
+    /// Removes a job's dead letters of one stage (refused source entries are judged anew
+    /// by every run).
+    pub fn remove_dead_of_stage(&self, job: &str, stage: &str) -> Result<(), StoreError> {
+        let mut prefix = job.as_bytes().to_vec();
+        prefix.push(0);
+        for kv in self.dead.scan_prefix(&prefix) {
+            let (k, v) = kv.map_err(self.e())?;
+            if serde_json::from_slice::<DeadLetter>(&v).is_ok_and(|d| d.stage == stage) {
+                self.dead.remove(k).map_err(self.e())?;
+            }
+        }
+        Ok(())
+    }
+
     /// The dead-letter list of a job.
     pub fn dead_letters(&self, job: &str) -> Result<Vec<DeadLetter>, StoreError> {
         let mut prefix = job.as_bytes().to_vec();

@@ -234,6 +234,18 @@ fn pool_security_submit_status_cancel_and_restart() {
         assert!(root.join("out-m/pano_001").is_dir());
         assert!(!root.join("out-m/pano_000").exists());
         assert!(!d.join("escape").exists());
+        // With the bad lines removed, the same job runs again and ends clean: refused
+        // entries are judged anew by every run.
+        std::fs::write(root.join("list.txt"), "in/pano_001.png\n").expect("manifest");
+        let (code, id_again, err) = submit(&state, &p);
+        assert_eq!(code, Some(0), "{err}");
+        assert_eq!(id_again, id);
+        let v = wait_state(&server, &id, "done", 60);
+        assert_eq!(
+            v["failed_items"].as_array().map(|a| a.len()),
+            Some(0),
+            "{v}"
+        );
     }
     // A real job: submit, see progress, let it finish.
     let p = d.join("job.yaml");

@@ -82,6 +82,9 @@ pub struct Summary {
     pub elapsed_s: f64,
 }
 
+/// The stage name of dead letters for refused source entries.
+pub const SOURCE_STAGE: &str = "source";
+
 struct StageRt {
     id: String,
     kind: Arc<dyn StageKind>,
@@ -330,7 +333,9 @@ pub fn run_job(
         }
     }
 
-    // The source streams items into the ingest queue.
+    // The source streams items into the ingest queue. Its refused entries are judged anew
+    // (before the committer writes anything).
+    store.remove_dead_of_stage(&opts.job_id, SOURCE_STAGE)?;
     let mut source_error = None;
     match crate::source::open(&pipeline.source, &pipeline.input_roots) {
         Err(e) => source_error = Some(e),
@@ -350,7 +355,7 @@ pub fn run_job(
                         }
                         let _ = engine.commits.send(Commit::Rejected(DeadLetter {
                             item: e.entry().to_string(),
-                            stage: "source".into(),
+                            stage: SOURCE_STAGE.into(),
                             error: e.to_string(),
                             attempts: 1,
                             at_ms: now_ms(),
