@@ -185,8 +185,9 @@ pub fn status(args: StatusArgs) -> anyhow::Result<ExitCode> {
     if args.server {
         return crate::commands::pool::remote_status(&args.state, args.job.as_deref(), args.json);
     }
-    let store = Store::open(&args.state)
-        .with_context(|| format!("opening state {}", args.state.display()))?;
+    let Some(store) = open_existing(&args.state)? else {
+        return Ok(ExitCode::from(2));
+    };
     match &args.job {
         None => {
             let jobs: Vec<JobRecord> = store.jobs()?;
@@ -237,9 +238,21 @@ pub fn status(args: StatusArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// Opens a state folder that must already exist (reading commands never create one).
+fn open_existing(state: &std::path::Path) -> anyhow::Result<Option<Store>> {
+    if !state.join("db").exists() {
+        eprintln!("no panodecomp state in {}", state.display());
+        return Ok(None);
+    }
+    Ok(Some(Store::open(state).with_context(|| {
+        format!("opening state {}", state.display())
+    })?))
+}
+
 pub fn cache(args: CacheArgs) -> anyhow::Result<ExitCode> {
-    let store = Store::open(&args.state)
-        .with_context(|| format!("opening state {}", args.state.display()))?;
+    let Some(store) = open_existing(&args.state)? else {
+        return Ok(ExitCode::from(2));
+    };
     match args.what {
         CacheWhat::Stats => println!("{}", serde_json::to_string_pretty(&store.stats()?)?),
         CacheWhat::Gc => println!("{}", serde_json::to_string_pretty(&store.gc()?)?),
