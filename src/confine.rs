@@ -12,7 +12,8 @@ pub struct PathNotAllowed {
     pub reason: String,
 }
 
-/// Resolves `path` and checks that it lies under one of `roots` (canonical paths).
+/// Resolves `path` and checks that it lies under one of `roots`, which must be canonical
+/// (the pool canonicalises them once at start; this runs for every input file).
 /// Rejects `..` components, and resolves symlinks of the part that exists, so a link
 /// pointing outside the roots is refused too.
 pub fn check_under_roots(path: &Path, roots: &[PathBuf]) -> Result<PathBuf, PathNotAllowed> {
@@ -44,12 +45,8 @@ pub fn check_under_roots(path: &Path, roots: &[PathBuf]) -> Result<PathBuf, Path
     for n in rest.into_iter().rev() {
         resolved.push(n);
     }
-    for r in roots {
-        if let Ok(rc) = r.canonicalize() {
-            if resolved.starts_with(&rc) {
-                return Ok(resolved);
-            }
-        }
+    if roots.iter().any(|r| resolved.starts_with(r)) {
+        return Ok(resolved);
     }
     Err(deny(&format!(
         "outside the pool's data roots ({})",

@@ -333,30 +333,20 @@ impl Store {
         self.blob_dir.join(&hash[..2]).join(hash)
     }
 
-    /// Stores a blob, returning its hash.
-    pub fn put_blob(&self, bytes: &[u8]) -> Result<String, StoreError> {
-        let h = blake3::hash(bytes);
-        self.put_blob_hashed(bytes, h.to_hex().to_string())
-    }
-
-    /// [`Store::put_blob`] returning the raw hash.
-    fn put_blob_raw(&self, bytes: &[u8]) -> Result<[u8; 32], StoreError> {
-        let h = blake3::hash(bytes);
-        self.put_blob_hashed(bytes, h.to_hex().to_string())?;
-        Ok(*h.as_bytes())
-    }
-
-    fn put_blob_hashed(&self, bytes: &[u8], hash: String) -> Result<String, StoreError> {
+    /// Stores a blob under its BLAKE3 hash, which it returns.
+    fn put_blob(&self, bytes: &[u8]) -> Result<[u8; 32], StoreError> {
+        let raw = blake3::hash(bytes);
+        let hash = raw.to_hex().to_string();
         if bytes.len() <= INLINE_MAX {
             self.blobs
                 .insert(hash.as_bytes(), bytes)
                 .map_err(self.e())?;
-            return Ok(hash);
+            return Ok(*raw.as_bytes());
         }
         let path = self.blob_path(&hash);
         if let Ok(meta) = std::fs::metadata(&path) {
             if meta.len() == bytes.len() as u64 {
-                return Ok(hash);
+                return Ok(*raw.as_bytes());
             }
         }
         let io = |what: &Path| {
@@ -372,7 +362,7 @@ impl Store {
             f.sync_all().map_err(io(&tmp))?;
         }
         std::fs::rename(&tmp, &path).map_err(io(&path))?;
-        Ok(hash)
+        Ok(*raw.as_bytes())
     }
 
     /// Reads and verifies a blob; `None` if missing, truncated or corrupt (a corrupt blob is
@@ -414,7 +404,7 @@ impl Store {
             let hash = if inline {
                 *blake3::hash(bytes).as_bytes()
             } else {
-                self.put_blob_raw(bytes)?
+                self.put_blob(bytes)?
             };
             entries.push(RecordEntry {
                 name: name.clone(),
@@ -534,17 +524,17 @@ impl Store {
     }
 
     /// All item records of a job.
-    pub fn job_items(&self, job: &str) -> Result<Vec<(String, ItemRecord)>, StoreError> {
+    /// The ledgers of a job's finished items (done or failed), by item id.
+    pub fn job_items(&self, job: &str) -> Result<Vec<(String, ItemLedger)>, StoreError> {
         let mut prefix = job.as_bytes().to_vec();
         prefix.push(0);
         let mut out = Vec::new();
         for kv in self.ledger.scan_prefix(&prefix) {
             let (k, v) = kv.map_err(self.e())?;
-            if let Ok(ItemLedger {
-                record: Some(r), ..
-            }) = serde_json::from_slice(&v)
-            {
-                out.push((String::from_utf8_lossy(&k[prefix.len()..]).to_string(), r));
+            if let Ok(l) = serde_json::from_slice::<ItemLedger>(&v) {
+                if l.record.is_some() {
+                    out.push((String::from_utf8_lossy(&k[prefix.len()..]).to_string(), l));
+                }
             }
         }
         Ok(out)

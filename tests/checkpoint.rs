@@ -58,14 +58,12 @@ fn a_long_stage_is_recorded_running_while_it_computes() {
     while t0.elapsed() < Duration::from_millis(1500) {
         let l = store.load_ledger("ckpt", "only-item").expect("ledger");
         if l.stages.get("slow").map(|e| e.state) == Some(StageState::Running) {
-            seen = Some((t0.elapsed(), l));
+            seen = Some(l);
             break;
         }
         std::thread::sleep(Duration::from_millis(20));
     }
-    let (at, during) =
-        seen.expect("the running entry of the slow stage reached the ledger within 1.5 s");
-    assert!(at < Duration::from_millis(1500));
+    let during = seen.expect("the running entry of the slow stage reached the ledger within 1.5 s");
     assert_eq!(during.stages["input"].state, StageState::Done);
     assert_eq!(during.stages["slow"].attempts, 1);
     assert!(during.record.is_none(), "not finished yet");

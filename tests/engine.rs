@@ -25,6 +25,17 @@ fn run(pipeline: &std::path::Path, state: &std::path::Path) -> Run {
     }
 }
 
+/// `panodecomp status --json` of the state (a job's when `job` is given).
+fn status_json(state: &std::path::Path, job: Option<&str>) -> serde_json::Value {
+    let out = Command::new(bin())
+        .args(["status", "--json", "--state"])
+        .arg(state)
+        .args(job)
+        .output()
+        .expect("status");
+    serde_json::from_slice(&out.stdout).expect("status json")
+}
+
 /// (done, already done, failed, cached, computed) from the run's summary line.
 fn counts(r: &Run) -> (u64, u64, u64, u64, u64) {
     let line = r
@@ -118,20 +129,9 @@ fn bad_inputs_are_recorded_with_reasons_and_everything_else_completes() {
         assert!(d.join(format!("out/pano_{k:03}/preview.jpg")).is_file());
     }
     // `status JOB` lists the dead letters.
-    let jobs = Command::new(bin())
-        .args(["status", "--json", "--state"])
-        .arg(&state)
-        .output()
-        .expect("status");
-    let v: serde_json::Value = serde_json::from_slice(&jobs.stdout).expect("json");
+    let v = status_json(&state, None);
     let id = v[0]["id"].as_str().expect("job id").to_string();
-    let st = Command::new(bin())
-        .args(["status", "--json", "--state"])
-        .arg(&state)
-        .arg(&id)
-        .output()
-        .expect("status");
-    let v: serde_json::Value = serde_json::from_slice(&st.stdout).expect("json");
+    let v = status_json(&state, Some(&id));
     assert_eq!(v["failed"], 5);
     assert_eq!(v["done"], 3);
     assert_eq!(v["dead_letters"].as_array().map(|a| a.len()), Some(5));
@@ -149,13 +149,7 @@ fn bad_inputs_are_recorded_with_reasons_and_everything_else_completes() {
         r.stderr
     );
     assert!(d.join("out/bad_square/preview.jpg").is_file());
-    let st = Command::new(bin())
-        .args(["status", "--json", "--state"])
-        .arg(&state)
-        .arg(&id)
-        .output()
-        .expect("status");
-    let v: serde_json::Value = serde_json::from_slice(&st.stdout).expect("json");
+    let v = status_json(&state, Some(&id));
     assert_eq!(v["done"], 4);
     let dead: Vec<&str> = v["dead_letters"]
         .as_array()

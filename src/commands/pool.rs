@@ -47,20 +47,30 @@ struct ServerInfo {
     pid: u32,
 }
 
+/// The canonical forms of `dirs`, or of `default` when none are given.
+fn canonical_dirs(
+    dirs: &[PathBuf],
+    default: Option<&Path>,
+    what: &str,
+) -> anyhow::Result<Vec<PathBuf>> {
+    let given: Vec<&Path> = if dirs.is_empty() {
+        default.into_iter().collect()
+    } else {
+        dirs.iter().map(PathBuf::as_path).collect()
+    };
+    given
+        .into_iter()
+        .map(|d| {
+            d.canonicalize()
+                .with_context(|| format!("{what} {}", d.display()))
+        })
+        .collect()
+}
+
 pub fn serve(args: ServeArgs) -> anyhow::Result<ExitCode> {
     let store = Store::open(&args.state)
         .with_context(|| format!("opening state {}", args.state.display()))?;
-    let roots = if args.roots.is_empty() {
-        vec![std::env::current_dir()?]
-    } else {
-        args.roots
-            .iter()
-            .map(|r| {
-                r.canonicalize()
-                    .with_context(|| format!("data root {}", r.display()))
-            })
-            .collect::<anyhow::Result<Vec<_>>>()?
-    };
+    let roots = canonical_dirs(&args.roots, Some(Path::new(".")), "data root")?;
     let workers = args.workers.unwrap_or_else(|| {
         std::thread::available_parallelism()
             .map(|n| n.get())
@@ -69,17 +79,13 @@ pub fn serve(args: ServeArgs) -> anyhow::Result<ExitCode> {
     let handle = metrics_exporter_prometheus::PrometheusBuilder::new()
         .install_recorder()
         .ok();
-    let read_roots = if args.models.is_empty() {
-        std::fs::canonicalize("models").into_iter().collect()
-    } else {
-        args.models
-            .iter()
-            .map(|r| {
-                r.canonicalize()
-                    .with_context(|| format!("models folder {}", r.display()))
-            })
-            .collect::<anyhow::Result<Vec<_>>>()?
-    };
+    // The default models folder is optional: a pool may serve pipelines without models.
+    let models_default = Path::new("models");
+    let read_roots = canonical_dirs(
+        &args.models,
+        models_default.is_dir().then_some(models_default),
+        "models folder",
+    )?;
     let pool = Pool::new(store, roots.clone(), read_roots, workers, handle)?;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)

@@ -207,14 +207,17 @@ pub fn status(args: StatusArgs) -> anyhow::Result<ExitCode> {
             };
             let items = store.job_items(id)?;
             let dead = store.dead_letters(id)?;
-            let done = items.iter().filter(|(_, r)| r.done).count();
+            let done = items
+                .iter()
+                .filter(|(_, l)| l.record.as_ref().is_some_and(|r| r.done))
+                .count();
             if args.json {
                 let per_item: Vec<_> = items
                     .iter()
-                    .map(|(item, r)| {
-                        let ledger = store.load_ledger(id, item).map(|l| l.stages).unwrap_or_default();
-                        serde_json::json!({"item": item, "done": r.done, "error": r.error,
-                            "stages": ledger.into_iter().map(|(s, e)| serde_json::json!({"stage": s, "state": e.state, "attempts": e.attempts, "cached": e.cached, "ms": e.duration_ms, "error": e.error})).collect::<Vec<_>>()})
+                    .filter_map(|(item, l)| {
+                        let r = l.record.as_ref()?;
+                        Some(serde_json::json!({"item": item, "done": r.done, "error": r.error,
+                            "stages": l.stages.iter().map(|(s, e)| serde_json::json!({"stage": s, "state": e.state, "attempts": e.attempts, "cached": e.cached, "ms": e.duration_ms, "error": e.error})).collect::<Vec<_>>()}))
                     })
                     .collect();
                 println!(
