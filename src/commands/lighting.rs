@@ -318,16 +318,17 @@ fn print_source(r: &SourceReport) {
             format!(", {} without room geometry", r.failed_scenes.len())
         }
     );
+    let rows = [
+        ("coarse top-1", &r.coarse_top1),
+        ("coarse best top-K", &r.coarse_best_of_k),
+        ("fine (1 deg)", &r.fine),
+    ];
     println!("sun direction (scenes with direct sun)");
     println!(
         "  {:<18} {:>6} {:>6} {:>6} {:>6} {:>9} {:>9} {:>9}",
         "", "el<=5", "el<=10", "ang<=5", "ang<=10", "el med", "az med", "ang med"
     );
-    for (name, s) in [
-        ("coarse top-1", &r.coarse_top1),
-        ("coarse best top-K", &r.coarse_best_of_k),
-        ("fine (1 deg)", &r.fine),
-    ] {
+    for (name, s) in rows {
         println!(
             "  {:<18} {:>6} {:>6} {:>6} {:>6} {:>9.2} {:>9.2} {:>9.2}",
             name,
@@ -356,11 +357,7 @@ fn print_source(r: &SourceReport) {
         "",
         head.iter().map(|h| format!("{h:>6}")).collect::<String>()
     );
-    for (name, s) in [
-        ("coarse top-1", &r.coarse_top1),
-        ("coarse best top-K", &r.coarse_best_of_k),
-        ("fine (1 deg)", &r.fine),
-    ] {
+    for (name, s) in rows {
         println!(
             "  {:<18} {}",
             name,

@@ -671,11 +671,17 @@ impl Engine {
             g.keys[si] = Some(key);
             g.results[si] = Some(artifacts);
             g.finished += 1;
+            // Downstream stages whose inputs are all finished, with those inputs' size.
             let mut ready = Vec::new();
             for &d in &st.downstream {
                 g.remaining[d] -= 1;
                 if g.remaining[d] == 0 {
-                    ready.push(d);
+                    let bytes: usize = self.stages[d]
+                        .inputs
+                        .iter()
+                        .filter_map(|&i| g.results[i].as_ref().map(|a| a.bytes()))
+                        .sum();
+                    ready.push((d, bytes));
                 }
             }
             let complete = g.finished == self.stages.len();
@@ -684,15 +690,7 @@ impl Engine {
             }
             (ready, complete)
         };
-        for d in ready {
-            let bytes = {
-                let g = ctx.state.lock().unwrap_or_else(|p| p.into_inner());
-                self.stages[d]
-                    .inputs
-                    .iter()
-                    .filter_map(|&i| g.results[i].as_ref().map(|a| a.bytes()))
-                    .sum()
-            };
+        for (d, bytes) in ready {
             self.stages[d]
                 .counters
                 .queued
