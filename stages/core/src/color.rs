@@ -5,22 +5,36 @@ use crate::image::Image;
 /// Linear -> sRGB-encoded (IEC 61966-2-1), input clamped to [0, 1].
 #[inline]
 pub fn linear_to_srgb(x: f32) -> f32 {
-    let x = x.clamp(0.0, 1.0);
-    if x <= 0.003_130_8 {
-        12.92 * x
-    } else {
-        1.055 * x.powf(1.0 / 2.4) - 0.055
-    }
+    linear_to_srgb_with(x, f32::powf)
 }
 
 /// sRGB-encoded -> linear.
 #[inline]
 pub fn srgb_to_linear(x: f32) -> f32 {
+    srgb_to_linear_with(x, f32::powf)
+}
+
+/// [`linear_to_srgb`] with the power function given: pano-synth passes a portable one
+/// (`libm`) for bit-identical images on every machine; the platform `powf` used here is
+/// about 4x faster and differs from it by an ulp on some inputs.
+#[inline]
+pub fn linear_to_srgb_with(x: f32, powf: impl Fn(f32, f32) -> f32) -> f32 {
+    let x = x.clamp(0.0, 1.0);
+    if x <= 0.003_130_8 {
+        12.92 * x
+    } else {
+        1.055 * powf(x, 1.0 / 2.4) - 0.055
+    }
+}
+
+/// [`srgb_to_linear`] with the power function given (see [`linear_to_srgb_with`]).
+#[inline]
+pub fn srgb_to_linear_with(x: f32, powf: impl Fn(f32, f32) -> f32) -> f32 {
     let x = x.clamp(0.0, 1.0);
     if x <= 0.040_45 {
         x / 12.92
     } else {
-        ((x + 0.055) / 1.055).powf(2.4)
+        powf((x + 0.055) / 1.055, 2.4)
     }
 }
 

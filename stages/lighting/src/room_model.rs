@@ -159,6 +159,23 @@ impl RoomModel {
         self.room.wall_point(row, col)
     }
 
+    /// The 3D point of pixel `(row, col)`: on the floor plane for a floor pixel (`None` when
+    /// its ray does not point down), else on the wall of its column together with that
+    /// wall's outward normal.
+    #[inline]
+    pub fn surface_point(
+        &self,
+        row: usize,
+        col: usize,
+        floor: bool,
+    ) -> Option<(Vec3, Option<[f32; 2]>)> {
+        if floor {
+            self.room.floor_point(row, col).map(|q| (q, None))
+        } else {
+            Some((self.wall_point(row, col), Some(self.wall_normal(col))))
+        }
+    }
+
     /// Continuous column coordinate (pixel centres at integers) of a horizontal position,
     /// in `[-0.5, width - 0.5)`.
     #[inline]

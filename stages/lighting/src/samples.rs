@@ -57,12 +57,7 @@ impl Samples {
     }
 
     fn from_mask(mask: &Grid<bool>, model: &RoomModel, max: usize) -> Samples {
-        let n = mask.count();
-        let stride = if n > max && max > 0 {
-            ((n as f64 / max as f64).sqrt().ceil() as usize).max(1)
-        } else {
-            1
-        };
+        let stride = grid_stride(mask.count(), max);
         let mut s = Samples::default();
         for i in (0..mask.height).step_by(stride) {
             for j in (0..mask.width).step_by(stride) {
@@ -83,6 +78,16 @@ impl Samples {
             }
         }
         s
+    }
+}
+
+/// Step of the regular pixel grid that keeps about `max` of `n` pixels (1 = all of them;
+/// `max == 0` means no limit).
+fn grid_stride(n: usize, max: usize) -> usize {
+    if n > max && max > 0 {
+        ((n as f64 / max as f64).sqrt().ceil() as usize).max(1)
+    } else {
+        1
     }
 }
 
@@ -150,12 +155,7 @@ pub fn sunlit_samples(
 ) -> SunlitSamples {
     let (h, w) = (sem.height, sem.width);
     let lit = |k: usize| values[k] > threshold;
-    let n = (0..h * w).filter(|&k| lit(k)).count();
-    let stride = if n > max && max > 0 {
-        ((n as f64 / max as f64).sqrt().ceil() as usize).max(1)
-    } else {
-        1
-    };
+    let stride = grid_stride((0..h * w).filter(|&k| lit(k)).count(), max);
     let mut s = SunlitSamples::default();
     for i in (0..h).step_by(stride) {
         for j in (0..w).step_by(stride) {
@@ -163,13 +163,9 @@ pub fn sunlit_samples(
             if !lit(k) {
                 continue;
             }
-            let (p, normal) = if sem.data[k] == semantic::FLOOR {
-                match model.room.floor_point(i, j) {
-                    Some(p) => (p, None),
-                    None => continue,
-                }
-            } else {
-                (model.wall_point(i, j), Some(model.wall_normal(j)))
+            let Some((p, normal)) = model.surface_point(i, j, sem.data[k] == semantic::FLOOR)
+            else {
+                continue;
             };
             if !p.iter().all(|v| v.is_finite()) {
                 continue;

@@ -31,6 +31,19 @@ pub enum Targets {
     FloorAndWalls,
 }
 
+impl Targets {
+    /// Whether a projected point landing on class `c` counts.
+    #[inline]
+    pub fn contains(self, c: u8) -> bool {
+        match self {
+            Targets::Floor => c == semantic::FLOOR,
+            Targets::FloorAndWalls => {
+                c == semantic::FLOOR || c == semantic::WALL || c == semantic::DOOR
+            }
+        }
+    }
+}
+
 /// Parameters of the coarse search.
 #[derive(Clone, Debug, PartialEq)]
 pub struct CoarseParams {
@@ -176,13 +189,7 @@ impl SunSearch {
             .iter()
             .zip(&self.semantic.data)
             .map(|(&v, &c)| {
-                let ok = match targets {
-                    Targets::Floor => c == semantic::FLOOR,
-                    Targets::FloorAndWalls => {
-                        c == semantic::FLOOR || c == semantic::WALL || c == semantic::DOOR
-                    }
-                };
-                if ok && v.is_finite() {
+                if targets.contains(c) && v.is_finite() {
                     v
                 } else {
                     f32::NAN

@@ -8,7 +8,7 @@
 
 use crate::report::SunCandidate;
 use crate::room_model::{SunColumns, SunRay};
-use crate::search::SunSearch;
+use crate::search::{SunSearch, Targets};
 use pano_core::filters::{self, Structure};
 use pano_core::{semantic, Grid};
 use rayon::prelude::*;
@@ -26,8 +26,9 @@ impl Default for SunMaskParams {
     }
 }
 
+/// Floor, wall and door pixels: where direct sunlight is looked for.
 fn is_surface(c: u8) -> bool {
-    c == semantic::FLOOR || c == semantic::WALL || c == semantic::DOOR
+    Targets::FloorAndWalls.contains(c)
 }
 
 impl SunSearch {
@@ -55,13 +56,8 @@ impl SunSearch {
                     if !is_surface(c) {
                         continue;
                     }
-                    let (q, normal) = if c == semantic::FLOOR {
-                        match model.room.floor_point(i, j) {
-                            Some(q) => (q, None),
-                            None => continue,
-                        }
-                    } else {
-                        (model.wall_point(i, j), Some(model.wall_normal(j)))
+                    let Some((q, normal)) = model.surface_point(i, j, c == semantic::FLOOR) else {
+                        continue;
                     };
                     *out = dirs.iter().any(|sc| {
                         matches!(model.sun_ray(q, normal, j as f32, sc),

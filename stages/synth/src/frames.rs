@@ -1,7 +1,7 @@
 //! Ground truth in the camera frame of `CONVENTIONS.md`: the `layout.json` layout and the
 //! `sun.json` sun direction (reporting convention), converted from the room frame.
 
-use crate::math::{atan2, rot_z, DVec3};
+use crate::math::{dir_to_angles, rot_z, DVec3};
 use crate::scene::{LampMount, SceneDesc};
 use pano_core::layout::{Lamp, LampKind, Layout, Opening};
 use serde::{Deserialize, Serialize};
@@ -41,7 +41,6 @@ impl SceneDesc {
     }
 
     fn opening(&self, wall: usize, r: &crate::scene::Rect, open: bool) -> Opening {
-        let w = &self.walls[wall];
         Opening {
             wall,
             u0: r.u0 as f32,
@@ -49,12 +48,7 @@ impl SceneDesc {
             bottom: r.z0 as f32,
             top: r.z1 as f32,
             open,
-            corners: [
-                self.v3(w.point(r.u0, r.z0)),
-                self.v3(w.point(r.u1, r.z0)),
-                self.v3(w.point(r.u1, r.z1)),
-                self.v3(w.point(r.u0, r.z1)),
-            ],
+            corners: self.walls[wall].corners(r).map(|q| self.v3(q)),
         }
     }
 
@@ -64,17 +58,15 @@ impl SceneDesc {
             .lamps
             .iter()
             .map(|l| match (l.mount, l.rect) {
-                (LampMount::Sconce(k), Some(r)) => {
-                    let w = &self.walls[k];
-                    Lamp {
-                        kind: LampKind::Sconce,
-                        wall: Some(k),
-                        polygon: [(r.u0, r.z0), (r.u1, r.z0), (r.u1, r.z1), (r.u0, r.z1)]
-                            .iter()
-                            .map(|&(u, z)| self.v3(w.point(u, z)))
-                            .collect(),
-                    }
-                }
+                (LampMount::Sconce(k), Some(r)) => Lamp {
+                    kind: LampKind::Sconce,
+                    wall: Some(k),
+                    polygon: self.walls[k]
+                        .corners(&r)
+                        .iter()
+                        .map(|&q| self.v3(q))
+                        .collect(),
+                },
                 _ => Lamp {
                     kind: LampKind::Ceiling,
                     wall: None,
@@ -116,10 +108,9 @@ impl SceneDesc {
     pub fn sun_truth(&self, sunlit_pixels: usize) -> SunTruth {
         match &self.sun {
             Some(s) if sunlit_pixels > 0 => {
-                let d = self.dir_to_camera(s.dir);
-                let az = atan2(d.x, d.y).to_degrees();
+                let (az, el) = dir_to_angles(self.dir_to_camera(s.dir));
+                let (az, el) = (az.to_degrees(), el.to_degrees());
                 let az = if az <= -180.0 { az + 360.0 } else { az };
-                let el = atan2(d.z, (d.x * d.x + d.y * d.y).sqrt()).to_degrees();
                 SunTruth {
                     present: true,
                     elevation_deg: el as f32,

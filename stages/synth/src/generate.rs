@@ -500,12 +500,7 @@ pub fn generate(rng: &mut ChaCha8Rng, salt: u64, textures: &[Arc<Texture>]) -> S
                 taken[k].push(rect);
                 let n3 = wall.normal3();
                 let off = n3 * 1e-4;
-                let poly = vec![
-                    wall.point(rect.u0, rect.z0) + off,
-                    wall.point(rect.u1, rect.z0) + off,
-                    wall.point(rect.u1, rect.z1) + off,
-                    wall.point(rect.u0, rect.z1) + off,
-                ];
+                let poly: Vec<DVec3> = wall.corners(&rect).iter().map(|&q| q + off).collect();
                 let area = sw * sh;
                 let radiance =
                     lamp_color * (0.35 * lamp_power / (PI * area)).clamp(4.0, 60.0) as f32;

@@ -223,7 +223,7 @@ impl Synth {
         let wall_l = rad.mean_wall_radiance();
         for i in 0..desc.doors.len() {
             let f = rng.random_range(0.2..0.55f32);
-            let tint = Rgb3::new(
+            let tint = scene::Rgb::new(
                 rng.random_range(0.9..1.1),
                 1.0,
                 rng.random_range(0.85..1.05),
@@ -231,17 +231,18 @@ impl Synth {
             let door = &mut desc.doors[i];
             door.dim_radiance = wall_l * tint * f;
             if door.open {
-                let w = &desc.walls[door.wall];
+                // The opening inside the casing (which runs along the sides and the top).
                 let (r, c) = (door.rect, door.casing);
-                let n = w.normal3();
+                let opening = scene::Rect {
+                    u0: r.u0 + c,
+                    u1: r.u1 - c,
+                    z0: 0.0,
+                    z1: r.z1 - c,
+                };
+                let w = &desc.walls[door.wall];
                 desc.emitters.push(scene::Emitter {
-                    polygon: vec![
-                        w.point(r.u0 + c, 0.0),
-                        w.point(r.u1 - c, 0.0),
-                        w.point(r.u1 - c, r.z1 - c),
-                        w.point(r.u0 + c, r.z1 - c),
-                    ],
-                    normal: n,
+                    polygon: w.corners(&opening).to_vec(),
+                    normal: w.normal3(),
                     radiance: door.dim_radiance,
                 });
             }
@@ -354,8 +355,6 @@ impl Synth {
         })
     }
 }
-
-type Rgb3 = scene::Rgb;
 
 /// Renders scene `index` of run `seed` (loads the textures each call; use [`Synth`] to
 /// render many).

@@ -4,7 +4,7 @@
 //! as a disk of stratified directions whose rays must leave the room through window glass.
 
 use crate::math::{atan2, DVec3};
-use crate::scene::{Rgb, SceneDesc};
+use crate::scene::{Rect, Rgb, SceneDesc};
 
 /// Clips a convex polygon to the half-space `n . (q - p) >= 0`.
 fn clip_to_hemisphere(poly: &[DVec3], p: DVec3, n: DVec3, out: &mut Vec<DVec3>) {
@@ -81,14 +81,7 @@ impl SceneDesc {
             }
             let r = w.rect;
             let g = w.glass_fraction * self.glass_transmission as f64;
-            let quad = |za: f64, zb: f64| {
-                [
-                    wall.point(r.u0, za),
-                    wall.point(r.u1, za),
-                    wall.point(r.u1, zb),
-                    wall.point(r.u0, zb),
-                ]
-            };
+            let quad = |z0: f64, z1: f64| wall.corners(&Rect { z0, z1, ..r });
             let full = quad(r.z0, r.z1);
             let vis = self.polygon_visibility(p, &full);
             if vis <= 0.0 {

@@ -36,21 +36,15 @@ impl NodeGrid {
         }
     }
 
-    #[inline]
-    fn node(&self, i: usize, j: usize) -> DVec2 {
-        DVec2::new(self.u0 + i as f64 * self.du, self.v0 + j as f64 * self.dv)
-    }
-
     /// Fills every node with `f(u, v)` (in parallel over rows of nodes).
     fn fill(&mut self, f: impl Fn(DVec2) -> Rgb + Sync) {
-        let nu = self.nu;
-        let g = self.clone();
+        let (u0, v0, du, dv) = (self.u0, self.v0, self.du, self.dv);
         self.data
-            .par_chunks_mut(nu)
+            .par_chunks_mut(self.nu)
             .enumerate()
             .for_each(|(j, row)| {
                 for (i, v) in row.iter_mut().enumerate() {
-                    *v = f(g.node(i, j));
+                    *v = f(DVec2::new(u0 + i as f64 * du, v0 + j as f64 * dv));
                 }
             });
     }

@@ -66,6 +66,13 @@ pub fn angles_to_dir(theta: f64, phi: f64) -> DVec3 {
     DVec3::new(cp * st, cp * ct, sp)
 }
 
+/// Spherical angles (azimuth theta, elevation phi) of a direction (need not be unit length),
+/// the inverse of [`angles_to_dir`].
+#[inline]
+pub fn dir_to_angles(d: DVec3) -> (f64, f64) {
+    (atan2(d.x, d.y), atan2(d.z, (d.x * d.x + d.y * d.y).sqrt()))
+}
+
 /// The unit direction of a continuous pixel position (pixel centres at `+0.5`).
 #[inline]
 pub fn pixel_dir(row: f64, col: f64, height: usize, width: usize) -> DVec3 {
@@ -74,26 +81,17 @@ pub fn pixel_dir(row: f64, col: f64, height: usize, width: usize) -> DVec3 {
     angles_to_dir(theta, phi)
 }
 
-/// Linear -> sRGB-encoded (IEC 61966-2-1), clipped to [0, 1].
+/// Linear -> sRGB-encoded (IEC 61966-2-1), clipped to [0, 1]: pano-core's curve with the
+/// portable [`powf`].
 #[inline]
 pub fn linear_to_srgb(x: f32) -> f32 {
-    let x = x.clamp(0.0, 1.0);
-    if x <= 0.003_130_8 {
-        12.92 * x
-    } else {
-        1.055 * powf(x, 1.0 / 2.4) - 0.055
-    }
+    pano_core::color::linear_to_srgb_with(x, powf)
 }
 
-/// sRGB-encoded -> linear.
+/// sRGB-encoded -> linear: pano-core's curve with the portable [`powf`].
 #[inline]
 pub fn srgb_to_linear(x: f32) -> f32 {
-    let x = x.clamp(0.0, 1.0);
-    if x <= 0.040_45 {
-        x / 12.92
-    } else {
-        powf((x + 0.055) / 1.055, 2.4)
-    }
+    pano_core::color::srgb_to_linear_with(x, powf)
 }
 
 /// The 8-bit code of a linear camera value by direct evaluation: round(255 sRGB(clip(x))).

@@ -40,8 +40,7 @@ impl Outdoor {
 
     /// Radiance seen along unit direction `d` (room frame).
     pub fn radiance(&self, d: DVec3) -> Rgb {
-        let az = atan2(d.x, d.y);
-        let el = atan2(d.z, (d.x * d.x + d.y * d.y).sqrt());
+        let (az, el) = crate::math::dir_to_angles(d);
         if el < 0.0 {
             // Ground: brighter toward the horizon, with some texture.
             let n = value_noise(az * 40.0, el * 40.0, self.salt ^ 0x6A0D);

@@ -9,7 +9,7 @@ use crate::lightmap::Lightmaps;
 use crate::materials::schlick;
 use crate::math::{cos, pixel_dir, rot_z, sin, smoothstep, DVec3, PI};
 use crate::rng::{hash, unit};
-use crate::scene::{Rgb, SceneDesc, Surface};
+use crate::scene::{Rect, Rgb, SceneDesc, Surface, Wall};
 use crate::trace::{Element, Hit};
 use pano_core::semantic;
 use rayon::prelude::*;
@@ -136,11 +136,11 @@ impl Ctx<'_> {
                 let e = self.lm.floor.sample(p.x, p.y);
                 let v = -d;
                 let mut kd = 1.0f32;
-                if let (Some(alpha), Some(key)) = (sc.floor.roughness, spec_key) {
+                if let Some(alpha) = sc.floor.roughness {
                     kd = 1.0 - schlick(sc.floor.f0, v.z.max(0.0)) as f32;
-                    out.spec = self.specular(p, v, alpha, sc.floor.f0, key);
-                } else if sc.floor.roughness.is_some() {
-                    kd = 1.0 - schlick(sc.floor.f0, v.z.max(0.0)) as f32;
+                    if let Some(key) = spec_key {
+                        out.spec = self.specular(p, v, alpha, sc.floor.f0, key);
+                    }
                 }
                 let (a, s) = self.diffuse(albedo, e, p, DVec3::Z, kd);
                 out.amb = a;
@@ -202,29 +202,16 @@ impl Ctx<'_> {
         // Windows are large: GGX sampling alone finds them unless the floor is rough.
         let rough = sc.floor.roughness.unwrap_or(0.0) > 0.05;
         for (i, w) in sc.windows.iter().enumerate().filter(|_| rough) {
-            let wall = &sc.walls[w.wall];
-            let r = w.rect;
-            let o = wall.point(r.u0, r.z0);
-            v.push(LightRect {
-                o,
-                eu: wall.point(r.u1, r.z0) - o,
-                ev: wall.point(r.u0, r.z1) - o,
-                n: wall.normal3(),
-                target: Element::Glass(i),
-            });
+            v.push(LightRect::on_wall(
+                &sc.walls[w.wall],
+                &w.rect,
+                Element::Glass(i),
+            ));
         }
         for (i, l) in sc.lamps.iter().enumerate() {
             match (l.mount, l.rect) {
                 (crate::scene::LampMount::Sconce(k), Some(r)) => {
-                    let wall = &sc.walls[k];
-                    let o = wall.point(r.u0, r.z0);
-                    v.push(LightRect {
-                        o,
-                        eu: wall.point(r.u1, r.z0) - o,
-                        ev: wall.point(r.u0, r.z1) - o,
-                        n: wall.normal3(),
-                        target: Element::Lamp(i),
-                    });
+                    v.push(LightRect::on_wall(&sc.walls[k], &r, Element::Lamp(i)));
                 }
                 _ => {
                     let (mut lo, mut hi) =
@@ -233,14 +220,13 @@ impl Ctx<'_> {
                         lo = lo.min(*q);
                         hi = hi.max(*q);
                     }
-                    let o = DVec3::new(lo.x, lo.y, sc.height);
-                    v.push(LightRect {
-                        o,
-                        eu: DVec3::new(hi.x - lo.x, 0.0, 0.0),
-                        ev: DVec3::new(0.0, hi.y - lo.y, 0.0),
-                        n: -DVec3::Z,
-                        target: Element::Lamp(i),
-                    });
+                    v.push(LightRect::new(
+                        DVec3::new(lo.x, lo.y, sc.height),
+                        DVec3::new(hi.x - lo.x, 0.0, 0.0),
+                        DVec3::new(0.0, hi.y - lo.y, 0.0),
+                        -DVec3::Z,
+                        Element::Lamp(i),
+                    ));
                 }
             }
         }
@@ -270,9 +256,8 @@ impl Ctx<'_> {
             g1v * ggx_d(h) / (4.0 * v.z.max(1e-6))
         };
         let pdf_light = |lr: &LightRect, hit: &Hit, l: DVec3| {
-            let area = lr.eu.cross(lr.ev).length();
             let c = lr.n.dot(-l).max(1e-9);
-            hit.t * hit.t / (area * c)
+            hit.t * hit.t / (lr.area * c)
         };
         let lights = &self.lights;
         let (r1, r2) = (unit(hash(&[key, 1])), unit(hash(&[key, 2])));
@@ -348,7 +333,28 @@ struct LightRect {
     eu: DVec3,
     ev: DVec3,
     n: DVec3,
+    /// `|eu x ev|`.
+    area: f64,
     target: Element,
+}
+
+impl LightRect {
+    fn new(o: DVec3, eu: DVec3, ev: DVec3, n: DVec3, target: Element) -> LightRect {
+        LightRect {
+            o,
+            eu,
+            ev,
+            n,
+            area: eu.cross(ev).length(),
+            target,
+        }
+    }
+
+    /// A rectangle of wall coordinates on `wall`, facing into the room.
+    fn on_wall(wall: &Wall, r: &Rect, target: Element) -> LightRect {
+        let [o, u, _, v] = wall.corners(r);
+        LightRect::new(o, u - o, v - o, wall.normal3(), target)
+    }
 }
 
 /// Renders the scene: semantic class from the centre ray, components averaged over the

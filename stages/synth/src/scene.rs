@@ -51,6 +51,18 @@ impl Wall {
         DVec3::new(q.x, q.y, z)
     }
 
+    /// The corners of a wall rectangle, counter-clockwise from `(u0, z0)`:
+    /// `(u0, z0), (u1, z0), (u1, z1), (u0, z1)`.
+    #[inline]
+    pub fn corners(&self, r: &Rect) -> [DVec3; 4] {
+        [
+            self.point(r.u0, r.z0),
+            self.point(r.u1, r.z0),
+            self.point(r.u1, r.z1),
+            self.point(r.u0, r.z1),
+        ]
+    }
+
     /// Inward unit normal in 3D.
     #[inline]
     pub fn normal3(&self) -> DVec3 {

@@ -86,12 +86,7 @@ pub fn tile(panels: &[Image], cols: usize) -> Image {
 }
 
 fn mask_image(m: &Grid<u8>) -> Image {
-    Image::from_vec(
-        m.height,
-        m.width,
-        1,
-        m.data.iter().map(|&v| v as f32 / 255.0).collect(),
-    )
+    crate::camera::codes_to_image(&m.data, m.height, m.width, 1)
 }
 
 /// One scene with all its components and masks.

@@ -4,12 +4,12 @@
 mod common;
 
 use common::*;
-use pano_synth::{scene_id, with_threads, Synth};
+use pano_synth::{scene_id, with_threads, Scene, Synth};
 use sha2::{Digest, Sha256};
 use std::sync::Mutex;
 
-fn digest(s: &Synth, seed: u64, index: u64) -> String {
-    let scene = s.render(seed, index).expect("render");
+/// SHA-256 over the names, lengths and bytes of every file of a scene.
+fn files_digest(scene: &Scene) -> String {
     let mut h = Sha256::new();
     for (name, bytes) in scene.encode_files().expect("encode") {
         h.update(name.as_bytes());
@@ -17,6 +17,10 @@ fn digest(s: &Synth, seed: u64, index: u64) -> String {
         h.update(&bytes);
     }
     format!("{:x}", h.finalize())
+}
+
+fn digest(s: &Synth, seed: u64, index: u64) -> String {
+    files_digest(&s.render(seed, index).expect("render"))
 }
 
 #[test]
@@ -32,16 +36,7 @@ fn same_seed_same_bytes_whatever_the_threads_or_batch() {
     s.render_many(3, &[4, 5, 6], |k, r| {
         let scene = r.expect("render");
         if k == 5 {
-            let mut h = Sha256::new();
-            for (name, bytes) in scene.encode_files().expect("encode") {
-                h.update(name.as_bytes());
-                h.update((bytes.len() as u64).to_le_bytes());
-                h.update(&bytes);
-            }
-            batch
-                .lock()
-                .expect("lock")
-                .push(format!("{:x}", h.finalize()));
+            batch.lock().expect("lock").push(files_digest(&scene));
         }
     });
     assert_eq!(batch.into_inner().expect("lock"), vec![one.clone()]);

@@ -131,7 +131,6 @@ fn eight_bit_components_are_additive_and_rgb_is_the_noisy_camera_image() {
             if diffs.contains(&1) {
                 off_by_one += 1;
             }
-            assert!(s8[i] >= 0 && u8_[i] >= 0);
         }
         assert!(
             off_by_one * 1000 <= n,

@@ -5,33 +5,17 @@
 mod common;
 
 use common::*;
-use pano_core::geometry::{report_angles_to_dir, Vec3};
+use pano_core::geometry::{
+    angles_to_dir, col_to_azimuth, cross, dot, norm as len, report_angles_to_dir, row_to_elevation,
+    sub, Vec3,
+};
 use pano_core::layout::Layout;
 use pano_core::semantic;
 use pano_synth::SunTruth;
 
-fn sub(a: Vec3, b: Vec3) -> Vec3 {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-fn dot(a: Vec3, b: Vec3) -> f32 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-fn cross(a: Vec3, b: Vec3) -> Vec3 {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
-}
-fn len(a: Vec3) -> f32 {
-    dot(a, a).sqrt()
-}
-
 /// Floor point (camera frame) seen along a continuous pixel position.
 fn floor_point(row: f32, col: f32, h: usize, w: usize, cam_h: f32) -> Option<Vec3> {
-    let theta = (col + 0.5) / w as f32 * 2.0 * std::f32::consts::PI - std::f32::consts::PI;
-    let phi = std::f32::consts::FRAC_PI_2 - (row + 0.5) / h as f32 * std::f32::consts::PI;
-    let d = [phi.cos() * theta.sin(), phi.cos() * theta.cos(), phi.sin()];
+    let d = angles_to_dir(col_to_azimuth(col, w), row_to_elevation(row, h));
     (d[2] < -1e-4).then(|| {
         let t = -cam_h / d[2];
         [d[0] * t, d[1] * t, -cam_h]
