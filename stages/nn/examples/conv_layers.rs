@@ -3,20 +3,12 @@
 //! `cargo run --release -p pano-nn --example conv_layers`. Figures are "direct-equivalent"
 //! GFLOP/s (2 x multiply-adds of the direct convolution per second).
 
+mod common;
+
+use common::cpu_ns;
 use pano_nn::kernels::conv::{self, ConvShape, Padding};
 use pano_nn::kernels::{Act, Isa};
 use std::time::Instant;
-
-/// CPU time (ns) of all threads of this process, from /proc (robust to other load).
-fn cpu_ns() -> u64 {
-    let Ok(dir) = std::fs::read_dir("/proc/self/task") else {
-        return 0;
-    };
-    dir.filter_map(|e| e.ok())
-        .filter_map(|e| std::fs::read_to_string(e.path().join("schedstat")).ok())
-        .filter_map(|s| s.split_whitespace().next()?.parse::<u64>().ok())
-        .sum()
-}
 
 /// Median wall ms, or CPU ms with `PANO_NN_CPU_TIME=1` (set RAYON_NUM_THREADS=1 then).
 fn median_ms(mut f: impl FnMut(), reps: usize) -> f64 {

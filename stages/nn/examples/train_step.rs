@@ -3,25 +3,17 @@
 //! (defaults 3, 1, 256, 0; width = 2 x height; `net` indexes
 //! `pano_nn::bench::project_networks()`), printing wall and CPU ms per step.
 
+mod common;
+
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
+use common::cpu_ns;
 use pano_nn::layers::UNet;
 use pano_nn::optim::Adam;
 use std::time::Instant;
 
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
-
-/// CPU time (ns) of all threads of this process.
-fn cpu_ns() -> u64 {
-    let Ok(dir) = std::fs::read_dir("/proc/self/task") else {
-        return 0;
-    };
-    dir.filter_map(|e| e.ok())
-        .filter_map(|e| std::fs::read_to_string(e.path().join("schedstat")).ok())
-        .filter_map(|s| s.split_whitespace().next()?.parse::<u64>().ok())
-        .sum()
-}
 
 fn main() -> pano_nn::Result<()> {
     let args: Vec<usize> = std::env::args()

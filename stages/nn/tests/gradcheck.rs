@@ -27,7 +27,7 @@ fn conv2d_gradients() {
         (3, 1, Padding::ZERO),
     ] {
         grad_check(
-            &|t| ops::conv2d(&t[0], &t[1], Some(&t[2]), stride, pad, Act::Identity).unwrap(),
+            &|t| common::conv(t, stride, pad, Act::Identity),
             &inputs(&[&[2, 6, 8, 5], &[7, 5, k, k], &[7]]),
             0.25,
             TOL,
@@ -35,18 +35,9 @@ fn conv2d_gradients() {
         );
     }
     // Large enough for the Winograd path.
+    common::assert_winograd(1, 32, 40, 16, 20);
     grad_check(
-        &|t| {
-            ops::conv2d(
-                &t[0],
-                &t[1],
-                Some(&t[2]),
-                1,
-                Padding::PANORAMA,
-                Act::Identity,
-            )
-            .unwrap()
-        },
+        &|t| common::conv(t, 1, Padding::PANORAMA, Act::Identity),
         &inputs(&[&[1, 32, 40, 16], &[20, 16, 3, 3], &[20]]),
         0.25,
         TOL,
@@ -61,17 +52,7 @@ fn conv2d_fused_activation_gradients() {
     let mut inp = inputs(&[&[1, 5, 6, 4], &[6, 4, 3, 3], &[6]]);
     inp[2].1.iter_mut().for_each(|b| *b += 3.0);
     grad_check(
-        &|t| {
-            ops::conv2d(
-                &t[0],
-                &t[1],
-                Some(&t[2]),
-                1,
-                Padding::PANORAMA,
-                Act::LeakyRelu(0.1),
-            )
-            .unwrap()
-        },
+        &|t| common::conv(t, 1, Padding::PANORAMA, Act::LeakyRelu(0.1)),
         &inp,
         1e-2,
         TOL,

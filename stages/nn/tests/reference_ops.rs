@@ -77,17 +77,7 @@ fn conv2d_zero_padding_matches_candle() {
     ] {
         let pad = k / 2;
         compare(
-            &|t| {
-                ops::conv2d(
-                    &t[0],
-                    &t[1],
-                    Some(&t[2]),
-                    stride,
-                    Padding::ZERO,
-                    Act::Identity,
-                )
-                .unwrap()
-            },
+            &|t| common::conv(t, stride, Padding::ZERO, Act::Identity),
             &|t| candle_conv(&t[0], &t[1], &t[2], pad, stride),
             &[&[2, 9, w, cin], &[cout, cin, k, k], &[cout]],
             true,
@@ -99,35 +89,16 @@ fn conv2d_zero_padding_matches_candle() {
 fn conv2d_panorama_padding_matches_padded_candle_conv() {
     for &(k, stride, w) in &[(3, 1, 10), (3, 2, 9), (5, 1, 10)] {
         compare(
-            &|t| {
-                ops::conv2d(
-                    &t[0],
-                    &t[1],
-                    Some(&t[2]),
-                    stride,
-                    Padding::PANORAMA,
-                    Act::Identity,
-                )
-                .unwrap()
-            },
+            &|t| common::conv(t, stride, Padding::PANORAMA, Act::Identity),
             &|t| candle_conv(&candle_pano_pad(&t[0], k / 2), &t[1], &t[2], 0, stride),
             &[&[2, 7, w, 6], &[5, 6, k, k], &[5]],
             true,
         );
     }
     // Large enough for the Winograd path (forward, input and weight gradients).
+    common::assert_winograd(1, 32, 48, 16, 24);
     compare(
-        &|t| {
-            ops::conv2d(
-                &t[0],
-                &t[1],
-                Some(&t[2]),
-                1,
-                Padding::PANORAMA,
-                Act::Identity,
-            )
-            .unwrap()
-        },
+        &|t| common::conv(t, 1, Padding::PANORAMA, Act::Identity),
         &|t| candle_conv(&candle_pano_pad(&t[0], 1), &t[1], &t[2], 0, 1),
         &[&[1, 32, 48, 16], &[24, 16, 3, 3], &[24]],
         true,
@@ -137,23 +108,13 @@ fn conv2d_panorama_padding_matches_padded_candle_conv() {
 #[test]
 fn conv2d_fused_leaky_relu_matches_candle() {
     compare(
-        &|t| {
-            ops::conv2d(
-                &t[0],
-                &t[1],
-                Some(&t[2]),
-                1,
-                Padding::ZERO,
-                Act::LeakyRelu(0.01),
-            )
-            .unwrap()
-        },
+        &|t| common::conv(t, 1, Padding::ZERO, Act::LeakyRelu(0.01)),
         &|t| candle_nn::ops::leaky_relu(&candle_conv(&t[0], &t[1], &t[2], 1, 1), 0.01).unwrap(),
         &[&[1, 7, 9, 8], &[16, 8, 3, 3], &[16]],
         true,
     );
     compare(
-        &|t| ops::conv2d(&t[0], &t[1], None, 1, Padding::ZERO, Act::Relu).unwrap(),
+        &|t| common::conv(t, 1, Padding::ZERO, Act::Relu),
         &|t| {
             nhwc(&nchw(&t[0]).conv2d(&t[1], 1, 1, 1, 1).unwrap())
                 .relu()

@@ -156,27 +156,68 @@ fn check_len(what: &str, got: usize, want: usize) -> Result<()> {
 
 /// Pads `x` into `xp` (`n x hp x wp x cin`).
 pub fn pad_input(x: &[f32], s: &ConvShape, pad: Padding, xp: &mut [f32]) {
-    let (p, hp, wp, cin) = (s.pad(), s.hp(), s.wp(), s.cin);
-    let col_src: Vec<Option<usize>> = (0..wp)
-        .map(|c| pad.cols.map(c as isize - p as isize, s.w))
-        .collect();
-    xp[..s.n * hp * wp * cin]
-        .par_chunks_mut(wp * cin)
+    let (hp, wp) = (s.hp(), s.wp());
+    pad_images(
+        x,
+        (s.n, s.h, s.w, s.cin),
+        s.pad(),
+        pad,
+        hp,
+        wp,
+        &mut xp[..s.n * hp * wp * s.cin],
+    );
+}
+
+/// The source column of each of the `wp2` columns of an image of width `w` padded by `p`
+/// with `mode` (`None`: zero, also beyond the padded width `w + 2p`).
+fn col_sources(mode: PadMode, p: usize, w: usize, wp2: usize) -> Vec<Option<usize>> {
+    (0..wp2)
+        .map(|c| {
+            if c < w + 2 * p {
+                mode.map(c as isize - p as isize, w)
+            } else {
+                None
+            }
+        })
+        .collect()
+}
+
+/// Pads the NHWC images `x` (`n x h x w x c`) by `p` on each side with `pad` into `xp` of
+/// `n x hp2 x wp2 x c` (`hp2 >= h + 2p`, `wp2 >= w + 2p`; zeros beyond the padded image).
+pub(super) fn pad_images(
+    x: &[f32],
+    (n, h, w, c): (usize, usize, usize, usize),
+    p: usize,
+    pad: Padding,
+    hp2: usize,
+    wp2: usize,
+    xp: &mut [f32],
+) {
+    let col_src = col_sources(pad.cols, p, w, wp2);
+    let inner = p..(p + w).min(wp2);
+    xp[..n * hp2 * wp2 * c]
+        .par_chunks_mut(wp2 * c)
         .enumerate()
         .for_each(|(row, dst)| {
-            let (nn, r) = (row / hp, row % hp);
-            match pad.rows.map(r as isize - p as isize, s.h) {
+            let (nn, r) = (row / hp2, row % hp2);
+            let sr = if r < h + 2 * p {
+                pad.rows.map(r as isize - p as isize, h)
+            } else {
+                None
+            };
+            match sr {
                 None => dst.fill(0.0),
                 Some(sr) => {
-                    let src = &x[(nn * s.h + sr) * s.w * cin..][..s.w * cin];
-                    dst[p * cin..(p + s.w) * cin].copy_from_slice(src);
-                    for (c, cs) in col_src.iter().enumerate() {
-                        if c >= p && c < p + s.w {
+                    let src = &x[(nn * h + sr) * w * c..][..w * c];
+                    let len = inner.len() * c;
+                    dst[inner.start * c..inner.end * c].copy_from_slice(&src[..len]);
+                    for (cc, cs) in col_src.iter().enumerate() {
+                        if inner.contains(&cc) {
                             continue;
                         }
-                        let d = &mut dst[c * cin..(c + 1) * cin];
+                        let d = &mut dst[cc * c..(cc + 1) * c];
                         match cs {
-                            Some(sc) => d.copy_from_slice(&src[sc * cin..(sc + 1) * cin]),
+                            Some(sc) => d.copy_from_slice(&src[sc * c..(sc + 1) * c]),
                             None => d.fill(0.0),
                         }
                     }
@@ -217,9 +258,41 @@ fn tap_offsets(k: usize, wp: usize, c: usize) -> Vec<isize> {
         .collect()
 }
 
+/// `a + b` element-wise, in `a` (the reduction of per-thread accumulators).
+pub(super) fn add_vecs<T: Copy + std::ops::AddAssign>(mut a: Vec<T>, b: Vec<T>) -> Vec<T> {
+    a.iter_mut().zip(&b).for_each(|(x, &y)| *x += y);
+    a
+}
+
 /// Splits `total` items into about `parts` contiguous chunks of at least `min` items.
 fn chunk_len(total: usize, parts: usize, min: usize) -> usize {
     total.div_ceil(parts.max(1)).max(min).max(1)
+}
+
+/// GEMM B panels `[panel][tap][row][nr]` of a weight with `kk` taps, `rows` reduction
+/// rows and `cols` columns (`value(tap, row, col)`), zero beyond `cols`.
+fn pack_panels(
+    kk: usize,
+    rows: usize,
+    cols: usize,
+    nr: usize,
+    value: impl Fn(usize, usize, usize) -> f32 + Sync,
+) -> Scratch {
+    let mut pack = Scratch::take(cols.div_ceil(nr) * kk * rows * nr);
+    pack.par_chunks_mut(kk * rows * nr)
+        .enumerate()
+        .for_each(|(panel, dst)| {
+            for tap in 0..kk {
+                for r in 0..rows {
+                    let row = &mut dst[(tap * rows + r) * nr..][..nr];
+                    for (j, v) in row.iter_mut().enumerate() {
+                        let col = panel * nr + j;
+                        *v = if col < cols { value(tap, r, col) } else { 0.0 };
+                    }
+                }
+            }
+        });
+    pack
 }
 
 fn check_forward(
@@ -239,6 +312,36 @@ fn check_forward(
     Ok(())
 }
 
+fn check_input_grad(s: &ConvShape, dy: &[f32], w: &[f32], dx: &[f32]) -> Result<()> {
+    s.validate()?;
+    check_len("conv output gradient", dy.len(), s.out_len())?;
+    check_len("conv weight", w.len(), s.weight_len())?;
+    check_len("conv input gradient", dx.len(), s.in_len())
+}
+
+fn check_weight_grad(s: &ConvShape, x: &[f32], dy: &[f32], dw: &[f32]) -> Result<()> {
+    s.validate()?;
+    check_len("conv input", x.len(), s.in_len())?;
+    check_len("conv output gradient", dy.len(), s.out_len())?;
+    check_len("conv weight gradient", dw.len(), s.weight_len())
+}
+
+/// The Winograd geometry of `s` where the forward and weight gradient take that path
+/// (stride-1 3x3 layers that [`winograd::suits`]).
+fn winograd_shape(s: &ConvShape) -> Option<WinoShape> {
+    if s.k != 3 || s.stride != 1 || !winograd::suits(s.cin, s.cout, s.n * s.ho() * s.wo()) {
+        return None;
+    }
+    Some(WinoShape {
+        n: s.n,
+        h: s.h,
+        w: s.w,
+        cin: s.cin,
+        cout: s.cout,
+        pad: 1,
+    })
+}
+
 /// Forward convolution: `out = act(conv(pad(x), w) + bias)`, `out` is `n x ho x wo x cout`.
 /// Stride-1 3x3 layers with enough channels take the Winograd path, the rest the direct
 /// one.
@@ -254,16 +357,8 @@ pub fn forward(
     out: &mut [f32],
 ) -> Result<()> {
     check_forward(s, x, w, bias, out)?;
-    if s.k == 3 && s.stride == 1 && winograd::suits(s.cin, s.cout, s.n * s.ho() * s.wo()) {
+    if let Some(ws) = winograd_shape(s) {
         let u = winograd::pack_weights(isa, w, s.cin, s.cout, false);
-        let ws = WinoShape {
-            n: s.n,
-            h: s.h,
-            w: s.w,
-            cin: s.cin,
-            cout: s.cout,
-            pad: 1,
-        };
         winograd::conv3x3(isa, x, &ws, pad, &u, bias, act, out);
         return Ok(());
     }
@@ -290,25 +385,9 @@ pub fn forward_direct(
     let xp = xp.as_slice();
 
     // Weights packed as [panel][tap][cin][nr], zero beyond cout.
-    let mut wpack = Scratch::take(npanel * kk * s.cin * nr);
-    wpack
-        .par_chunks_mut(kk * s.cin * nr)
-        .enumerate()
-        .for_each(|(panel, dst)| {
-            for tap in 0..kk {
-                for ci in 0..s.cin {
-                    let row = &mut dst[(tap * s.cin + ci) * nr..][..nr];
-                    for (j, v) in row.iter_mut().enumerate() {
-                        let co = panel * nr + j;
-                        *v = if co < s.cout {
-                            w[(co * s.cin + ci) * kk + tap]
-                        } else {
-                            0.0
-                        };
-                    }
-                }
-            }
-        });
+    let wpack = pack_panels(kk, s.cin, s.cout, nr, |tap, ci, co| {
+        w[(co * s.cin + ci) * kk + tap]
+    });
     let mut bpack = Scratch::zeroed(npanel * nr);
     if let Some(b) = bias {
         bpack[..s.cout].copy_from_slice(b);
@@ -371,10 +450,7 @@ pub fn input_grad(
     w: &[f32],
     dx: &mut [f32],
 ) -> Result<()> {
-    s.validate()?;
-    check_len("conv output gradient", dy.len(), s.out_len())?;
-    check_len("conv weight", w.len(), s.weight_len())?;
-    check_len("conv input gradient", dx.len(), s.in_len())?;
+    check_input_grad(s, dy, w, dx)?;
     if s.k == 3 && s.stride == 1 && winograd::suits(s.cout, s.cin, s.n * s.h * s.w) {
         // dXpad = full correlation of dY (zero-padded by 2) with the flipped kernel,
         // input and output channels swapped; then fold the padding back.
@@ -413,33 +489,15 @@ pub fn input_grad_direct(
     w: &[f32],
     dx: &mut [f32],
 ) -> Result<()> {
-    s.validate()?;
-    check_len("conv output gradient", dy.len(), s.out_len())?;
-    check_len("conv weight", w.len(), s.weight_len())?;
-    check_len("conv input gradient", dx.len(), s.in_len())?;
+    check_input_grad(s, dy, w, dx)?;
     let (hp, wp, ho, wo, kk, st) = (s.hp(), s.wp(), s.ho(), s.wo(), s.k * s.k, s.stride);
     let (mr, nr) = (isa.mr(), isa.nr());
     let npanel = s.cin.div_ceil(nr);
 
     // Transposed weights packed as [cin panel][tap][cout][nr], zero beyond cin.
-    let mut wt = Scratch::take(npanel * kk * s.cout * nr);
-    wt.par_chunks_mut(kk * s.cout * nr)
-        .enumerate()
-        .for_each(|(panel, dst)| {
-            for tap in 0..kk {
-                for co in 0..s.cout {
-                    let row = &mut dst[(tap * s.cout + co) * nr..][..nr];
-                    for (j, v) in row.iter_mut().enumerate() {
-                        let ci = panel * nr + j;
-                        *v = if ci < s.cin {
-                            w[(co * s.cin + ci) * kk + tap]
-                        } else {
-                            0.0
-                        };
-                    }
-                }
-            }
-        });
+    let wt = pack_panels(kk, s.cout, s.cin, nr, |tap, co, ci| {
+        w[(co * s.cin + ci) * kk + tap]
+    });
 
     let direct = s.pad() == 0;
     let mut dxp_own = if direct {
@@ -514,9 +572,7 @@ pub fn input_grad_direct(
 /// Adds every padded position's gradient into the input position it was copied from.
 fn fold_padding(dxp: &[f32], s: &ConvShape, pad: Padding, dx: &mut [f32]) {
     let (p, hp, wp, cin) = (s.pad(), s.hp(), s.wp(), s.cin);
-    let col_src: Vec<Option<usize>> = (0..wp)
-        .map(|c| pad.cols.map(c as isize - p as isize, s.w))
-        .collect();
+    let col_src = col_sources(pad.cols, p, s.w, wp);
     let mut rows_of: Vec<Vec<usize>> = vec![Vec::new(); s.h];
     for r in 0..hp {
         if let Some(sr) = pad.rows.map(r as isize - p as isize, s.h) {
@@ -566,19 +622,8 @@ pub fn weight_grad(
     dw: &mut [f32],
     db: Option<&mut [f32]>,
 ) -> Result<()> {
-    s.validate()?;
-    check_len("conv input", x.len(), s.in_len())?;
-    check_len("conv output gradient", dy.len(), s.out_len())?;
-    check_len("conv weight gradient", dw.len(), s.weight_len())?;
-    if s.k == 3 && s.stride == 1 && winograd::suits(s.cin, s.cout, s.n * s.ho() * s.wo()) {
-        let ws = WinoShape {
-            n: s.n,
-            h: s.h,
-            w: s.w,
-            cin: s.cin,
-            cout: s.cout,
-            pad: 1,
-        };
+    check_weight_grad(s, x, dy, dw)?;
+    if let Some(ws) = winograd_shape(s) {
         winograd::weight_grad(isa, x, &ws, pad, dy, dw);
         if let Some(db) = db {
             bias_grad(dy, s, db)?;
@@ -598,10 +643,7 @@ pub fn weight_grad_direct(
     dw: &mut [f32],
     db: Option<&mut [f32]>,
 ) -> Result<()> {
-    s.validate()?;
-    check_len("conv input", x.len(), s.in_len())?;
-    check_len("conv output gradient", dy.len(), s.out_len())?;
-    check_len("conv weight gradient", dw.len(), s.weight_len())?;
+    check_weight_grad(s, x, dy, dw)?;
     let (hp, wp, ho, wo, kk, st) = (s.hp(), s.wp(), s.ho(), s.wo(), s.k * s.k, s.stride);
     let (mr, nr) = (isa.mr(), isa.nr());
     let npanel = s.cout.div_ceil(nr);
@@ -668,10 +710,7 @@ pub fn weight_grad_direct(
                 acc
             },
         )
-        .reduce_with(|mut a, b| {
-            a.iter_mut().zip(&b).for_each(|(x, y)| *x += y);
-            a
-        })
+        .reduce_with(add_vecs)
         .unwrap_or_else(|| vec![0.0; acc_len]);
     dw.par_chunks_mut(s.cin * kk)
         .enumerate()
@@ -702,17 +741,14 @@ fn bias_grad(dy: &[f32], s: &ConvShape, db: &mut [f32]) -> Result<()> {
                 acc
             },
         )
-        .reduce_with(|mut a, b| {
-            a.iter_mut().zip(&b).for_each(|(x, y)| *x += y);
-            a
-        })
+        .reduce_with(add_vecs)
         .unwrap_or_else(|| vec![0.0; s.cout]);
     db.iter_mut().zip(&sums).for_each(|(d, &v)| *d = v as f32);
     Ok(())
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     /// Direct f64 convolution with the same padding semantics.
@@ -747,7 +783,8 @@ mod tests {
         out
     }
 
-    fn rand_vec(len: usize, seed: u64) -> Vec<f32> {
+    /// Deterministic values in [-1, 1) (the same generator as `tests/common`).
+    pub(crate) fn rand_vec(len: usize, seed: u64) -> Vec<f32> {
         let mut st = seed
             .wrapping_mul(6364136223846793005)
             .wrapping_add(1442695040888963407);
@@ -759,6 +796,15 @@ mod tests {
                 ((st >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
             })
             .collect()
+    }
+
+    /// Norm-wise relative error `max|a - b| / max|b|`.
+    pub(crate) fn rel_err(a: &[f32], b: &[f32]) -> f32 {
+        let scale = b.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        a.iter()
+            .zip(b)
+            .fold(0.0f32, |m, (x, y)| m.max((x - y).abs()))
+            / scale
     }
 
     fn shapes() -> Vec<(ConvShape, Padding)> {
@@ -854,13 +900,7 @@ mod tests {
     /// against the definitions above): norm-wise relative error below 1e-5.
     #[test]
     fn winograd_paths_match_direct_paths() {
-        let rel = |a: &[f32], b: &[f32]| {
-            let scale = b.iter().fold(0.0f32, |m, v| m.max(v.abs()));
-            a.iter()
-                .zip(b)
-                .fold(0.0f32, |m, (x, y)| m.max((x - y).abs()))
-                / scale
-        };
+        let rel = rel_err;
         for isa in Isa::available() {
             for (s, pad) in [
                 (

@@ -195,6 +195,31 @@ mod x86 {
         };
     }
 
+    /// The reduction of a tile into `acc` (`MR` rows of two vectors of `half` lanes), the
+    /// same loop for both vector widths (a macro, so it compiles inside each kernel's
+    /// `target_feature` function).
+    macro_rules! reduce {
+        ($t:expr, $acc:ident, $half:literal, $load:ident, $set1:ident, $fmadd:ident) => {{
+            let (k, rsa, csa, ldb) = ($t.k, $t.rsa, $t.csa, $t.ldb);
+            let mut b = $t.b;
+            for s in 0..$t.nseg {
+                let a = $t.a.offset(*$t.seg_a.add(s));
+                for kk in 0..k {
+                    let bk = b.add(kk * ldb);
+                    let b0 = $load(bk);
+                    let b1 = $load(bk.add($half));
+                    let ak = a.add(kk * csa);
+                    for (i, row) in $acc.iter_mut().enumerate() {
+                        let av = $set1(*ak.add(i * rsa));
+                        row[0] = $fmadd(av, b0, row[0]);
+                        row[1] = $fmadd(av, b1, row[1]);
+                    }
+                }
+                b = b.add(k * ldb);
+            }
+        }};
+    }
+
     pub unsafe fn run512(t: &TileArgs) {
         dispatch!(k512, t, 1 2 3 4 5 6 7 8 9 10 11 12 13 14)
     }
@@ -215,23 +240,7 @@ mod x86 {
     #[target_feature(enable = "avx512f")]
     unsafe fn k512<const MR: usize>(t: &TileArgs) {
         let mut acc = [[_mm512_setzero_ps(); 2]; MR];
-        let (k, rsa, csa, ldb) = (t.k, t.rsa, t.csa, t.ldb);
-        let mut b = t.b;
-        for s in 0..t.nseg {
-            let a = t.a.offset(*t.seg_a.add(s));
-            for kk in 0..k {
-                let bk = b.add(kk * ldb);
-                let b0 = _mm512_loadu_ps(bk);
-                let b1 = _mm512_loadu_ps(bk.add(16));
-                let ak = a.add(kk * csa);
-                for (i, row) in acc.iter_mut().enumerate() {
-                    let av = _mm512_set1_ps(*ak.add(i * rsa));
-                    row[0] = _mm512_fmadd_ps(av, b0, row[0]);
-                    row[1] = _mm512_fmadd_ps(av, b1, row[1]);
-                }
-            }
-            b = b.add(k * ldb);
-        }
+        reduce!(t, acc, 16, _mm512_loadu_ps, _mm512_set1_ps, _mm512_fmadd_ps);
         let n0 = t.ncols.min(16);
         let n1 = t.ncols.saturating_sub(16);
         let m0: __mmask16 = if n0 >= 16 { 0xffff } else { (1u16 << n0) - 1 };
@@ -270,23 +279,7 @@ mod x86 {
     #[target_feature(enable = "avx2,fma")]
     unsafe fn k256<const MR: usize>(t: &TileArgs) {
         let mut acc = [[_mm256_setzero_ps(); 2]; MR];
-        let (k, rsa, csa, ldb) = (t.k, t.rsa, t.csa, t.ldb);
-        let mut b = t.b;
-        for s in 0..t.nseg {
-            let a = t.a.offset(*t.seg_a.add(s));
-            for kk in 0..k {
-                let bk = b.add(kk * ldb);
-                let b0 = _mm256_loadu_ps(bk);
-                let b1 = _mm256_loadu_ps(bk.add(8));
-                let ak = a.add(kk * csa);
-                for (i, row) in acc.iter_mut().enumerate() {
-                    let av = _mm256_set1_ps(*ak.add(i * rsa));
-                    row[0] = _mm256_fmadd_ps(av, b0, row[0]);
-                    row[1] = _mm256_fmadd_ps(av, b1, row[1]);
-                }
-            }
-            b = b.add(k * ldb);
-        }
+        reduce!(t, acc, 8, _mm256_loadu_ps, _mm256_set1_ps, _mm256_fmadd_ps);
         let (bias0, bias1) = if t.bias.is_null() {
             (_mm256_setzero_ps(), _mm256_setzero_ps())
         } else {

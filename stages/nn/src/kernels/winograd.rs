@@ -16,7 +16,7 @@
 // would hide the matrix structure.
 #![allow(clippy::needless_range_loop)]
 
-use super::conv::Padding;
+use super::conv::{self, Padding};
 use super::microkernel::{self, Act, Isa, TileArgs};
 use super::scratch::{Scratch, SharedMut};
 use rayon::prelude::*;
@@ -45,6 +45,19 @@ impl WinoShape {
     pub fn wo(&self) -> usize {
         self.w + 2 * self.pad - 2
     }
+    /// Rows and columns of 4x4 output tiles.
+    fn tiles(&self) -> (usize, usize) {
+        (self.ho().div_ceil(4), self.wo().div_ceil(4))
+    }
+}
+
+/// The L2 share (bytes) a task's working set (or a layer's transformed weights) may take.
+const L2_BYTES: usize = 3 << 19;
+
+/// Whether `36 x cin x cpad` transformed weights fit in L2: then fused strips per task,
+/// otherwise phased chunks (see [`conv3x3`]).
+fn fused_fits(cin: usize, cpad: usize) -> bool {
+    P * cin * cpad * 4 <= L2_BYTES
 }
 
 /// Whether the Winograd path is enabled (`PANO_NN_WINOGRAD=0` turns it off).
@@ -269,6 +282,17 @@ fn lanes(isa: Isa) -> usize {
         Isa::Avx512 => 16,
         _ => 8,
     }
+}
+
+/// The channel blocks `(c0, width)` the transforms take `c` channels in on `isa`: full
+/// vectors of [`lanes`], then the rest one channel at a time.
+fn lane_blocks(isa: Isa, c: usize) -> impl Iterator<Item = (usize, usize)> {
+    let lane = lanes(isa);
+    let full = c / lane * lane;
+    (0..full)
+        .step_by(lane)
+        .map(move |c0| (c0, lane))
+        .chain((full..c).map(|c0| (c0, 1)))
 }
 
 macro_rules! with_lanes {
@@ -518,49 +542,14 @@ mod x86 {
     }
 }
 
-/// Pads `x` by `pad` with `padding` into `xp` of `hp2 x wp2` pixels per image (zeros
-/// beyond the padded image, for the tiles that overhang it).
-fn pad_into(x: &[f32], s: &WinoShape, padding: Padding, hp2: usize, wp2: usize, xp: &mut [f32]) {
-    let c = s.cin;
-    let (hp, wp) = (s.h + 2 * s.pad, s.w + 2 * s.pad);
-    let col_src: Vec<Option<usize>> = (0..wp2)
-        .map(|cc| {
-            if cc < wp {
-                padding.cols.map(cc as isize - s.pad as isize, s.w)
-            } else {
-                None
-            }
-        })
-        .collect();
-    xp.par_chunks_mut(wp2 * c)
-        .enumerate()
-        .for_each(|(row, dst)| {
-            let (nn, r) = (row / hp2, row % hp2);
-            let sr = if r < hp {
-                padding.rows.map(r as isize - s.pad as isize, s.h)
-            } else {
-                None
-            };
-            match sr {
-                None => dst.fill(0.0),
-                Some(sr) => {
-                    let src = &x[(nn * s.h + sr) * s.w * c..][..s.w * c];
-                    let inner = s.pad..(s.pad + s.w).min(wp2);
-                    let len = (inner.end - inner.start) * c;
-                    dst[inner.start * c..inner.end * c].copy_from_slice(&src[..len]);
-                    for (cc, cs) in col_src.iter().enumerate() {
-                        if inner.contains(&cc) {
-                            continue;
-                        }
-                        let d = &mut dst[cc * c..(cc + 1) * c];
-                        match cs {
-                            Some(sc) => d.copy_from_slice(&src[sc * c..(sc + 1) * c]),
-                            None => d.fill(0.0),
-                        }
-                    }
-                }
-            }
-        });
+/// `x` padded by `s.pad` with `padding` to whole tiles (zeros beyond the padded image,
+/// for the tiles that overhang it): `n x (4 ty + 2) x (4 tx + 2) x cin`.
+fn padded_tiles(x: &[f32], s: &WinoShape, padding: Padding) -> Scratch {
+    let (ty, tx) = s.tiles();
+    let (hp2, wp2) = (4 * ty + 2, 4 * tx + 2);
+    let mut xp = Scratch::take(s.n * hp2 * wp2 * s.cin);
+    conv::pad_images(x, (s.n, s.h, s.w, s.cin), s.pad, padding, hp2, wp2, &mut xp);
+    xp
 }
 
 /// The Winograd convolution: `out = act(conv3x3(pad(x)) + bias)` with weights already
@@ -581,35 +570,22 @@ pub fn conv3x3(
     act: Act,
     out: &mut [f32],
 ) {
-    let (ho, wo) = (s.ho(), s.wo());
-    let (ty, tx) = (ho.div_ceil(4), wo.div_ceil(4));
-    let (hp2, wp2) = (4 * ty + 2, 4 * tx + 2);
-    let mut xp = Scratch::take(s.n * hp2 * wp2 * s.cin);
-    pad_into(x, s, padding, hp2, wp2, &mut xp);
-    let nr = isa.nr();
-    let npanel = s.cout.div_ceil(nr);
-    let cpad = npanel * nr;
+    let xp = padded_tiles(x, s, padding);
+    let cpad = s.cout.div_ceil(isa.nr()) * isa.nr();
     let mut bpack = Scratch::zeroed(cpad);
     if let Some(b) = bias {
         bpack[..s.cout].copy_from_slice(b);
     }
-    let k = Kernels {
+    let k = Kernels::new(
         isa,
-        s: *s,
-        xp: &xp,
-        hp2,
-        wp2,
-        tx,
-        ty,
+        s,
+        &xp,
         u,
-        npanel,
-        cpad,
-        bias: bias.map(|_| &bpack[..]),
+        bias.map(|_| &bpack[..]),
         act,
-        out: SharedMut(out.as_mut_ptr()),
-    };
-    let u_bytes = P * s.cin * cpad * 4;
-    if u_bytes <= 3 << 19 {
+        SharedMut(out.as_mut_ptr()),
+    );
+    if fused_fits(s.cin, cpad) {
         k.fused();
     } else {
         k.phased();
@@ -633,7 +609,53 @@ struct Kernels<'a> {
     out: SharedMut,
 }
 
-impl Kernels<'_> {
+impl<'a> Kernels<'a> {
+    fn new(
+        isa: Isa,
+        s: &WinoShape,
+        xp: &'a [f32],
+        u: &'a [f32],
+        bias: Option<&'a [f32]>,
+        act: Act,
+        out: SharedMut,
+    ) -> Self {
+        let (ty, tx) = s.tiles();
+        let npanel = s.cout.div_ceil(isa.nr());
+        Kernels {
+            isa,
+            s: *s,
+            xp,
+            hp2: 4 * ty + 2,
+            wp2: 4 * tx + 2,
+            tx,
+            ty,
+            u,
+            npanel,
+            cpad: npanel * isa.nr(),
+            bias,
+            act,
+            out,
+        }
+    }
+
+    /// The fused schedule's strips: (strips per tile row, tiles per strip), so a strip's
+    /// transformed input and GEMM output stay in L2.
+    fn strips(&self) -> (usize, usize) {
+        let mr = self.isa.mr();
+        let per_tile = P * 4 * (self.s.cin + self.cpad);
+        let t_max = (L2_BYTES / per_tile / mr).clamp(1, 4) * mr;
+        let strips = self.tx.div_ceil(t_max);
+        (strips, self.tx.div_ceil(strips))
+    }
+
+    /// The phased schedule's tiles per chunk (about 24 MiB of transformed tiles).
+    fn chunk_tiles(&self) -> usize {
+        let total = self.s.n * self.ty * self.tx;
+        ((24 << 20) / (P * 4 * (self.s.cin + self.cpad)))
+            .max(self.isa.mr())
+            .min(total)
+    }
+
     /// (image, tile row, tile column) of tile number `g`.
     fn tile(&self, g: usize) -> (usize, usize, usize) {
         let per_img = self.ty * self.tx;
@@ -645,10 +667,7 @@ impl Kernels<'_> {
         let (nn, tyi, txi) = self.tile(g);
         let cin = self.s.cin;
         let base = ((nn * self.hp2 + 4 * tyi) * self.wp2 + 4 * txi) * cin;
-        let lane = lanes(self.isa);
-        let mut c0 = 0;
-        while c0 < cin {
-            let l = if cin - c0 >= lane { lane } else { 1 };
+        for (c0, l) in lane_blocks(self.isa, cin) {
             // SAFETY: the 6x6 tile lies inside xp (hp2, wp2 cover every tile); the caller
             // gives v room for 36 points at pstride.
             unsafe {
@@ -664,7 +683,6 @@ impl Kernels<'_> {
                     pstride
                 );
             }
-            c0 += l;
         }
     }
 
@@ -707,10 +725,7 @@ impl Kernels<'_> {
         let (ho, wo, cout) = (self.s.ho(), self.s.wo(), self.s.cout);
         let (oy, ox) = (4 * tyi, 4 * txi);
         let (rows, cols) = (4.min(ho - oy), 4.min(wo - ox));
-        let lane = lanes(self.isa);
-        let mut c0 = 0;
-        while c0 < cout {
-            let l = if cout - c0 >= lane { lane } else { 1 };
+        for (c0, l) in lane_blocks(self.isa, cout) {
             // SAFETY: the valid outputs of tile g are written by its task only.
             unsafe {
                 let b = self.bias.map_or(std::ptr::null(), |b| b.as_ptr().add(c0));
@@ -730,17 +745,13 @@ impl Kernels<'_> {
                     cols
                 );
             }
-            c0 += l;
         }
     }
 
     /// Strips of up to `T` tiles of one tile row per task, all three steps in L2.
     fn fused(&self) {
-        let (mr, cin, cpad) = (self.isa.mr(), self.s.cin, self.cpad);
-        let per_tile = P * 4 * (cin + cpad);
-        let t_max = ((3 << 19) / per_tile / mr).clamp(1, 4) * mr;
-        let strips = self.tx.div_ceil(t_max);
-        let width = self.tx.div_ceil(strips);
+        let (cin, cpad) = (self.s.cin, self.cpad);
+        let (strips, width) = self.strips();
         let rows = self.s.n * self.ty;
         (0..rows * strips).into_par_iter().for_each(|task| {
             let (row, strip) = (task / strips, task % strips);
@@ -769,9 +780,9 @@ impl Kernels<'_> {
     /// Chunks of many tiles: transform all (parallel over tiles), 36 GEMMs (parallel over
     /// points and row blocks), inverse-transform all.
     fn phased(&self) {
-        let (mr, cin, cpad) = (self.isa.mr(), self.s.cin, self.cpad);
+        let (cin, cpad) = (self.s.cin, self.cpad);
         let total = self.s.n * self.ty * self.tx;
-        let chunk = ((24 << 20) / (P * 4 * (cin + cpad))).max(mr).min(total);
+        let chunk = self.chunk_tiles();
         let mut v = Scratch::take(P * chunk * cin);
         let mut m = Scratch::take(P * chunk * cpad);
         let (vp, mp) = (SharedMut(v.as_mut_ptr()), SharedMut(m.as_mut_ptr()));
@@ -813,34 +824,22 @@ pub fn weight_grad(
     dy: &[f32],
     dw: &mut [f32],
 ) {
-    let (ho, wo) = (s.ho(), s.wo());
-    let (ty, tx) = (ho.div_ceil(4), wo.div_ceil(4));
-    let (hp2, wp2) = (4 * ty + 2, 4 * tx + 2);
-    let mut xp = Scratch::take(s.n * hp2 * wp2 * s.cin);
-    pad_into(x, s, padding, hp2, wp2, &mut xp);
-    let nr = isa.nr();
-    let npanel = s.cout.div_ceil(nr);
-    let cpad = npanel * nr;
+    let xp = padded_tiles(x, s, padding);
     let g = GradKernels {
-        k: Kernels {
+        k: Kernels::new(
             isa,
-            s: *s,
-            xp: &xp,
-            hp2,
-            wp2,
-            tx,
-            ty,
-            u: &[],
-            npanel,
-            cpad,
-            bias: None,
-            act: Act::Identity,
-            out: SharedMut(std::ptr::null_mut()),
-        },
+            s,
+            &xp,
+            &[],
+            None,
+            Act::Identity,
+            SharedMut(std::ptr::null_mut()),
+        ),
         dy,
     };
+    let cpad = g.k.cpad;
     let ulen = P * s.cin * cpad;
-    let du = if ulen * 4 <= 3 << 19 {
+    let du = if fused_fits(s.cin, cpad) {
         g.fused(ulen)
     } else {
         g.phased(ulen)
@@ -891,10 +890,7 @@ impl GradKernels<'_> {
         let (oy, ox) = (4 * tyi, 4 * txi);
         let (rows, cols) = (4.min(ho - oy), 4.min(wo - ox));
         let base = ((nn * ho + oy) * wo + ox) * cout;
-        let lane = lanes(k.isa);
-        let mut c0 = 0;
-        while c0 < cout {
-            let l = if cout - c0 >= lane { lane } else { 1 };
+        for (c0, l) in lane_blocks(k.isa, cout) {
             // SAFETY: reads the valid rows x cols of the tile inside dy; the caller gives d
             // room for 36 points at pstride.
             unsafe {
@@ -912,7 +908,6 @@ impl GradKernels<'_> {
                     pstride
                 );
             }
-            c0 += l;
         }
     }
 
@@ -961,11 +956,8 @@ impl GradKernels<'_> {
     /// Strips of tiles per task, one `dU` per rayon fold, summed at the end.
     fn fused(&self, ulen: usize) -> Vec<f32> {
         let k = &self.k;
-        let (mr, cin, cpad) = (k.isa.mr(), k.s.cin, k.cpad);
-        let per_tile = P * 4 * (cin + cpad);
-        let t_max = ((3 << 19) / per_tile / mr).clamp(1, 4) * mr;
-        let strips = k.tx.div_ceil(t_max);
-        let width = k.tx.div_ceil(strips);
+        let (cin, cpad) = (k.s.cin, k.cpad);
+        let (strips, width) = k.strips();
         let rows = k.s.n * k.ty;
         (0..rows * strips)
             .into_par_iter()
@@ -995,10 +987,7 @@ impl GradKernels<'_> {
                     du
                 },
             )
-            .reduce_with(|mut a, b| {
-                a.iter_mut().zip(&b).for_each(|(x, y)| *x += y);
-                a
-            })
+            .reduce_with(conv::add_vecs)
             .unwrap_or_else(|| vec![0.0; ulen])
     }
 
@@ -1006,9 +995,9 @@ impl GradKernels<'_> {
     /// block), each job owning its part of the single `dU`.
     fn phased(&self, ulen: usize) -> Vec<f32> {
         let k = &self.k;
-        let (mr, cin, cpad) = (k.isa.mr(), k.s.cin, k.cpad);
+        let (cin, cpad) = (k.s.cin, k.cpad);
         let total = k.s.n * k.ty * k.tx;
-        let chunk = ((24 << 20) / (P * 4 * (cin + cpad))).max(mr).min(total);
+        let chunk = k.chunk_tiles();
         let mut v = Scratch::take(P * chunk * cin);
         let mut d = Scratch::take(P * chunk * cpad);
         let mut du = vec![0.0f32; ulen];
@@ -1045,28 +1034,17 @@ unsafe impl Sync for GradKernels<'_> {}
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::kernels::conv::tests::{rand_vec, rel_err};
     use crate::kernels::conv::{self, ConvShape, PadMode};
 
-    fn rand_vec(len: usize, seed: u64) -> Vec<f32> {
-        let mut st = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(1);
-        (0..len)
-            .map(|_| {
-                st = st
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                ((st >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
-            })
-            .collect()
-    }
-
-    /// Winograd against the direct driver (forced off the Winograd path by its shape
-    /// test being bypassed here: the direct micro-kernel path is called on a layer of the
-    /// same size via `conv::forward_direct`).
+    /// [`conv3x3`] and [`weight_grad`] called directly (whatever [`suits`] says) against
+    /// the direct drivers, on layers taking both schedules (fused strips and phased chunks).
     #[test]
     fn matches_direct_convolution() {
         for isa in Isa::available() {
+            let mut schedules = [false; 2];
             for &(n, h, w, cin, cout, pad) in &[
-                (1, 8, 16, 16, 32, Padding::PANORAMA),
+                (1, 8, 16, 16, 32usize, Padding::PANORAMA),
                 (2, 7, 13, 20, 17, Padding::ZERO),
                 (
                     1,
@@ -1080,7 +1058,10 @@ mod tests {
                     },
                 ),
                 (1, 16, 40, 64, 64, Padding::PANORAMA),
+                // Transformed weights beyond L2: the phased schedule.
+                (1, 6, 9, 112, 120, Padding::PANORAMA),
             ] {
+                schedules[fused_fits(cin, cout.div_ceil(isa.nr()) * isa.nr()) as usize] = true;
                 let s = ConvShape {
                     n,
                     h,
@@ -1093,18 +1074,9 @@ mod tests {
                 let x = rand_vec(s.in_len(), 3);
                 let wt = rand_vec(s.weight_len(), 4);
                 let b = rand_vec(cout, 5);
+                let act = Act::LeakyRelu(0.1);
                 let mut direct = vec![0.0; s.out_len()];
-                conv::forward_direct(
-                    isa,
-                    &x,
-                    &s,
-                    pad,
-                    &wt,
-                    Some(&b),
-                    Act::LeakyRelu(0.1),
-                    &mut direct,
-                )
-                .unwrap();
+                conv::forward_direct(isa, &x, &s, pad, &wt, Some(&b), act, &mut direct).unwrap();
                 let ws = WinoShape {
                     n,
                     h,
@@ -1115,43 +1087,21 @@ mod tests {
                 };
                 let u = pack_weights(isa, &wt, cin, cout, false);
                 let mut wino = vec![0.0; s.out_len()];
-                conv3x3(
-                    isa,
-                    &x,
-                    &ws,
-                    pad,
-                    &u,
-                    Some(&b),
-                    Act::LeakyRelu(0.1),
-                    &mut wino,
-                );
-                // Weight gradient against the direct driver.
+                conv3x3(isa, &x, &ws, pad, &u, Some(&b), act, &mut wino);
+                let e = rel_err(&wino, &direct);
+                assert!(e < 2e-5, "{isa:?} {s:?}: relative error {e}");
                 let dyv = rand_vec(s.out_len(), 6);
                 let mut dw_direct = vec![0.0; s.weight_len()];
                 conv::weight_grad_direct(isa, &x, &s, pad, &dyv, &mut dw_direct, None).unwrap();
                 let mut dw = vec![0.0; s.weight_len()];
                 weight_grad(isa, &x, &ws, pad, &dyv, &mut dw);
-                let gs = dw_direct.iter().fold(0.0f32, |m, v| m.max(v.abs()));
-                let ge = dw_direct
-                    .iter()
-                    .zip(&dw)
-                    .fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
+                let e = rel_err(&dw, &dw_direct);
                 assert!(
-                    ge / gs < 2e-5,
-                    "{isa:?} {s:?}: weight gradient relative error {}",
-                    ge / gs
-                );
-                let scale = direct.iter().fold(0.0f32, |m, v| m.max(v.abs()));
-                let err = direct
-                    .iter()
-                    .zip(&wino)
-                    .fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
-                assert!(
-                    err / scale < 2e-5,
-                    "{isa:?} {s:?}: relative error {}",
-                    err / scale
+                    e < 2e-5,
+                    "{isa:?} {s:?}: weight gradient relative error {e}"
                 );
             }
+            assert_eq!(schedules, [true, true], "{isa:?}: both schedules tested");
         }
     }
 }

@@ -56,6 +56,18 @@ impl Activation {
     }
 }
 
+/// The gradient before a ReLU (`slope = 0`) or LeakyReLU with output `y`: `dy` where
+/// `y > 0`, `dy * slope` elsewhere, into `out`; parallel over chunks.
+pub(crate) fn grad_before_leaky(dy: &[f32], y: &[f32], slope: f32, out: &mut [f32]) {
+    out.par_chunks_mut(CHUNK)
+        .zip(dy.par_chunks(CHUNK).zip(y.par_chunks(CHUNK)))
+        .for_each(|(o, (d, y))| {
+            for ((o, &d), &y) in o.iter_mut().zip(d).zip(y) {
+                *o = if y > 0.0 { d } else { d * slope };
+            }
+        });
+}
+
 struct ActOp(Activation);
 
 impl CustomOp1 for ActOp {

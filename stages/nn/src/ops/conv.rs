@@ -2,12 +2,12 @@
 //! weights, and its backward (input, weight and bias gradients) on the fast drivers.
 
 use super::access::{check_f32, dims4, slice, tensor, with_values};
+use super::activation::grad_before_leaky;
 use crate::error::{NnError, Result};
 use crate::kernels::conv::{self, ConvShape, Padding};
 use crate::kernels::scratch::Scratch;
 use crate::kernels::{Act, Isa};
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Tensor};
-use rayon::prelude::*;
 
 /// The convolution op; apply it with [`conv2d`].
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -120,63 +120,55 @@ impl Conv2dOp {
     ) -> candle_core::Result<(Option<Tensor>, Tensor, Option<Tensor>)> {
         let s = self.shape(x.layout(), w.layout())?;
         let isa = Isa::detect();
-        // Gradient of the pre-activation output (the incoming gradient itself without an
-        // activation), in a pooled buffer.
-        let grad = grad.contiguous()?;
-        let (gst, gl) = grad.storage_and_layout();
-        let g = match &*gst {
-            candle_core::Storage::Cpu(cpu) => slice(cpu, gl)?,
-            _ => candle_core::bail!("pano-nn ops run on the CPU only"),
-        };
-        let mut own = None;
-        let gpre: &[f32] = if self.act == Act::Identity {
-            g
-        } else {
+        with_values(grad, |g| {
+            // Gradient of the pre-activation output (the incoming gradient itself without
+            // an activation), in a pooled buffer.
+            let mut own = None;
             let slope = match self.act {
-                Act::LeakyRelu(sl) => sl,
-                _ => 0.0,
+                Act::Identity => None,
+                Act::Relu => Some(0.0),
+                Act::LeakyRelu(sl) => Some(sl),
             };
-            let mut out = Scratch::take(g.len());
-            with_values(res, |r| {
-                out.par_chunks_mut(1 << 14)
-                    .zip(g.par_chunks(1 << 14).zip(r.par_chunks(1 << 14)))
-                    .for_each(|(o, (g, r))| {
-                        for ((o, &g), &r) in o.iter_mut().zip(g).zip(r) {
-                            *o = if r > 0.0 { g } else { g * slope };
-                        }
-                    });
-                Ok(())
+            let gpre: &[f32] = match slope {
+                None => g,
+                Some(slope) => {
+                    let mut out = Scratch::take(g.len());
+                    with_values(res, |r| {
+                        grad_before_leaky(g, r, slope, &mut out);
+                        Ok(())
+                    })?;
+                    &own.insert(out)[..]
+                }
+            };
+            let dx = if x.track_op() {
+                let mut dx = vec![0.0f32; s.in_len()];
+                with_values(w, |wv| {
+                    Ok(conv::input_grad(isa, gpre, &s, self.padding, wv, &mut dx)?)
+                })?;
+                Some(tensor(dx, x.dims(), x)?)
+            } else {
+                None
+            };
+            let mut dw = vec![0.0f32; s.weight_len()];
+            let mut db = has_bias.then(|| vec![0.0f32; s.cout]);
+            with_values(x, |xv| {
+                Ok(conv::weight_grad(
+                    isa,
+                    xv,
+                    &s,
+                    self.padding,
+                    gpre,
+                    &mut dw,
+                    db.as_deref_mut(),
+                )?)
             })?;
-            &own.insert(out)[..]
-        };
-        let dx = if x.track_op() {
-            let mut dx = vec![0.0f32; s.in_len()];
-            with_values(w, |wv| {
-                Ok(conv::input_grad(isa, gpre, &s, self.padding, wv, &mut dx)?)
-            })?;
-            Some(tensor(dx, x.dims(), x)?)
-        } else {
-            None
-        };
-        let mut dw = vec![0.0f32; s.weight_len()];
-        let mut db = has_bias.then(|| vec![0.0f32; s.cout]);
-        with_values(x, |xv| {
-            Ok(conv::weight_grad(
-                isa,
-                xv,
-                &s,
-                self.padding,
-                gpre,
-                &mut dw,
-                db.as_deref_mut(),
-            )?)
-        })?;
-        let dw = tensor(dw, w.dims(), w)?;
-        let db = match db {
-            Some(v) => Some(tensor(v, &[s.cout], w)?),
-            None => None,
-        };
-        Ok((dx, dw, db))
+            let dw = tensor(dw, w.dims(), w)?;
+            let db = match db {
+                Some(v) => Some(tensor(v, &[s.cout], w)?),
+                None => None,
+            };
+            Ok((dx, dw, db))
+        })
     }
 }
 

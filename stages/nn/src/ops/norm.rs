@@ -7,7 +7,7 @@
 //! per-(image, channel) coefficients.
 
 use super::access::{check_f32, dims4, slice, tensor, with_values};
-use super::activation::Activation;
+use super::activation::{grad_before_leaky, Activation};
 use crate::error::{NnError, Result};
 use candle_core::{CpuStorage, CustomOp3, Layout, Shape, Tensor};
 use rayon::prelude::*;
@@ -169,13 +169,7 @@ impl CustomOp3 for GroupNorm {
                             None => dy_in,
                             Some(s) => {
                                 let mut v = vec![0.0f32; dy_in.len()];
-                                v.par_chunks_mut(1 << 14)
-                                    .zip(dy_in.par_chunks(1 << 14).zip(yv.par_chunks(1 << 14)))
-                                    .for_each(|(o, (d, y))| {
-                                        for ((o, &d), &y) in o.iter_mut().zip(d).zip(y) {
-                                            *o = if y > 0.0 { d } else { d * s };
-                                        }
-                                    });
+                                grad_before_leaky(dy_in, yv, s, &mut v);
                                 dy_own = v;
                                 &dy_own
                             }

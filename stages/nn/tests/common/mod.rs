@@ -3,6 +3,21 @@
 #![allow(dead_code)]
 
 use candle_core::{Device, Tensor, Var};
+use pano_nn::kernels::conv::Padding;
+use pano_nn::kernels::Act;
+
+/// Asserts that a stride-1 3x3 convolution of `n x h x w x cin` to `cout` channels takes
+/// the Winograd path forward and backward (so a test meant for it does not silently run
+/// the direct path only).
+pub fn assert_winograd(n: usize, h: usize, w: usize, cin: usize, cout: usize) {
+    use pano_nn::kernels::winograd::suits;
+    assert!(suits(cin, cout, n * h * w) && suits(cout, cin, n * h * w));
+}
+
+/// `ops::conv2d` of input `t[0]`, weight `t[1]` and bias `t[2]` (none if absent).
+pub fn conv(t: &[Tensor], stride: usize, pad: Padding, act: Act) -> Tensor {
+    pano_nn::ops::conv2d(&t[0], &t[1], t.get(2), stride, pad, act).unwrap()
+}
 
 /// Deterministic values in [-1, 1).
 pub fn rand_vec(len: usize, seed: u64) -> Vec<f32> {
