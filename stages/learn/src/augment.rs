@@ -29,7 +29,8 @@ pub fn roll_flip_grid(g: &Grid<u8>, shift: usize, flip: bool) -> Grid<u8> {
     out
 }
 
-fn src_col(j: usize, w: usize, shift: usize, flip: bool) -> usize {
+/// The source column of output column `j` under [`roll_flip_image`].
+pub(crate) fn src_col(j: usize, w: usize, shift: usize, flip: bool) -> usize {
     let j = if flip { w - 1 - j } else { j };
     (j + shift) % w
 }

@@ -6,13 +6,13 @@
 
 use crate::data::Scene;
 use crate::error::{LearnError, Result};
-use crate::hdr::HdrEstimator;
-use crate::layout::{column_distances, estimate_layout, LayoutParams};
-use crate::metrics::{log_sq_error, mask_overlap, Confusion, IouReport};
+use crate::hdr::{is_saturated, HdrEstimator};
+use crate::layout::{estimate_layout, layout_errors, LayoutParams};
+use crate::metrics::{log_sq_error, log_sq_error_masked, mask_overlap, Confusion, IouReport};
 use crate::postprocess::{postprocess, PostParams};
 use crate::segment::Segmenter;
-use pano_core::semantic::LAMP;
-use pano_core::{color, Grid};
+use pano_core::color;
+use pano_core::semantic::{class_mask, LAMP};
 use serde::Serialize;
 use std::time::Instant;
 
@@ -82,29 +82,25 @@ pub fn evaluate(scenes: &[Scene], m: &EvalModels, voting: bool) -> Result<EvalRe
     let (mut ss, mut ss_ldr, mut ns) = (0.0f64, 0.0f64, 0u64);
     let (mut l_stu, mut l_ref, mut l_hdr) = ((0, 0), (0, 0), (0, 0));
     let (mut lay_err, mut ceil_err) = (Vec::new(), Vec::new());
+    let post_params = PostParams::default();
     for s in scenes {
-        let gt_lamp = s.semantic.map(|&c| c == LAMP);
+        let gt_lamp = class_mask(&s.semantic, LAMP);
         let est_hdr = match (&m.hdr, &s.hdr) {
             (Some(net), Some(gt)) => {
                 let est = net.estimate(&s.rgb)?;
                 let ldr = s.rgb.map(color::srgb_to_linear);
+                let saturated: Vec<bool> = s.rgb.data.chunks_exact(3).map(is_saturated).collect();
                 let (a, k) = log_sq_error(&est, gt);
                 let (b, _) = log_sq_error(&ldr, gt);
+                let (c, ks) = log_sq_error_masked(&est, gt, &saturated);
+                let (d, _) = log_sq_error_masked(&ldr, gt, &saturated);
                 se += a;
                 se_ldr += b;
                 n += k;
-                for (p, px) in s.rgb.data.chunks_exact(3).enumerate() {
-                    if px.iter().copied().fold(0.0f32, f32::max) >= 0.98 {
-                        for c in 0..3 {
-                            let k = 3 * p + c;
-                            let d = |v: f32| (1.0 + v.max(0.0) as f64).ln();
-                            ss += (d(est.data[k]) - d(gt.data[k])).powi(2);
-                            ss_ldr += (d(ldr.data[k]) - d(gt.data[k])).powi(2);
-                            ns += 1;
-                        }
-                    }
-                }
-                let bright = est.luminance().map(|&v| v > 2.0);
+                ss += c;
+                ss_ldr += d;
+                ns += ks;
+                let bright = est.luminance().map(|&v| v > post_params.lamp_hdr_threshold);
                 add(&mut l_hdr, mask_overlap(&bright, &gt_lamp));
                 Some(est)
             }
@@ -113,25 +109,15 @@ pub fn evaluate(scenes: &[Scene], m: &EvalModels, voting: bool) -> Result<EvalRe
         if let Some(st) = &m.student {
             let (pred, _) = st.segment_pano(&s.rgb)?;
             c_stu.add(&s.semantic, &pred);
-            let post = postprocess(&pred, est_hdr.as_ref(), &PostParams::default());
+            let post = postprocess(&pred, est_hdr.as_ref(), &post_params);
             c_post.add(&s.semantic, &post);
-            let lamp = |g: &Grid<u8>| g.map(|&c| c == LAMP);
-            add(&mut l_stu, mask_overlap(&lamp(&pred), &gt_lamp));
-            add(&mut l_ref, mask_overlap(&lamp(&post), &gt_lamp));
+            add(&mut l_stu, mask_overlap(&class_mask(&pred, LAMP), &gt_lamp));
+            add(&mut l_ref, mask_overlap(&class_mask(&post, LAMP), &gt_lamp));
             if let Some(gt) = &s.layout {
                 if let Ok(est) = estimate_layout(&post, &LayoutParams::default()) {
-                    let w = post.width;
-                    let mut rel: Vec<f64> = column_distances(&est.layout, w)
-                        .iter()
-                        .zip(column_distances(gt, w))
-                        .filter_map(|(a, b)| Some(((a.as_ref()? - b?) / b?).abs() as f64))
-                        .collect();
-                    if !rel.is_empty() {
-                        rel.sort_by(|a, b| a.total_cmp(b));
-                        lay_err.push(rel[rel.len() / 2]);
-                    }
-                    let truth = ((gt.ceiling_height - gt.camera_height) / gt.camera_height) as f64;
-                    ceil_err.push(((est.layout.ceiling_height - 1.0) as f64 - truth).abs() / truth);
+                    let (wall, ceiling) = layout_errors(&est.layout, gt, post.width);
+                    lay_err.extend(wall);
+                    ceil_err.push(ceiling);
                 }
             }
         }

@@ -5,7 +5,7 @@
 //! re-exposed copies of the real HDRs. The loss is an L2 on the residue that weighs
 //! saturated pixels (where the residue lives) more.
 
-use crate::augment::roll_flip_image;
+use crate::augment::{roll_flip_image, src_col};
 use crate::data::{batch, input_tensor, resize_srgb, tonemap_ldr, Scene};
 use crate::error::{LearnError, Result};
 use crate::loss::weighted_l2;
@@ -34,6 +34,14 @@ pub struct HdrParams {
     pub real_fraction: f64,
     /// Extra loss weight of pixels whose LDR is saturated.
     pub saturated_weight: f32,
+}
+
+/// An sRGB pixel counts as saturated (clipped by the camera) when a channel reaches this.
+pub const SATURATED: f32 = 0.98;
+
+/// Whether an sRGB pixel is saturated (see [`SATURATED`]).
+pub fn is_saturated(px: &[f32]) -> bool {
+    px.iter().copied().fold(0.0f32, f32::max) >= SATURATED
 }
 
 /// The residue target `ln(1 + max(hdr - ldr_linear, 0))`, per channel.
@@ -65,13 +73,8 @@ impl HdrEstimator {
 
     /// The estimated linear HDR panorama of an sRGB panorama.
     pub fn estimate(&self, ldr: &Image) -> Result<Image> {
-        let m = self.net.size_multiple();
-        if !ldr.height.is_multiple_of(m) || !ldr.width.is_multiple_of(m) || ldr.channels != 3 {
-            return Err(LearnError::Data(format!(
-                "image {}x{}x{}: the network needs RGB with sizes multiple of {m}",
-                ldr.height, ldr.width, ldr.channels
-            )));
-        }
+        self.net.check_size(ldr.height, ldr.width)?;
+        // input_tensor refuses anything but RGB.
         let res = self.net.infer(&input_tensor(ldr, None)?)?;
         let res = res.flatten_all()?.to_vec1::<f32>()?;
         let data = ldr
@@ -113,7 +116,7 @@ pub fn synthetic_pairs(scenes: &[Scene], height: usize) -> Result<Vec<HdrPair>> 
 /// a random exposure in [1/2, 2], tone-mapped to 8-bit sRGB.
 pub fn real_pair(hdr: &Image, height: usize, rng: &mut impl Rng) -> HdrPair {
     let w = hdr.width;
-    let r = roll_flip_image(hdr, rng.random_range(0..w), rng.random_bool(0.5));
+    let (shift, flip) = (rng.random_range(0..w), rng.random_bool(0.5));
     let frac = rng.random_range(0.5f32..=1.0);
     let ch = ((hdr.height as f32 * frac) as usize).clamp(1, hdr.height);
     let cw = (2 * ch).min(w);
@@ -122,8 +125,10 @@ pub fn real_pair(hdr: &Image, height: usize, rng: &mut impl Rng) -> HdrPair {
     let mut c = Image::new(ch, cw, 3);
     for i in 0..ch {
         for j in 0..cw {
-            let (a, b) = (r.index(top + i, left + j), c.index(i, j));
-            c.data[b..b + 3].copy_from_slice(&r.data[a..a + 3]);
+            // The crop of the rotated / mirrored panorama, read in place.
+            let a = hdr.index(top + i, src_col(left + j, w, shift, flip));
+            let b = c.index(i, j);
+            c.data[b..b + 3].copy_from_slice(&hdr.data[a..a + 3]);
         }
     }
     let exposure = 2f32.powf(rng.random_range(-1.0f32..1.0));
@@ -151,14 +156,12 @@ pub fn hdr_loss(
     for _ in 0..p.batch {
         let use_real =
             !real.is_empty() && (synthetic.is_empty() || rng.random_bool(p.real_fraction));
+        let drawn;
         let pair = if use_real {
-            real_pair(&real[rng.random_range(0..real.len())], p.height, rng)
+            drawn = real_pair(&real[rng.random_range(0..real.len())], p.height, rng);
+            &drawn
         } else {
-            let s = &synthetic[rng.random_range(0..synthetic.len())];
-            HdrPair {
-                ldr: roll_flip_image(&s.ldr, 0, false),
-                hdr: s.hdr.clone(),
-            }
+            &synthetic[rng.random_range(0..synthetic.len())]
         };
         let shift = rng.random_range(0..pair.ldr.width);
         let flip = rng.random_bool(0.5);
@@ -166,8 +169,12 @@ pub fn hdr_loss(
         let hdr = roll_flip_image(&pair.hdr, shift, flip);
         let res = residue(&ldr, &hdr);
         for px in ldr.data.chunks_exact(3) {
-            let sat = px.iter().copied().fold(0.0f32, f32::max) >= 0.98;
-            let wv = 1.0 + if sat { p.saturated_weight } else { 0.0 };
+            let wv = 1.0
+                + if is_saturated(px) {
+                    p.saturated_weight
+                } else {
+                    0.0
+                };
             weights.extend([wv; 3]);
         }
         targets.extend(res.data);

@@ -12,7 +12,7 @@ use pano_core::filters::{connected_components, Connectivity};
 use pano_core::geometry;
 use pano_core::layout::{Lamp, LampKind, Layout, Opening};
 use pano_core::room::{RoomError, RoomGeometry, CAMERA_HEIGHT};
-use pano_core::semantic::{CEILING, DOOR, LAMP, WINDOW};
+use pano_core::semantic::{class_mask, CEILING, DOOR, LAMP, WINDOW};
 use pano_core::Grid;
 use serde::{Deserialize, Serialize};
 
@@ -125,6 +125,25 @@ pub fn column_distances(layout: &Layout, w: usize) -> Vec<Option<f32>> {
     (0..w)
         .map(|j| ray_hit(&poly, horizontal_dir(j, w)).map(|(_, t)| t))
         .collect()
+}
+
+/// How far a layout is from the ground truth, both scaled to camera height 1, over `w`
+/// columns: the median of the per-column relative wall-distance errors (`None` when no
+/// column meets both polygons) and the relative error of the ceiling height above the
+/// camera.
+pub fn layout_errors(est: &Layout, gt: &Layout, w: usize) -> (Option<f64>, f64) {
+    let mut rel: Vec<f64> = column_distances(est, w)
+        .iter()
+        .zip(column_distances(gt, w))
+        .filter_map(|(a, b)| Some(((a.as_ref()? - b?) / b?).abs() as f64))
+        .collect();
+    rel.sort_by(|a, b| a.total_cmp(b));
+    let above = |l: &Layout| ((l.ceiling_height - l.camera_height) / l.camera_height) as f64;
+    let truth = above(gt);
+    (
+        rel.get(rel.len() / 2).copied(),
+        (above(est) - truth).abs() / truth,
+    )
 }
 
 /// Douglas-Peucker simplification of a closed polyline, split at its two mutually
@@ -314,37 +333,41 @@ struct Region {
     pixels: Vec<(usize, usize)>,
 }
 
+/// The connected regions of `class` with at least `min_px` pixels, in label order.
 fn regions(sem: &Grid<u8>, class: u8, min_px: usize) -> Vec<Region> {
-    let mask = sem.map(|&c| c == class);
-    let (labels, sizes) = connected_components(&mask, Connectivity::Eight);
+    let (labels, sizes) = connected_components(&class_mask(sem, class), Connectivity::Eight);
     let w = sem.width;
-    let mut out = Vec::new();
-    for (id, &size) in sizes.iter().enumerate().skip(1) {
-        if size < min_px {
-            continue;
+    // One pass over the labels gathers the pixels of every region large enough.
+    let mut members: Vec<Vec<(usize, usize)>> = sizes
+        .iter()
+        .map(|&n| Vec::with_capacity(if n >= min_px { n } else { 0 }))
+        .collect();
+    for (k, &l) in labels.data.iter().enumerate() {
+        let l = l as usize;
+        if l > 0 && sizes[l] >= min_px {
+            members[l].push((k / w, k % w));
         }
-        let mut cols = vec![false; w];
-        let mut rows = (usize::MAX, 0usize);
-        let mut pixels = Vec::with_capacity(size);
-        for (k, &l) in labels.data.iter().enumerate() {
-            if l as usize == id {
-                let (i, j) = (k / w, k % w);
+    }
+    members
+        .into_iter()
+        .filter(|p| !p.is_empty())
+        .filter_map(|pixels| {
+            let mut cols = vec![false; w];
+            let mut rows = (usize::MAX, 0usize);
+            for &(i, j) in &pixels {
                 cols[j] = true;
                 rows = (rows.0.min(i), rows.1.max(i));
-                pixels.push((i, j));
             }
-        }
-        if let Some((a, b)) = column_span(&cols) {
+            let (a, b) = column_span(&cols)?;
             let span = (b + w - a) % w;
-            out.push(Region {
+            Some(Region {
                 rows,
                 cols: (a, b),
                 centre_col: (a + span / 2) % w,
                 pixels,
-            });
-        }
-    }
-    out
+            })
+        })
+        .collect()
 }
 
 /// Point of the wall of column `col` at edge row `row` (continuous) in the layout frame.
@@ -517,6 +540,37 @@ mod tests {
         c[9] = true;
         c[0] = true;
         assert_eq!(column_span(&c), Some((8, 0)));
+    }
+
+    fn room(half_side: f32, camera: f32, ceiling: f32) -> Layout {
+        let s = half_side;
+        Layout {
+            camera_height: camera,
+            ceiling_height: ceiling,
+            floor_polygon: vec![[-s, -s], [s, -s], [s, s], [-s, s]],
+            windows: Vec::new(),
+            doors: Vec::new(),
+            lamps: Vec::new(),
+            nadir_occluder_deg: None,
+        }
+    }
+
+    #[test]
+    fn layout_errors_are_relative_and_scale_free() {
+        let gt = room(2.0, 1.0, 2.5);
+        let (wall, ceiling) = layout_errors(&gt, &gt, 64);
+        assert_eq!((wall, ceiling), (Some(0.0), 0.0));
+        // The same room measured with camera height 2 is the same room.
+        let (wall, ceiling) = layout_errors(&room(4.0, 2.0, 5.0), &gt, 64);
+        assert!(
+            wall.is_some_and(|e| e < 1e-6) && ceiling < 1e-6,
+            "{wall:?} {ceiling}"
+        );
+        // Walls 10% farther, ceiling 0.3 higher above the camera (1.5 -> 1.8).
+        let (wall, ceiling) = layout_errors(&room(2.2, 1.0, 2.8), &gt, 64);
+        let wall = wall.expect("columns");
+        assert!((wall - 0.1).abs() < 1e-5, "{wall}");
+        assert!((ceiling - 0.2).abs() < 1e-5, "{ceiling}");
     }
 
     #[test]

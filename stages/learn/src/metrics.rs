@@ -72,20 +72,59 @@ pub fn mask_overlap(a: &Grid<bool>, b: &Grid<bool>) -> (u64, u64) {
     (i, u)
 }
 
+/// Squared difference of `ln(1 + est)` and `ln(1 + gt)` (negative values count as 0).
+fn log_sq_diff(e: f32, g: f32) -> f64 {
+    let d = (1.0 + e.max(0.0) as f64).ln() - (1.0 + g.max(0.0) as f64).ln();
+    d * d
+}
+
 /// Sum of squared `ln(1 + est) - ln(1 + gt)` and the number of values (negative values
 /// count as 0).
 pub fn log_sq_error(est: &Image, gt: &Image) -> (f64, u64) {
-    let mut s = 0.0f64;
-    for (&e, &g) in est.data.iter().zip(&gt.data) {
-        let d = (1.0 + e.max(0.0) as f64).ln() - (1.0 + g.max(0.0) as f64).ln();
-        s += d * d;
-    }
+    let s = est
+        .data
+        .iter()
+        .zip(&gt.data)
+        .map(|(&e, &g)| log_sq_diff(e, g))
+        .sum();
     (s, est.data.len().min(gt.data.len()) as u64)
+}
+
+/// [`log_sq_error`] over the pixels whose flag in `keep` (one per pixel) is set.
+pub fn log_sq_error_masked(est: &Image, gt: &Image, keep: &[bool]) -> (f64, u64) {
+    let c = est.channels.max(1);
+    let (mut s, mut n) = (0.0f64, 0u64);
+    for ((e, g), _) in est
+        .data
+        .chunks_exact(c)
+        .zip(gt.data.chunks_exact(c))
+        .zip(keep)
+        .filter(|(_, &k)| k)
+    {
+        s += e
+            .iter()
+            .zip(g)
+            .map(|(&e, &g)| log_sq_diff(e, g))
+            .sum::<f64>();
+        n += c as u64;
+    }
+    (s, n)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn log_error_of_known_values_full_and_masked() {
+        let gt = Image::from_vec(1, 2, 1, vec![0.0, 1.0]);
+        let est = Image::from_vec(1, 2, 1, vec![1.0, -5.0]);
+        let l2 = 2f64.ln().powi(2);
+        let (s, n) = log_sq_error(&est, &gt);
+        assert!((s - 2.0 * l2).abs() < 1e-12 && n == 2, "{s} {n}");
+        let (s, n) = log_sq_error_masked(&est, &gt, &[false, true]);
+        assert!((s - l2).abs() < 1e-12 && n == 1, "{s} {n}");
+    }
 
     #[test]
     fn iou_of_a_known_confusion() {

@@ -24,14 +24,7 @@ impl NetSpec {
     /// The segmentation network: RGB + elevation in, 7 class logits out.
     pub fn segmentation(channels: Vec<usize>, bottleneck: usize) -> NetSpec {
         NetSpec {
-            unet: UNetConfig {
-                channels,
-                bottleneck,
-                norm: Norm::Group(4),
-                act: Activation::LeakyRelu(0.01),
-                out_act: Activation::Identity,
-                ..UNetConfig::reference(4, pano_core::semantic::NUM_CLASSES)
-            },
+            unet: unet(4, pano_core::semantic::NUM_CLASSES, channels, bottleneck),
             elevation_input: true,
         }
     }
@@ -39,16 +32,22 @@ impl NetSpec {
     /// The HDR network: sRGB in, the log-space HDR-LDR residue (3 channels) out.
     pub fn hdr(channels: Vec<usize>, bottleneck: usize) -> NetSpec {
         NetSpec {
-            unet: UNetConfig {
-                channels,
-                bottleneck,
-                norm: Norm::Group(4),
-                act: Activation::LeakyRelu(0.01),
-                out_act: Activation::Identity,
-                ..UNetConfig::reference(3, 3)
-            },
+            unet: unet(3, 3, channels, bottleneck),
             elevation_input: false,
         }
+    }
+}
+
+/// The U-Net shared by the learned stages: group norm (4 groups), LeakyReLU(0.01),
+/// linear output.
+fn unet(inputs: usize, outputs: usize, channels: Vec<usize>, bottleneck: usize) -> UNetConfig {
+    UNetConfig {
+        channels,
+        bottleneck,
+        norm: Norm::Group(4),
+        act: Activation::LeakyRelu(0.01),
+        out_act: Activation::Identity,
+        ..UNetConfig::reference(inputs, outputs)
     }
 }
 
@@ -131,6 +130,18 @@ impl Net {
     /// Input sizes must be multiples of this.
     pub fn size_multiple(&self) -> usize {
         self.spec.unet.size_multiple()
+    }
+
+    /// Refuses an `h x w` input the network cannot take (empty, or a side that is not a
+    /// multiple of [`Net::size_multiple`]).
+    pub fn check_size(&self, h: usize, w: usize) -> Result<()> {
+        let m = self.size_multiple();
+        if h == 0 || !h.is_multiple_of(m) || !w.is_multiple_of(m) {
+            return Err(LearnError::Data(format!(
+                "image {h}x{w}: the network needs sizes that are multiples of {m}"
+            )));
+        }
+        Ok(())
     }
 
     pub fn num_params(&self) -> usize {

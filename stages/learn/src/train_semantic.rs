@@ -112,21 +112,21 @@ pub fn student_loss(
     let mut gather = Vec::new();
     let mut tr_labels = Vec::new();
     let mut tr_conf = Vec::new();
-    let mut hw = None;
+    // The elevation channel of the first panorama; all of them must have its size.
+    let mut pano_el: Option<(usize, usize, Vec<f32>)> = None;
     for b in 0..p.batch {
         let s = pick(scenes, rng)?;
         let (h, w) = (s.rgb.height, s.rgb.width);
-        if hw.is_some_and(|x| x != (h, w)) {
+        let (h0, w0, el) = pano_el.get_or_insert_with(|| (h, w, pano_elevation(h, w)));
+        if (*h0, *w0) != (h, w) {
             return Err(LearnError::Data("training panoramas differ in size".into()));
         }
-        hw = Some((h, w));
         let shift = rng.random_range(0..w);
         let flip = rng.random_bool(0.5);
         let img = gain(
             &roll_flip_image(&s.rgb, shift, flip),
             rng.random_range(0.7f32..1.3),
         );
-        let el = pano_elevation(h, w);
         let x = input_tensor(&img, student.spec.elevation_input.then_some(&el[..]))?;
         let (l, c) = argmax_confidence(&teacher.infer(&x)?)?;
         reg_labels.extend(l);
