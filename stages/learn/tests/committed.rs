@@ -1,14 +1,17 @@
 //! The committed weights in `models/` load, and on four held-out synthetic rooms
-//! (seed 9001, rendered here at 256x512 with light sampling) the student's mIoU clears a
-//! modest bar and beats chance by far; the HDR network's log error beats the LDR image's.
+//! (seed 9001, rendered here at 256x512 with light sampling) the post-processed student
+//! stays close to what those weights scored when committed (mIoU 0.72; floor 0.96, wall
+//! 0.94, lamp 0.94), far above a model that only knows floor, ceiling and wall (mIoU about
+//! 0.4); the HDR network's log error beats the LDR image's, overall and where it clips.
 
-use pano_learn::data::Scene;
+use pano_core::semantic::{FLOOR, LAMP, WALL};
 use pano_learn::eval::{evaluate, EvalModels};
 use pano_learn::hdr::HdrEstimator;
 use pano_learn::net::Net;
 use pano_learn::segment::Segmenter;
-use pano_synth::{render_scene, SynthConfig};
 use std::path::Path;
+
+mod common;
 
 fn model(name: &str) -> Net {
     let p = Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -19,23 +22,7 @@ fn model(name: &str) -> Net {
 
 #[test]
 fn committed_models_segment_held_out_rooms() {
-    let cfg = SynthConfig {
-        supersampling: 1,
-        spec_samples: 2,
-        ..SynthConfig::new(256, 512)
-    };
-    let scenes: Vec<Scene> = (0..4)
-        .map(|k| {
-            let s = render_scene(&cfg, 9001, k).expect("render");
-            Scene {
-                id: s.id,
-                rgb: s.rgb,
-                semantic: s.semantic,
-                hdr: Some(s.image_hdr),
-                layout: Some(s.layout),
-            }
-        })
-        .collect();
+    let scenes = common::scenes(9001, 4, 256);
     let m = EvalModels {
         student: Some(Segmenter::new(model("semantic_student.safetensors")).expect("student")),
         teacher: None,
@@ -44,10 +31,14 @@ fn committed_models_segment_held_out_rooms() {
     let r = evaluate(&scenes, &m, false).expect("eval");
     let st = r.student_post.expect("student");
     eprintln!("student+post mIoU {:.3} on 4 held-out rooms", st.miou);
-    assert!(st.miou > 0.45, "mIoU {:.3}", st.miou);
-    let floor = st.per_class[1].1.unwrap_or(0.0);
-    let wall = st.per_class[3].1.unwrap_or(0.0);
-    assert!(floor > 0.7 && wall > 0.6, "floor {floor:.3} wall {wall:.3}");
+    assert!(st.miou > 0.65, "mIoU {:.3}", st.miou);
+    let iou = |c: u8| st.per_class[c as usize].1.unwrap_or(0.0);
+    let (floor, wall, lamp) = (iou(FLOOR), iou(WALL), iou(LAMP));
+    assert!(
+        floor > 0.9 && wall > 0.85 && lamp > 0.8,
+        "floor {floor:.3} wall {wall:.3} lamp {lamp:.3}"
+    );
     let h = r.hdr.expect("hdr");
+    assert!(h.log_rmse < h.log_rmse_ldr, "{h:?}");
     assert!(h.log_rmse_saturated < h.log_rmse_ldr_saturated, "{h:?}");
 }

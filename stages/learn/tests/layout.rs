@@ -2,22 +2,16 @@
 //! per-column wall distance of the estimated polygon (raw and Manhattan) must match the
 //! ground-truth layout scaled to camera height 1, and the fitted ceiling height too.
 
-use pano_learn::layout::{column_distances, estimate_layout, LayoutParams};
-use pano_synth::{render_scene, SynthConfig};
+use pano_learn::layout::{estimate_layout, layout_errors, LayoutParams};
+
+mod common;
 
 #[test]
 fn layout_from_true_semantics_matches_the_ground_truth_room() {
-    let cfg = SynthConfig {
-        supersampling: 1,
-        spec_samples: 1,
-        ..SynthConfig::new(128, 256)
-    };
     let mut errs = Vec::new();
     let mut manhattan_used = 0;
     let mut ceil_errs = Vec::new();
-    for k in 0..4 {
-        let s = render_scene(&cfg, 9001, k).expect("render");
-        let gt = column_distances(&s.layout, 256);
+    for (k, s) in common::render(9001, 4, 128, 1).into_iter().enumerate() {
         for manhattan in [false, true] {
             let est = estimate_layout(
                 &s.semantic,
@@ -30,16 +24,9 @@ fn layout_from_true_semantics_matches_the_ground_truth_room() {
             manhattan_used += usize::from(est.manhattan);
             assert_eq!(est.layout.camera_height, 1.0);
             assert!(est.layout.signed_area() > 0.0, "counter-clockwise polygon");
-            let d = column_distances(&est.layout, 256);
-            let mut rel: Vec<f32> = d
-                .iter()
-                .zip(&gt)
-                .filter_map(|(a, b)| Some((a.as_ref()? - b.as_ref()?).abs() / b.as_ref()?))
-                .collect();
-            rel.sort_by(|a, b| a.total_cmp(b));
-            errs.push((k, manhattan, rel[rel.len() / 2]));
-            let truth = (s.layout.ceiling_height - s.layout.camera_height) / s.layout.camera_height;
-            ceil_errs.push(((est.layout.ceiling_height - 1.0) - truth).abs() / truth);
+            let (wall, ceiling) = layout_errors(&est.layout, &s.layout, 256);
+            errs.push((k, manhattan, wall.expect("columns hitting both polygons")));
+            ceil_errs.push(ceiling);
         }
     }
     eprintln!("median relative wall-distance errors (scene, manhattan, err): {errs:?}");

@@ -2,37 +2,17 @@
 //! a run resumes from its checkpoint, the loss curve files are written, and the student's
 //! transfer loss sends gradients through the perspective warp into the network.
 
-use pano_learn::data::Scene;
 use pano_learn::net::{Net, NetSpec};
 use pano_learn::train_semantic::{
     class_weights, student_loss, teacher_loss, StudentParams, TeacherParams,
 };
 use pano_learn::trainer::{step_rng, train, TrainRun};
-use pano_synth::{render_scene, SynthConfig};
 
-fn scenes(n: u64, h: usize) -> Vec<Scene> {
-    let cfg = SynthConfig {
-        supersampling: 1,
-        spec_samples: 2,
-        ..SynthConfig::new(h, 2 * h)
-    };
-    (0..n)
-        .map(|k| {
-            let s = render_scene(&cfg, 100, k).expect("render");
-            Scene {
-                id: s.id,
-                rgb: s.rgb,
-                semantic: s.semantic,
-                hdr: Some(s.image_hdr),
-                layout: Some(s.layout),
-            }
-        })
-        .collect()
-}
+mod common;
 
 #[test]
 fn teacher_loss_falls_and_training_resumes() {
-    let sc = scenes(3, 64);
+    let sc = common::scenes(100, 3, 64);
     let tp = TeacherParams {
         batch: 4,
         crop: 32,
@@ -83,26 +63,18 @@ fn teacher_loss_falls_and_training_resumes() {
     let back = Net::load(&s2.weights).expect("load");
     let x = candle_core::Tensor::rand(0f32, 1f32, (1, 32, 64, 4), &candle_core::Device::Cpu)
         .expect("x");
-    let a = net2
-        .infer(&x)
-        .expect("a")
-        .flatten_all()
-        .expect("f")
-        .to_vec1::<f32>()
-        .expect("v");
-    let b = back
-        .infer(&x)
-        .expect("b")
-        .flatten_all()
-        .expect("f")
-        .to_vec1::<f32>()
-        .expect("v");
+    let output = |n: &Net| -> Vec<f32> {
+        n.infer(&x)
+            .and_then(|y| Ok(y.flatten_all()?.to_vec1::<f32>()?))
+            .expect("inference")
+    };
+    let (a, b) = (output(&net2), output(&back));
     assert_eq!(a, b);
 }
 
 #[test]
 fn student_transfer_loss_reaches_the_network_through_the_warp() {
-    let sc = scenes(2, 32);
+    let sc = common::scenes(100, 2, 32);
     let teacher = Net::new(NetSpec::segmentation(vec![8, 16], 16), 1).expect("teacher");
     let student = Net::new(NetSpec::segmentation(vec![8, 16], 16), 2).expect("student");
     let only_trans = StudentParams {
