@@ -36,12 +36,48 @@ impl PerspectiveView {
         (self.width as f32 / 2.0) / (self.fov / 2.0).tan()
     }
 
+    /// The view's camera with its basis and focal length computed once: loops over pixels
+    /// take it instead of calling [`PerspectiveView::ray`] (four trigonometric calls each).
+    pub fn camera(&self) -> Camera {
+        let (f, r, u) = self.basis();
+        Camera {
+            f,
+            r,
+            u,
+            focal: self.focal(),
+            cx: self.width as f32 / 2.0,
+            cy: self.height as f32 / 2.0,
+        }
+    }
+
     /// Unit ray through the centre of view pixel `(y, x)` (may be fractional).
     pub fn ray(&self, y: f32, x: f32) -> Vec3 {
-        let (f, r, u) = self.basis();
-        let fl = self.focal();
-        let px = (x + 0.5 - self.width as f32 / 2.0) / fl;
-        let py = (y + 0.5 - self.height as f32 / 2.0) / fl;
+        self.camera().ray(y, x)
+    }
+
+    /// Continuous view pixel `(y, x)` of a direction, or `None` if it is behind the camera.
+    pub fn project(&self, d: Vec3) -> Option<(f32, f32)> {
+        self.camera().project(d)
+    }
+}
+
+/// A [`PerspectiveView`]'s basis (forward, right, up), focal length and centre.
+#[derive(Clone, Copy, Debug)]
+pub struct Camera {
+    f: Vec3,
+    r: Vec3,
+    u: Vec3,
+    focal: f32,
+    cx: f32,
+    cy: f32,
+}
+
+impl Camera {
+    /// Unit ray through the centre of view pixel `(y, x)` (may be fractional).
+    pub fn ray(&self, y: f32, x: f32) -> Vec3 {
+        let (f, r, u) = (self.f, self.r, self.u);
+        let px = (x + 0.5 - self.cx) / self.focal;
+        let py = (y + 0.5 - self.cy) / self.focal;
         normalize([
             f[0] + px * r[0] - py * u[0],
             f[1] + px * r[1] - py * u[1],
@@ -51,14 +87,12 @@ impl PerspectiveView {
 
     /// Continuous view pixel `(y, x)` of a direction, or `None` if it is behind the camera.
     pub fn project(&self, d: Vec3) -> Option<(f32, f32)> {
-        let (f, r, u) = self.basis();
-        let z = dot(d, f);
+        let z = dot(d, self.f);
         if z <= 1e-6 {
             return None;
         }
-        let fl = self.focal();
-        let x = dot(d, r) / z * fl + self.width as f32 / 2.0 - 0.5;
-        let y = -dot(d, u) / z * fl + self.height as f32 / 2.0 - 0.5;
+        let x = dot(d, self.r) / z * self.focal + self.cx - 0.5;
+        let y = -dot(d, self.u) / z * self.focal + self.cy - 0.5;
         Some((y, x))
     }
 }
@@ -96,11 +130,12 @@ pub fn sample_dir(pano: &Image, d: Vec3, out: &mut [f32]) {
 
 /// Samples a perspective view from a panorama (bilinear, wrap-aware).
 pub fn sample_view(pano: &Image, view: &PerspectiveView) -> Image {
+    let cam = view.camera();
     let mut out = Image::new(view.height, view.width, pano.channels);
     let ch = pano.channels;
     for y in 0..view.height {
         for x in 0..view.width {
-            let d = view.ray(y as f32, x as f32);
+            let d = cam.ray(y as f32, x as f32);
             let i = out.index(y, x);
             sample_dir(pano, d, &mut out.data[i..i + ch]);
         }
@@ -110,10 +145,11 @@ pub fn sample_view(pano: &Image, view: &PerspectiveView) -> Image {
 
 /// Samples a label map (e.g. semantics) into a view by nearest neighbour.
 pub fn sample_view_nearest<T: Clone>(pano: &Grid<T>, view: &PerspectiveView, fill: T) -> Grid<T> {
+    let cam = view.camera();
     let mut out = Grid::new(view.height, view.width, fill);
     for y in 0..view.height {
         for x in 0..view.width {
-            let d = view.ray(y as f32, x as f32);
+            let d = cam.ray(y as f32, x as f32);
             let (r, c) = geometry::dir_to_pixel_index(d, pano.height, pano.width);
             out.set(y, x, pano.get(r, c).clone());
         }
@@ -130,6 +166,7 @@ pub fn back_project(
     height: usize,
     width: usize,
 ) -> (Image, Grid<bool>) {
+    let cam = view.camera();
     let ch = view_img.channels;
     let mut out = Image::new(height, width, ch);
     let mut cover = Grid::new(height, width, false);
@@ -137,7 +174,7 @@ pub fn back_project(
     for i in 0..height {
         for j in 0..width {
             let d = geometry::pixel_to_dir(i, j, height, width);
-            if let Some((y, x)) = view.project(d) {
+            if let Some((y, x)) = cam.project(d) {
                 if y >= -0.5
                     && x >= -0.5
                     && y <= view.height as f32 - 0.5
@@ -161,11 +198,12 @@ pub fn back_project_nearest<T: Clone>(
     height: usize,
     width: usize,
 ) -> Grid<Option<T>> {
+    let cam = view.camera();
     let mut out = Grid::new(height, width, None);
     for i in 0..height {
         for j in 0..width {
             let d = geometry::pixel_to_dir(i, j, height, width);
-            if let Some((y, x)) = view.project(d) {
+            if let Some((y, x)) = cam.project(d) {
                 let yi = (y + 0.5).floor();
                 let xi = (x + 0.5).floor();
                 if yi >= 0.0
@@ -191,10 +229,11 @@ pub fn splat(
     acc: &mut Image,
     weights: &mut Grid<f32>,
 ) {
+    let cam = view.camera();
     let ch = view_img.channels.min(acc.channels);
     for y in 0..view.height {
         for x in 0..view.width {
-            let d = view.ray(y as f32, x as f32);
+            let d = cam.ray(y as f32, x as f32);
             let (r, c) = geometry::dir_to_pixel_index(d, acc.height, acc.width);
             let src = view_img.index(y, x);
             let dst = acc.index(r, c);

@@ -48,10 +48,11 @@ pub fn voting_views(size: usize) -> Vec<PerspectiveView> {
 
 /// Elevation over pi/2 of each view pixel's ray (row-major).
 pub fn view_elevation(view: &PerspectiveView) -> Vec<f32> {
+    let cam = view.camera();
     let mut v = Vec::with_capacity(view.width * view.height);
     for y in 0..view.height {
         for x in 0..view.width {
-            let d = view.ray(y as f32, x as f32);
+            let d = cam.ray(y as f32, x as f32);
             let (_, phi) = geometry::dir_to_angles(d);
             v.push(phi / FRAC_PI_2);
         }
@@ -61,10 +62,11 @@ pub fn view_elevation(view: &PerspectiveView) -> Vec<f32> {
 
 /// Index (row * w + col) of the panorama pixel nearest to each view pixel's ray.
 pub fn view_pano_index(view: &PerspectiveView, h: usize, w: usize) -> Vec<u32> {
+    let cam = view.camera();
     let mut v = Vec::with_capacity(view.width * view.height);
     for y in 0..view.height {
         for x in 0..view.width {
-            let d = view.ray(y as f32, x as f32);
+            let d = cam.ray(y as f32, x as f32);
             let (r, c) = geometry::dir_to_pixel_index(d, h, w);
             v.push((r * w + c) as u32);
         }
