@@ -64,13 +64,16 @@ struct HdrStage {
 impl Stage for HdrStage {
     fn process(&mut self, input: &StageInput<'_>) -> Result<Artifacts, StageError> {
         let img = decode_image(input.get("@image")?, "@image").map_err(failed)?;
-        let m = self.est.net.size_multiple();
-        if !img.height.is_multiple_of(m) || !img.width.is_multiple_of(m) || img.channels != 3 {
+        if img.channels != 3 {
             return Err(StageError::BadInput(format!(
-                "image {}x{}x{}: the HDR network needs RGB with a size multiple of {m}",
-                img.height, img.width, img.channels
+                "image with {} channels: the HDR network needs RGB",
+                img.channels
             )));
         }
+        self.est
+            .net
+            .check_size(img.height, img.width)
+            .map_err(|e| StageError::BadInput(format!("HDR network: {e}")))?;
         let hdr = self.est.estimate(&img).map_err(failed)?;
         let exr = pano_core::io::encode_exr(&hdr).map_err(failed)?;
         Ok(Artifacts::new()

@@ -82,13 +82,10 @@ struct SemanticStage {
 impl Stage for SemanticStage {
     fn process(&mut self, input: &StageInput<'_>) -> Result<Artifacts, StageError> {
         let img = decode_image(input.get("@image")?, "@image").map_err(failed)?;
-        let m = self.seg.net.size_multiple();
-        if !img.height.is_multiple_of(m) || !img.width.is_multiple_of(m) {
-            return Err(StageError::BadInput(format!(
-                "image {}x{}: the semantic network needs a size that is a multiple of {m}",
-                img.height, img.width
-            )));
-        }
+        self.seg
+            .net
+            .check_size(img.height, img.width)
+            .map_err(|e| StageError::BadInput(format!("semantic network: {e}")))?;
         let (mut sem, _) = self.seg.segment_pano(&img).map_err(failed)?;
         if self.p.postprocess {
             let hdr = match input.get("@hdr") {
