@@ -1,11 +1,12 @@
-# The main pipeline: every stage that exists so far. Its default source renders synthetic
-# rooms (no data to fetch); `panodecomp run pipelines/decompose.yaml --input DIR` runs it on
-# a directory of real panoramas instead. Model paths are relative to the working directory
-# (run from the repository root).
+# The main pipeline: every decomposition stage that exists so far. Its default source renders
+# synthetic rooms (no data to fetch); `panodecomp run pipelines/decompose.yaml --input DIR`
+# runs it on a directory of real panoramas instead. Model paths are relative to the working
+# directory (run from the repository root).
 #
-# Semantics are predicted (stage `semantic`); `sun_direction` still reads the ground-truth
-# sunlight image `@sunlight` of synthetic scenes until the sunlight detection network exists,
-# so on real inputs that stage fails its items with a clear reason.
+# Ports are wired by name: each stage's input ports (`image`, `hdr`, `semantic`) are fed by
+# the one stage that provides them, and `inputs: { port: stage }` says which where several
+# could. The synthetic source's ground truth has its own ports (`gt.semantic`,
+# `gt.sunlight`), which only evaluation kinds may read: nothing here can run on it.
 name: decompose
 source:
   synth: { count: 8, seed: 1 }
@@ -17,20 +18,13 @@ stages:
   - id: hdr
     kind: hdr
   - id: semantic
-    kind: semantic
-    inputs: [input, hdr]
+    kind: semantic            # image <- input, hdr <- hdr (lamp rule)
   - id: layout
-    kind: layout
-    inputs: [semantic]
+    kind: layout              # semantic <- semantic
   - id: masks
-    kind: coarse_masks
-    inputs: [semantic, input]
-  - id: sun
-    kind: sun_direction
-    inputs: [semantic, input, masks]
+    kind: coarse_masks        # image <- input, semantic <- semantic
   - id: preview
     kind: preview
     params: { width: 512, semantic_overlay: 0.35 }
-    inputs: [semantic, input]
 sink:
   dir: ../out/decompose

@@ -1,14 +1,17 @@
 //! `panodecomp bench`: engine throughput. A pipeline of trivial stages measures the
 //! engine's own cost (per item per stage, items/s, with the sled cache and ledger on), a
-//! long manifest run checks that memory stays flat, and the real stages are timed with 1
-//! and 2 workers. The trivial kinds live only in this benchmark's registry, never in the
+//! long manifest run checks that memory stays flat, and the main pipeline
+//! (`pipelines/decompose.yaml`, its stages wired as the file wires them) is timed on
+//! synthetic scenes with 1 and 2 workers per stage, with each stage's share of the time. The trivial kinds live only in this benchmark's registry, never in the
 //! pipeline registry.
 
 use crate::artifacts::Artifacts;
 use crate::pipeline::{
-    Pipeline, QueueConfig, RetryPolicy, SinkConfig, SourceSpec, StageSpec, SynthSource,
+    Binding, Pipeline, QueueConfig, RetryPolicy, SinkConfig, SourceSpec, StageSpec, SynthSource,
 };
-use crate::registry::{Registry, Stage, StageError, StageInput, StageKind};
+use crate::registry::{
+    ArtifactType, Kind, Port, RegisterError, Registry, Role, Stage, StageError, StageInput,
+};
 use crate::runtime::{self, fair::FairShare, progress::JobProgress, RunOptions};
 use crate::store::Store;
 use serde::Serialize;
@@ -18,13 +21,19 @@ use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-/// A trivial stage: hashes its inputs (or the item id) into a 32-byte artifact.
+/// A trivial kind: hashes its input port `h` (or the item id) into a 32-byte port `h`.
 struct Trivial {
     ingest: bool,
     name: &'static str,
 }
 
-impl StageKind for Trivial {
+/// The trivial kinds take no parameters.
+#[derive(Default, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct NoParams {}
+
+impl Kind for Trivial {
+    type Params = NoParams;
     fn name(&self) -> &'static str {
         self.name
     }
@@ -34,13 +43,24 @@ impl StageKind for Trivial {
     fn description(&self) -> &'static str {
         "benchmark: hash of the inputs"
     }
-    fn is_ingest(&self) -> bool {
-        self.ingest
+    fn role(&self) -> Role {
+        if self.ingest {
+            Role::Ingest
+        } else {
+            Role::Transform
+        }
     }
-    fn check_params(&self, _params: &serde_json::Value) -> Result<serde_json::Value, String> {
-        Ok(serde_json::json!({}))
+    fn inputs(&self) -> Vec<Port> {
+        if self.ingest {
+            Vec::new()
+        } else {
+            vec![Port::new("h", ArtifactType::Json)]
+        }
     }
-    fn instantiate(&self, _params: &serde_json::Value) -> Result<Box<dyn Stage>, StageError> {
+    fn outputs(&self) -> Vec<Port> {
+        vec![Port::new("h", ArtifactType::Json)]
+    }
+    fn instantiate(&self, _params: &NoParams) -> Result<Box<dyn Stage>, StageError> {
         Ok(Box::new(TrivialStage))
     }
 }
@@ -51,36 +71,42 @@ impl Stage for TrivialStage {
     fn process(&mut self, input: &StageInput<'_>) -> Result<Artifacts, StageError> {
         let mut h = blake3::Hasher::new();
         h.update(input.item.id.as_bytes());
-        for (_, a) in input.upstream {
-            for b in a.entries.values() {
-                h.update(b);
-            }
+        if let Ok(b) = input.get("h") {
+            h.update(b);
         }
         Ok(Artifacts::new().with("@h", h.finalize().as_bytes().to_vec()))
     }
 }
 
-fn trivial_registry() -> Registry {
+fn trivial_registry() -> Result<Registry, RegisterError> {
     let mut r = Registry::empty();
-    r.register(Arc::new(Trivial {
+    r.register(Trivial {
         ingest: true,
         name: "bench_ingest",
-    }));
-    r.register(Arc::new(Trivial {
+    })?;
+    r.register(Trivial {
         ingest: false,
         name: "bench_step",
-    }));
-    r
+    })?;
+    Ok(r)
 }
 
-fn stage(id: &str, kind: &str, inputs: &[&str], workers: usize) -> StageSpec {
+fn stage(id: &str, kind: &str, input: Option<&str>, workers: usize) -> StageSpec {
     StageSpec {
         id: id.into(),
         kind: kind.into(),
         params: serde_json::json!({}),
         workers,
         threads: 1,
-        inputs: inputs.iter().map(|s| s.to_string()).collect(),
+        bindings: input
+            .map(|i| Binding {
+                port: "h".into(),
+                stage: i.into(),
+                output: "h".into(),
+            })
+            .into_iter()
+            .collect(),
+        inputs: input.map(String::from).into_iter().collect(),
     }
 }
 
@@ -95,10 +121,10 @@ fn trivial_pipeline(manifest: &Path, out: &Path) -> Pipeline {
         },
         retry: RetryPolicy::default(),
         stages: vec![
-            stage("input", "bench_ingest", &[], 1),
-            stage("a", "bench_step", &["input"], 1),
-            stage("b", "bench_step", &["a"], 1),
-            stage("c", "bench_step", &["b"], 1),
+            stage("input", "bench_ingest", None, 1),
+            stage("a", "bench_step", Some("input"), 1),
+            stage("b", "bench_step", Some("a"), 1),
+            stage("c", "bench_step", Some("b"), 1),
         ],
         sink: SinkConfig {
             dir: out.to_path_buf(),
@@ -160,6 +186,15 @@ pub struct RealFigures {
     pub workers: usize,
     pub seconds: f64,
     pub items_per_s: f64,
+    /// Compute time of each stage (ms per item, and share of all stages' compute time).
+    pub stage_share: Vec<StageShare>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct StageShare {
+    pub stage: String,
+    pub ms_per_item: f64,
+    pub share: f64,
 }
 
 #[derive(Debug, Serialize)]
@@ -206,9 +241,10 @@ pub fn run_bench(
     items: u64,
     memory_items: u64,
     real_items: u64,
+    main_pipeline: &Path,
 ) -> Result<BenchReport, Box<dyn std::error::Error>> {
     std::fs::create_dir_all(scratch)?;
-    let registry = trivial_registry();
+    let registry = trivial_registry()?;
     // Engine overhead through three trivial stages (plus the ingest), cache and ledger on.
     let manifest = scratch.join("trivial.txt");
     write_manifest(&manifest, items)?;
@@ -274,46 +310,74 @@ pub fn run_bench(
     } else {
         None
     };
-    // Real stages: synthetic rendering + coarse masks + sun direction.
-    let standard = Registry::standard();
+    // The main pipeline's stages, wired as its file wires them, on synthetic scenes.
+    let standard = crate::registry::standard();
     let mut real = Vec::new();
     if real_items > 0 {
+        let (main, _) = Pipeline::load(main_pipeline, &standard)?;
         for workers in [1usize, 2] {
             let store = Store::open(&scratch.join(format!("state-real-{workers}")))?;
-            let p = Pipeline {
-                name: "bench-real".into(),
-                source: SourceSpec::Synth(SynthSource {
-                    count: real_items,
-                    seed: 7,
-                    first: 0,
-                }),
-                size: (256, 512),
-                queue: QueueConfig::default(),
-                retry: RetryPolicy::default(),
-                stages: vec![
-                    StageSpec {
-                        params: serde_json::json!({"size": "256x512"}),
-                        ..stage("input", "synth", &[], workers)
-                    },
-                    stage("masks", "coarse_masks", &["input"], workers),
-                    stage("sun", "sun_direction", &["input", "masks"], workers),
-                ],
-                sink: SinkConfig {
-                    dir: scratch.join("out-real"),
-                    stages: Some(vec![]),
-                },
-                input_roots: Vec::new(),
+            let mut p = main.clone();
+            p.name = "bench-real".into();
+            p.source = SourceSpec::Synth(SynthSource {
+                count: real_items,
+                seed: 7,
+                first: 0,
+            });
+            if let Some(st) = p
+                .stages
+                .iter_mut()
+                .find(|s| s.id == crate::pipeline::INPUT_STAGE)
+            {
+                st.kind = p.source.ingest_kind().into();
+                st.params = serde_json::json!({"size": format!("{}x{}", p.size.0, p.size.1)});
+            }
+            for st in &mut p.stages {
+                st.workers = workers;
+                st.threads = 1;
+            }
+            p.sink = SinkConfig {
+                dir: scratch.join("out-real"),
+                stages: Some(vec![]),
             };
+            let progress = JobProgress::new();
             let s = rayon::ThreadPoolBuilder::new()
                 .num_threads(1)
                 .build()?
-                .install(|| run(&store, &standard, &p, &format!("bench-real-{workers}")))?;
+                .install(|| {
+                    run_with(
+                        &store,
+                        &standard,
+                        &p,
+                        &format!("bench-real-{workers}"),
+                        progress.clone(),
+                    )
+                })?;
+            let snap = progress.snapshot();
+            let busy: f64 = snap.stages.iter().map(|st| st.busy_ms).sum();
             real.push(RealFigures {
-                pipeline: "synth -> coarse_masks -> sun_direction (1 thread per worker)".into(),
+                pipeline: format!(
+                    "{} ({}), synthetic source, 1 thread per worker",
+                    main_pipeline.display(),
+                    p.stages
+                        .iter()
+                        .map(|s| s.id.as_str())
+                        .collect::<Vec<_>>()
+                        .join(" -> ")
+                ),
                 items: real_items,
                 workers,
                 seconds: s.elapsed_s,
                 items_per_s: real_items as f64 / s.elapsed_s,
+                stage_share: snap
+                    .stages
+                    .iter()
+                    .map(|st| StageShare {
+                        stage: st.stage.clone(),
+                        ms_per_item: st.busy_ms / real_items as f64,
+                        share: if busy > 0.0 { st.busy_ms / busy } else { 0.0 },
+                    })
+                    .collect(),
             });
         }
     }

@@ -1,9 +1,11 @@
 //! `panodecomp`: the streaming dataflow engine that runs panorama pipelines.
 //!
-//! - [`pipeline`]: YAML pipelines, parsed with positions and validated;
-//! - [`registry`]: the [`registry::Stage`] contract and the kinds a pipeline can name;
-//! - [`kinds`]: the project's stage kinds, adapters around the `stages/` crates;
-//! - [`artifacts`]: what stages exchange;
+//! - [`pipeline`]: YAML pipelines, parsed with positions and validated: kinds, typed
+//!   parameters, port wiring and types, cycles;
+//! - [`registry`]: the stage contract ([`pano_contract`]) as the engine sees it, and the
+//!   standard registry;
+//! - [`kinds`]: one registration line per stage kind (the kinds live in `stages/`);
+//! - [`artifacts`]: what stages exchange (re-exported from [`pano_contract`]);
 //! - [`source`]: streaming item sources;
 //! - [`store`]: the sled ledger and content-addressed cache;
 //! - [`runtime`]: stage actors, bounded queues, retries, the sink and group commit;
@@ -12,7 +14,7 @@
 //! - [`pool`]: the long-running worker pool and its HTTP API;
 //! - [`bench`]: the engine benchmark.
 
-pub mod artifacts;
+pub use pano_contract::artifacts;
 pub mod bench;
 pub mod confine;
 pub mod job;

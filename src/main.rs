@@ -109,12 +109,16 @@ fn main() -> ExitCode {
     }
 }
 
-/// Logs to stderr, as text or JSON lines; `RUST_LOG` filters (default `warn`).
+/// Logs to stderr, as text or JSON lines; `RUST_LOG` filters (default `warn`). Colour
+/// escapes only when stderr is a terminal (and `NO_COLOR` is unset).
 fn init_logging(format: &str) {
+    use std::io::IsTerminal;
     use tracing_subscriber::EnvFilter;
     let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("warn"));
+    let ansi = std::io::stderr().is_terminal() && std::env::var_os("NO_COLOR").is_none();
     let builder = tracing_subscriber::fmt()
         .with_env_filter(filter)
+        .with_ansi(ansi)
         .with_writer(std::io::stderr);
     let _ = if format == "json" {
         builder.json().try_init()

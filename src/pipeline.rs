@@ -5,17 +5,27 @@
 //! `params`, `workers`, `threads`, `inputs`), a sink writing each item's outputs in the
 //! layout of `CONVENTIONS.md`, a retry policy and queue bounds.
 //!
-//! The source is ingested by an implicit stage with id `input`: `decode` for files,
-//! `synth` for synthetic scenes. Stages without `inputs` read from `input`.
+//! The source is ingested by an implicit stage with id `input`, of the ingest kind the
+//! source declares ([`SourceSpec::ingest_kind`]).
+//!
+//! Validation does everything that can be known before a job starts: every kind exists, its
+//! `params` parse into the kind's typed struct (stored in canonical form, which job ids and
+//! cache keys hash), and every input port of every stage is wired to exactly one output port
+//! of the same type ([`Binding`]). `inputs: { port: stage }` (or `port: stage.output_port`)
+//! names the provider; a port left out is wired to the one stage that provides a port of its
+//! name, and is an error when none or several do. Ground-truth ports (`gt.*`) feed only
+//! evaluation kinds. Nothing depends on the order anything is written in.
 //!
 //! Every error names the file, line and column and says what is wrong.
 
-use crate::registry::Registry;
+use crate::registry::{Registry, Role, StageKind};
+pub use pano_contract::parse_size;
 use serde::Deserialize;
 use serde_saphyr::Spanned;
 use std::collections::{BTreeMap, HashMap};
 use std::fmt;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 /// The id of the implicit ingest stage.
 pub const INPUT_STAGE: &str = "input";
@@ -128,8 +138,9 @@ struct RawStage {
     workers: Option<usize>,
     #[serde(default)]
     threads: Option<usize>,
+    /// `port: stage` or `port: stage.output_port`.
     #[serde(default)]
-    inputs: Vec<Spanned<String>>,
+    inputs: BTreeMap<String, Spanned<String>>,
 }
 
 // ---------------------------------------------------------------- validated pipeline
@@ -226,15 +237,26 @@ pub struct SinkConfig {
     pub stages: Option<Vec<String>>,
 }
 
+/// One wired input port: the value of `port` comes from output port `output` of `stage`.
+#[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord, serde::Serialize, serde::Deserialize)]
+pub struct Binding {
+    pub port: String,
+    pub stage: String,
+    pub output: String,
+}
+
 /// One stage of the validated graph.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct StageSpec {
     pub id: String,
     pub kind: String,
-    /// Parameters as given (validated by the stage kind).
+    /// Canonical parameters: the kind's typed struct with every default filled in.
     pub params: serde_json::Value,
     pub workers: usize,
     pub threads: usize,
+    /// The wired input ports, by port name.
+    pub bindings: Vec<Binding>,
+    /// The stages feeding it (from `bindings`, sorted, each once).
     pub inputs: Vec<String>,
 }
 
@@ -303,7 +325,15 @@ impl Pipeline {
             kinds.push(SourceSpec::Dir(resolve(&d.value)));
         }
         if let Some(g) = &src.glob {
-            kinds.push(SourceSpec::Glob(resolve(&g.value)));
+            let pattern = resolve(&g.value);
+            let name = pattern
+                .file_name()
+                .map(|n| n.to_string_lossy().to_string())
+                .unwrap_or_default();
+            if let Err(m) = crate::source::file_pattern(&name) {
+                errors.push(err(Pos::of(g), format!("source.glob: {m}")));
+            }
+            kinds.push(SourceSpec::Glob(pattern));
         }
         if let Some(m) = &src.manifest {
             kinds.push(SourceSpec::Manifest(resolve(&m.value)));
@@ -340,18 +370,32 @@ impl Pipeline {
                 (256, 512)
             }
         };
-        let ingest_kind = match &source {
-            Some(SourceSpec::Synth(_)) => "synth",
-            _ => "decode",
-        };
+        let ingest_kind = source
+            .as_ref()
+            .map(SourceSpec::ingest_kind)
+            .unwrap_or("decode");
+        let ingest_params = serde_json::json!({ "size": format!("{}x{}", size.0, size.1) });
+        let ingest_params = registry
+            .get(ingest_kind)
+            .ok_or_else(|| format!("the registry has no ingest kind `{ingest_kind}`"))
+            .and_then(|k| k.canonical_params(&ingest_params))
+            .unwrap_or_else(|m| {
+                errors.push(err(spos, m));
+                ingest_params
+            });
         let mut stages = vec![StageSpec {
             id: INPUT_STAGE.into(),
             kind: ingest_kind.into(),
-            params: serde_json::json!({ "size": format!("{}x{}", size.0, size.1) }),
+            params: ingest_params,
             workers: src.workers.unwrap_or(1).max(1),
             threads: src.threads.unwrap_or(1).max(1),
+            bindings: vec![],
             inputs: vec![],
         }];
+        let mut kinds_of: HashMap<String, Arc<dyn StageKind>> = HashMap::new();
+        if let Some(k) = registry.get(ingest_kind) {
+            kinds_of.insert(INPUT_STAGE.into(), k);
+        }
 
         // Stages: ids, kinds, params.
         let mut positions: HashMap<String, Pos> = HashMap::new();
@@ -381,7 +425,7 @@ impl Pipeline {
                 continue;
             }
             let kpos = Pos::of(&st.kind);
-            let params = st
+            let mut params = st
                 .params
                 .as_ref()
                 .map(|p| p.value.clone())
@@ -391,45 +435,59 @@ impl Pipeline {
                     kpos,
                     format!("unknown stage kind `{}`; known kinds: {}", st.kind.value, registry.pipeline_kinds().join(", ")),
                 )),
-                Some(k) if k.is_ingest() => errors.push(err(
+                Some(k) if k.role() == Role::Ingest => errors.push(err(
                     kpos,
                     format!("stage kind `{}` is the ingest stage of a source and runs implicitly as stage `{INPUT_STAGE}`", st.kind.value),
                 )),
                 Some(k) => {
-                    if let Err(m) = k.check_params(&params) {
-                        let ppos = st.params.as_ref().map(Pos::of).unwrap_or(kpos);
-                        errors.push(err(ppos, format!("bad params for stage `{id}` (kind `{}`): {m}", st.kind.value)));
+                    match k.canonical_params(&params) {
+                        Ok(c) => params = c,
+                        Err(m) => {
+                            let ppos = st.params.as_ref().map(Pos::of).unwrap_or(kpos);
+                            errors.push(err(ppos, format!("bad params for stage `{id}` (kind `{}`): {m}", st.kind.value)));
+                        }
                     }
+                    kinds_of.insert(id.clone(), k);
                 }
             }
-            let inputs: Vec<String> = if st.inputs.is_empty() {
-                vec![INPUT_STAGE.into()]
-            } else {
-                st.inputs.iter().map(|s| s.value.clone()).collect()
-            };
             stages.push(StageSpec {
                 id,
                 kind: st.kind.value.clone(),
                 params,
                 workers: st.workers.unwrap_or(1),
                 threads: st.threads.unwrap_or(1),
-                inputs,
+                bindings: vec![],
+                inputs: vec![],
             });
             if st.workers == Some(0) || st.threads == Some(0) {
                 errors.push(err(ipos, "workers and threads must be at least 1".into()));
             }
         }
-        // Inputs exist.
-        for (st, raw_st) in stages.iter().skip(1).zip(&raw.stages) {
-            for inp in &raw_st.inputs {
-                if !positions.contains_key(&inp.value) {
-                    errors.push(err(
-                        Pos::of(inp),
-                        format!(
-                            "stage `{}` has input `{}`, which is not a stage of this pipeline",
-                            st.id, inp.value
-                        ),
-                    ));
+        // Ports: every input port wired to one output port of the same type.
+        if errors.is_empty() {
+            for (k, raw_st) in raw.stages.iter().enumerate() {
+                let st = &stages[k + 1];
+                let Some(kind) = kinds_of.get(&st.id) else {
+                    continue;
+                };
+                match wire(st, kind.as_ref(), &raw_st.inputs, &kinds_of, &stages) {
+                    Ok(b) => {
+                        let mut inputs: Vec<String> = b.iter().map(|b| b.stage.clone()).collect();
+                        inputs.sort();
+                        inputs.dedup();
+                        if inputs.is_empty() {
+                            // A stage that reads nothing still runs once per item, after the
+                            // ingest stage.
+                            inputs.push(INPUT_STAGE.into());
+                        }
+                        stages[k + 1].bindings = b;
+                        stages[k + 1].inputs = inputs;
+                    }
+                    Err(es) => {
+                        for (pos, m) in es {
+                            errors.push(err(pos.unwrap_or(Pos::of(&raw_st.kind)), m));
+                        }
+                    }
                 }
             }
         }
@@ -520,13 +578,33 @@ impl Pipeline {
         Ok((p, text))
     }
 
-    /// Replaces the source by a directory of images (`--input`): the ingest stage becomes
-    /// `decode`.
-    pub fn set_input_dir(&mut self, dir: PathBuf) {
-        self.source = SourceSpec::Dir(dir);
-        if let Some(st) = self.stages.iter_mut().find(|s| s.id == INPUT_STAGE) {
-            st.kind = "decode".into();
+    /// Replaces the source by a directory of images (`--input`), and the ingest stage by
+    /// the kind that source declares. The wiring stays valid only if the new ingest kind
+    /// provides every port the old one fed, so the pipeline is validated anew.
+    pub fn set_input_dir(&mut self, dir: PathBuf, registry: &Registry) -> Result<(), String> {
+        let source = SourceSpec::Dir(dir);
+        let kind = source.ingest_kind();
+        let k = registry
+            .get(kind)
+            .ok_or_else(|| format!("the registry has no ingest kind `{kind}`"))?;
+        let outputs: Vec<&str> = k.outputs().iter().map(|p| p.name).collect();
+        for s in &self.stages {
+            for b in s.bindings.iter().filter(|b| b.stage == INPUT_STAGE) {
+                if !outputs.contains(&b.output.as_str()) {
+                    return Err(format!(
+                        "stage `{}` reads `{}` from the source's ingest stage, which a file source (kind `{kind}`) does not provide",
+                        s.id, b.output
+                    ));
+                }
+            }
         }
+        self.source = source;
+        if let Some(st) = self.stages.iter_mut().find(|s| s.id == INPUT_STAGE) {
+            let size = serde_json::json!({ "size": format!("{}x{}", self.size.0, self.size.1) });
+            st.kind = kind.into();
+            st.params = k.canonical_params(&size)?;
+        }
+        Ok(())
     }
 
     /// Ids of the stages that read from `id`.
@@ -567,31 +645,155 @@ fn unknown_key_position(text: &str, message: &str) -> Option<Pos> {
     None
 }
 
-/// Parses `HxW` with a 2:1 aspect.
-pub fn parse_size(s: &str) -> Result<(usize, usize), String> {
-    let (h, w) = s
-        .split_once('x')
-        .ok_or_else(|| format!("`{s}` is not HxW (e.g. 256x512)"))?;
-    let h: usize = h
-        .trim()
-        .parse()
-        .map_err(|_| format!("`{s}`: height is not a number"))?;
-    let w: usize = w
-        .trim()
-        .parse()
-        .map_err(|_| format!("`{s}`: width is not a number"))?;
-    if h < 16 || w != 2 * h {
-        return Err(format!(
-            "`{s}`: a panorama size must be HxW with W = 2H (2:1) and H at least 16"
-        ));
+/// Topological order of the stages, or the ids left in cycles.
+type PortErrors = Vec<(Option<Pos>, String)>;
+
+/// Wires the input ports of stage `st` (kind `kind`): explicitly from `inputs:`, else to the
+/// single stage of the pipeline that provides a port of that name.
+fn wire(
+    st: &StageSpec,
+    kind: &dyn StageKind,
+    explicit: &BTreeMap<String, Spanned<String>>,
+    kinds_of: &HashMap<String, Arc<dyn StageKind>>,
+    stages: &[StageSpec],
+) -> Result<Vec<Binding>, PortErrors> {
+    let mut errors: PortErrors = Vec::new();
+    let ports = kind.inputs();
+    let names = || {
+        let n: Vec<String> = ports.iter().map(|p| format!("`{}`", p.name)).collect();
+        if n.is_empty() {
+            "none".to_string()
+        } else {
+            n.join(", ")
+        }
+    };
+    for (port, v) in explicit {
+        if !ports.iter().any(|p| p.name == port) {
+            errors.push((
+                Some(Pos::of(v)),
+                format!(
+                    "stage `{}` (kind `{}`) has no input port `{port}`; its input ports: {}",
+                    st.id,
+                    kind.name(),
+                    names()
+                ),
+            ));
+        }
     }
-    if h > 8192 {
-        return Err(format!("`{s}`: height above 8192"));
+    let mut bindings = Vec::new();
+    for port in &ports {
+        let (provider, output, pos) = match explicit.get(port.name) {
+            Some(v) => {
+                let (sid, out) = v.value.split_once('.').unwrap_or((&v.value, port.name));
+                (sid.to_string(), out.to_string(), Some(Pos::of(v)))
+            }
+            None => {
+                let candidates: Vec<&StageSpec> = stages
+                    .iter()
+                    .filter(|s| s.id != st.id)
+                    .filter(|s| {
+                        kinds_of
+                            .get(&s.id)
+                            .is_some_and(|k| k.outputs().iter().any(|o| o.name == port.name))
+                    })
+                    .collect();
+                match candidates.as_slice() {
+                    [] if !port.required => continue,
+                    [] => {
+                        errors.push((
+                            None,
+                            format!(
+                                "input port `{}` ({}) of stage `{}` has no provider: no stage of this pipeline provides `{}`",
+                                port.name, port.ty, st.id, port.name
+                            ),
+                        ));
+                        continue;
+                    }
+                    [one] => (one.id.clone(), port.name.to_string(), None),
+                    many => {
+                        let ids: Vec<String> = many.iter().map(|s| format!("`{}`", s.id)).collect();
+                        errors.push((
+                            None,
+                            format!(
+                                "input port `{}` of stage `{}` is ambiguous: {} all provide it; say which with `inputs: {{ {}: {} }}`",
+                                port.name,
+                                st.id,
+                                ids.join(", "),
+                                port.name,
+                                many[0].id
+                            ),
+                        ));
+                        continue;
+                    }
+                }
+            }
+        };
+        if provider == st.id {
+            errors.push((
+                pos,
+                format!("stage `{}` cannot feed its own port `{}`", st.id, port.name),
+            ));
+            continue;
+        }
+        let Some(pk) = kinds_of.get(&provider) else {
+            errors.push((
+                pos,
+                format!(
+                    "stage `{}` wires port `{}` to `{provider}`, which is not a stage of this pipeline",
+                    st.id, port.name
+                ),
+            ));
+            continue;
+        };
+        let outs = pk.outputs();
+        let Some(out) = outs.iter().find(|o| o.name == output) else {
+            let list: Vec<String> = outs.iter().map(|o| format!("`{}`", o.name)).collect();
+            errors.push((
+                pos,
+                format!(
+                    "stage `{provider}` (kind `{}`) provides no port `{output}`, which stage `{}` wires to its port `{}`; it provides: {}",
+                    pk.name(),
+                    st.id,
+                    port.name,
+                    if list.is_empty() { "nothing".into() } else { list.join(", ") }
+                ),
+            ));
+            continue;
+        };
+        if out.is_ground_truth() && kind.role() != Role::Evaluation {
+            errors.push((
+                pos,
+                format!(
+                    "stage `{}` (kind `{}`) would read ground truth `{provider}.{output}`: ground truth feeds only evaluation kinds",
+                    st.id,
+                    kind.name()
+                ),
+            ));
+            continue;
+        }
+        if out.ty != port.ty {
+            errors.push((
+                pos,
+                format!(
+                    "type mismatch: input port `{}` of stage `{}` takes {}, but `{provider}.{output}` is {}",
+                    port.name, st.id, port.ty, out.ty
+                ),
+            ));
+            continue;
+        }
+        bindings.push(Binding {
+            port: port.name.to_string(),
+            stage: provider,
+            output,
+        });
     }
-    Ok((h, w))
+    if errors.is_empty() {
+        Ok(bindings)
+    } else {
+        Err(errors)
+    }
 }
 
-/// Topological order of the stages, or the ids left in cycles.
 fn topo_order(stages: &[StageSpec]) -> Result<Vec<String>, Vec<String>> {
     let mut indeg: BTreeMap<&str, usize> = stages.iter().map(|s| (s.id.as_str(), 0)).collect();
     for s in stages {

@@ -41,6 +41,8 @@ pub enum PoolError {
         #[source]
         source: Box<PoolError>,
     },
+    #[error("sink: {0}")]
+    Sink(String),
     #[error("token file {path}: {source}")]
     Token {
         path: String,
@@ -127,7 +129,11 @@ pub fn confine(
         }
         SourceSpec::Synth(_) => {}
     }
-    p.sink.dir = check_under_roots(&p.sink.dir, roots)?;
+    p.sink.dir = check_under_roots(&p.sink.dir, roots).map_err(|e| {
+        PoolError::Sink(format!(
+            "{e}; submit with `--out DIR` (a folder under one of the data roots), or start the pool with `--root` covering it"
+        ))
+    })?;
     // Manifest lines and directory entries are checked per item when the job reads them.
     p.input_roots = roots.to_vec();
     Ok(())
@@ -139,6 +145,57 @@ struct Running {
     cancelled: Arc<AtomicBool>,
 }
 
+/// What one submission may ask for; each is a `serve` flag. Exceeding one is a 4xx answer.
+#[derive(Clone, Debug)]
+pub struct Limits {
+    /// Workers of one stage.
+    pub max_workers: usize,
+    /// Rayon threads of one stage worker.
+    pub max_threads: usize,
+    /// Height of the working size (and of synthetic scenes).
+    pub max_height: usize,
+    /// Jobs running or queued at once.
+    pub max_jobs: usize,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Limits {
+            max_workers: 8,
+            max_threads: 8,
+            max_height: 2048,
+            max_jobs: 16,
+        }
+    }
+}
+
+impl Limits {
+    /// Checks a submitted pipeline against the caps of stages and sizes.
+    pub fn check(&self, p: &Pipeline) -> Result<(), String> {
+        for s in &p.stages {
+            if s.workers > self.max_workers {
+                return Err(format!(
+                    "stage `{}` asks for {} workers; this pool allows at most {} (serve --max-workers)",
+                    s.id, s.workers, self.max_workers
+                ));
+            }
+            if s.threads > self.max_threads {
+                return Err(format!(
+                    "stage `{}` asks for {} threads; this pool allows at most {} (serve --max-threads)",
+                    s.id, s.threads, self.max_threads
+                ));
+            }
+        }
+        if p.size.0 > self.max_height {
+            return Err(format!(
+                "working size {}x{} is above this pool's limit of height {} (serve --max-height)",
+                p.size.0, p.size.1, self.max_height
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// The pool: its store, slots and running jobs.
 pub struct Pool {
     pub store: Store,
@@ -147,6 +204,7 @@ pub struct Pool {
     /// Folders stage path parameters may also read from (the pool's models).
     pub read_roots: Vec<PathBuf>,
     pub share: Arc<FairShare>,
+    pub limits: Limits,
     token: String,
     running: Mutex<HashMap<String, Running>>,
     metrics: Option<metrics_exporter_prometheus::PrometheusHandle>,
@@ -186,15 +244,17 @@ impl Pool {
         roots: Vec<PathBuf>,
         read_roots: Vec<PathBuf>,
         workers: usize,
+        limits: Limits,
         metrics: Option<metrics_exporter_prometheus::PrometheusHandle>,
     ) -> Result<Arc<Pool>, PoolError> {
         let token = load_or_create_token(store.root())?;
         Ok(Arc::new(Pool {
             store,
-            registry: Registry::standard(),
+            registry: crate::registry::standard(),
             roots,
             read_roots,
             share: FairShare::new(workers),
+            limits,
             token,
             running: Mutex::new(HashMap::new()),
             metrics,
@@ -276,10 +336,27 @@ impl Pool {
             }
         };
         if let Some(i) = &req.input {
-            p.set_input_dir(abs(i));
+            p.set_input_dir(abs(i), &self.registry)
+                .map_err(|e| (StatusCode::UNPROCESSABLE_ENTITY, e))?;
         }
-        if let Some(o) = &req.out {
-            p.sink.dir = abs(o);
+        match &req.out {
+            Some(o) => p.sink.dir = abs(o),
+            None => p.sink.dir = self.default_sink(&p, &base),
+        }
+        self.limits
+            .check(&p)
+            .map_err(|e| (StatusCode::UNPROCESSABLE_ENTITY, e))?;
+        {
+            let running = self.running.lock().unwrap_or_else(|p| p.into_inner()).len();
+            if running >= self.limits.max_jobs {
+                return Err((
+                    StatusCode::TOO_MANY_REQUESTS,
+                    format!(
+                        "the pool runs {running} jobs, its limit (serve --max-jobs {}); submit again when one has finished",
+                        self.limits.max_jobs
+                    ),
+                ));
+            }
         }
         let cwd = std::env::current_dir().unwrap_or_default();
         confine(&mut p, &self.roots, &self.read_roots, &cwd, &self.registry)
@@ -303,6 +380,32 @@ impl Pool {
         let id = record.id.clone();
         self.start(record);
         Ok(id)
+    }
+
+    /// Where a submission without `out` writes: a relative `sink.dir` of the pipeline (such
+    /// as the shipped `../out/decompose`, written relative to the repository's `pipelines/`)
+    /// is placed under the data root that holds the input (else the first root), with its
+    /// `..` and `.` components dropped: `ROOT/out/decompose`. An absolute one is kept, and
+    /// [`confine`] refuses it when it lies outside every root.
+    fn default_sink(&self, p: &Pipeline, base: &Path) -> PathBuf {
+        let Ok(written) = p.sink.dir.strip_prefix(base) else {
+            return p.sink.dir.clone();
+        };
+        let rest: PathBuf = written
+            .components()
+            .filter(|c| matches!(c, std::path::Component::Normal(_)))
+            .collect();
+        let input = match &p.source {
+            SourceSpec::Dir(d) | SourceSpec::Glob(d) | SourceSpec::Manifest(d) => Some(d.clone()),
+            SourceSpec::Synth(_) => None,
+        };
+        let root = input
+            .and_then(|d| {
+                let d = d.canonicalize().unwrap_or(d);
+                self.roots.iter().find(|r| d.starts_with(r)).cloned()
+            })
+            .unwrap_or_else(|| base.to_path_buf());
+        root.join(rest)
     }
 
     pub fn view(&self, id: &str) -> Option<JobView> {

@@ -32,6 +32,26 @@ impl SourceError {
     }
 }
 
+impl SourceSpec {
+    /// The ingest kind that reads this source's items into the pipeline, as stage `input`.
+    pub fn ingest_kind(&self) -> &'static str {
+        match self {
+            SourceSpec::Synth(_) => "synth",
+            SourceSpec::Dir(_) | SourceSpec::Glob(_) | SourceSpec::Manifest(_) => "decode",
+        }
+    }
+}
+
+/// Compiles the file-name pattern of a glob source (`*`, `?`, `[abc]`, `{a,b}`; `*` does not
+/// cross `/`), with the maintained `globset` crate.
+pub fn file_pattern(pattern: &str) -> Result<globset::GlobMatcher, String> {
+    globset::GlobBuilder::new(pattern)
+        .literal_separator(true)
+        .build()
+        .map(|g| g.compile_matcher())
+        .map_err(|e| format!("bad glob pattern `{pattern}`: {e}"))
+}
+
 /// The id of synthetic scene `index` of `seed` (also its output folder name).
 pub fn synth_id(seed: u64, index: u64) -> String {
     pano_synth::scene_id(seed, index)
@@ -114,7 +134,11 @@ fn open_unchecked(spec: &SourceSpec) -> Result<Items, SourceError> {
                 .file_name()
                 .map(|s| s.to_string_lossy().to_string())
                 .unwrap_or_default();
-            let files = list_dir(&dir, |name| glob_match(&pat, name))?;
+            let matcher = file_pattern(&pat).map_err(|reason| SourceError::Invalid {
+                path: pattern.display().to_string(),
+                reason,
+            })?;
+            let files = list_dir(&dir, |name| matcher.is_match(name))?;
             Ok(Box::new(files.into_iter().map(|p| Ok(file_item(p)))))
         }
         SourceSpec::Manifest(path) => {
@@ -184,29 +208,16 @@ fn list_dir(dir: &Path, keep: impl Fn(&str) -> bool) -> Result<Vec<PathBuf>, Sou
     Ok(files)
 }
 
-/// `*` (any run) and `?` (any one character) matching of a file name.
-pub fn glob_match(pattern: &str, name: &str) -> bool {
-    fn m(p: &[char], n: &[char]) -> bool {
-        match (p.first(), n.first()) {
-            (None, None) => true,
-            (Some('*'), _) => m(&p[1..], n) || (!n.is_empty() && m(p, &n[1..])),
-            (Some('?'), Some(_)) => m(&p[1..], &n[1..]),
-            (Some(a), Some(b)) if a == b => m(&p[1..], &n[1..]),
-            _ => false,
-        }
-    }
-    let p: Vec<char> = pattern.chars().collect();
-    let n: Vec<char> = name.chars().collect();
-    m(&p, &n)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     #[test]
     fn glob() {
-        assert!(glob_match("*.jpg", "a.jpg"));
-        assert!(glob_match("room_??.png", "room_01.png"));
-        assert!(!glob_match("*.jpg", "a.png"));
+        let m = |p: &str, n: &str| file_pattern(p).expect("pattern").is_match(n);
+        assert!(m("*.jpg", "a.jpg"));
+        assert!(m("room_??.png", "room_01.png"));
+        assert!(m("room_{a,b}.png", "room_b.png"));
+        assert!(!m("*.jpg", "a.png"));
+        assert!(file_pattern("room_[.png").is_err());
     }
 }

@@ -36,7 +36,10 @@ fn a_slow_stage_back_pressures_its_upstream_within_the_byte_bound() {
         writeln!(f, "item{k}").expect("w");
     }
     drop(f);
-    let reg = common::registry(&[("big", true, big), ("slow", false, slow)]);
+    let reg = common::registry(&[
+        ("big", true, big, &[], &["big"]),
+        ("slow", false, slow, &["big"], &["n"]),
+    ]);
     // 64 items would fit the item bound; the 4 MiB byte bound must hold it to 4.
     let queue = QueueConfig {
         capacity: 64,
@@ -47,7 +50,7 @@ fn a_slow_stage_back_pressures_its_upstream_within_the_byte_bound() {
         &manifest,
         &d.join("out"),
         queue,
-        &[("input", "big", &[]), ("slow", "slow", &["input"])],
+        &[("input", "big", &[]), ("slow", "slow", &[("big", "input")])],
     );
     let store = Store::open(&d.join("state")).expect("store");
     let progress = JobProgress::new();

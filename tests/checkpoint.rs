@@ -29,7 +29,10 @@ fn a_long_stage_is_recorded_running_while_it_computes() {
     std::fs::create_dir_all(&d).expect("dir");
     let manifest = d.join("m.txt");
     std::fs::write(&manifest, "only-item\n").expect("manifest");
-    let reg = common::registry(&[("fast", true, fast), ("slow", false, slow)]);
+    let reg = common::registry(&[
+        ("fast", true, fast, &[], &["id"]),
+        ("slow", false, slow, &[], &["id"]),
+    ]);
     let queue = QueueConfig {
         capacity: 4,
         max_mib: 4,
@@ -39,7 +42,7 @@ fn a_long_stage_is_recorded_running_while_it_computes() {
         &manifest,
         &d.join("out"),
         queue,
-        &[("input", "fast", &[]), ("slow", "slow", &["input"])],
+        &[("input", "fast", &[]), ("slow", "slow", &[])],
     );
     let store = Store::open(&d.join("state")).expect("store");
     let opts = RunOptions {

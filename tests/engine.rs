@@ -215,26 +215,68 @@ fn walk(dir: &std::path::Path) -> Vec<std::path::PathBuf> {
     v
 }
 
+fn ingest_ok(
+    input: &panodecomp::registry::StageInput<'_>,
+) -> Result<panodecomp::artifacts::Artifacts, panodecomp::registry::StageError> {
+    Ok(panodecomp::artifacts::Artifacts::new()
+        .with("@id", input.item.id.as_bytes().to_vec())
+        .with("a.txt", b"ingested\n".to_vec()))
+}
+
+fn boom(
+    input: &panodecomp::registry::StageInput<'_>,
+) -> Result<panodecomp::artifacts::Artifacts, panodecomp::registry::StageError> {
+    Err(panodecomp::registry::StageError::BadInput(format!(
+        "{} has no floor",
+        String::from_utf8_lossy(input.get("id")?)
+    )))
+}
+
 #[test]
 fn an_item_failing_at_a_later_stage_keeps_the_files_of_its_finished_stages() {
+    use panodecomp::runtime::{self, fair::FairShare, progress::JobProgress, RunOptions};
+    use std::sync::atomic::AtomicBool;
+    use std::sync::Arc;
     let d = tmpdir("partial");
-    write_panoramas(&d.join("in"), 2, 32);
-    let p = d.join("p.yaml");
-    // `coarse_masks` needs `@semantic`, which no stage of this pipeline produces.
-    let yaml = format!(
-        "name: partial\nsource:\n  dir: {}\n  size: 32x64\nstages:\n  - id: preview\n    kind: preview\n    params: {{ width: 64 }}\n  - id: masks\n    kind: coarse_masks\nsink:\n  dir: {}\n",
-        d.join("in").display(),
-        d.join("out").display()
+    let manifest = d.join("m.txt");
+    std::fs::write(&manifest, "one\ntwo\n").expect("manifest");
+    let reg = registry(&[
+        ("ok", true, ingest_ok, &[], &["id"]),
+        ("boom", false, boom, &["id"], &[]),
+    ]);
+    let mut p = manifest_pipeline(
+        "partial",
+        &manifest,
+        &d.join("out"),
+        panodecomp::pipeline::QueueConfig::default(),
+        &[("input", "ok", &[]), ("later", "boom", &[("id", "input")])],
     );
-    std::fs::write(&p, yaml).expect("pipeline");
-    let r = run(&p, &d.join("state"));
-    assert_eq!(r.code, Some(3), "{}", r.stderr);
+    p.sink.stages = None;
+    let store = panodecomp::store::Store::open(&d.join("state")).expect("store");
+    let s = runtime::run_job(
+        &store,
+        &reg,
+        &p,
+        &RunOptions {
+            job_id: "partial".into(),
+            stop: Arc::new(AtomicBool::new(false)),
+            share: FairShare::new(1),
+            progress: JobProgress::new(),
+        },
+    )
+    .expect("run");
+    assert_eq!((s.done, s.failed), (0, 2));
+    let dead = store.dead_letters("partial").expect("dead letters");
+    assert_eq!(dead.len(), 2);
     assert!(
-        r.stderr.contains("needs artifact `@semantic`"),
-        "{}",
-        r.stderr
+        dead.iter()
+            .all(|l| l.stage == "later" && l.error.contains("has no floor")),
+        "{dead:?}"
     );
-    for k in 0..2 {
-        assert!(d.join(format!("out/pano_{k:03}/rgb.png")).is_file());
+    for id in ["one", "two"] {
+        assert_eq!(
+            std::fs::read(d.join("out").join(id).join("a.txt")).expect("kept"),
+            b"ingested\n"
+        );
     }
 }

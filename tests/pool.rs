@@ -2,102 +2,10 @@
 //! job that continues by itself after a pool restart.
 
 mod common;
+use common::pool::*;
 use common::*;
-use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
-
-struct Server {
-    child: Child,
-    base: String,
-    token: String,
-}
-
-impl Drop for Server {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-#[allow(clippy::zombie_processes)] // the child is killed and waited for in `Drop`
-fn start(state: &std::path::Path, root: &std::path::Path) -> Server {
-    let _ = std::fs::remove_file(state.join("server.json"));
-    let child = Command::new(bin())
-        .args([
-            "serve",
-            "--addr",
-            "127.0.0.1:0",
-            "--workers",
-            "2",
-            "--state",
-        ])
-        .arg(state)
-        .arg("--root")
-        .arg(root)
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("serve");
-    let t0 = Instant::now();
-    loop {
-        if let Ok(b) = std::fs::read(state.join("server.json")) {
-            let v: serde_json::Value = serde_json::from_slice(&b).expect("server.json");
-            let token = std::fs::read_to_string(state.join("token"))
-                .expect("token")
-                .trim()
-                .to_string();
-            return Server {
-                child,
-                base: format!("http://{}", v["addr"].as_str().expect("addr")),
-                token,
-            };
-        }
-        assert!(t0.elapsed() < Duration::from_secs(20), "pool did not start");
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
-
-fn get(s: &Server, path: &str, token: Option<&str>) -> (u16, String) {
-    let mut r = ureq::get(&format!("{}{path}", s.base));
-    if let Some(t) = token {
-        r = r.set("Authorization", &format!("Bearer {t}"));
-    }
-    match r.call() {
-        Ok(resp) => (resp.status(), resp.into_string().unwrap_or_default()),
-        Err(ureq::Error::Status(c, resp)) => (c, resp.into_string().unwrap_or_default()),
-        Err(e) => panic!("{e}"),
-    }
-}
-
-fn submit(state: &std::path::Path, pipeline: &std::path::Path) -> (Option<i32>, String, String) {
-    let out = Command::new(bin())
-        .arg("submit")
-        .arg(pipeline)
-        .arg("--state")
-        .arg(state)
-        .output()
-        .expect("submit");
-    (
-        out.status.code(),
-        String::from_utf8_lossy(&out.stdout).trim().to_string(),
-        String::from_utf8_lossy(&out.stderr).to_string(),
-    )
-}
-
-fn wait_state(s: &Server, id: &str, want: &str, secs: u64) -> serde_json::Value {
-    let t0 = Instant::now();
-    loop {
-        let (_, body) = get(s, &format!("/jobs/{id}"), Some(&s.token));
-        let v: serde_json::Value = serde_json::from_str(&body).unwrap_or_default();
-        if v["state"] == want {
-            return v;
-        }
-        assert!(
-            t0.elapsed() < Duration::from_secs(secs),
-            "job {id} never reached {want}: {v}"
-        );
-        std::thread::sleep(Duration::from_millis(100));
-    }
-}
+use std::process::Command;
+use std::time::Duration;
 
 #[test]
 fn pool_security_submit_status_cancel_and_restart() {
@@ -105,7 +13,7 @@ fn pool_security_submit_status_cancel_and_restart() {
     let root = d.join("root");
     write_panoramas(&root.join("in"), 30, 256);
     let state = d.join("state");
-    let server = start(&state, &root);
+    let server = start(&state, &root, 2);
     #[cfg(unix)]
     {
         use std::os::unix::fs::PermissionsExt;
@@ -277,7 +185,7 @@ fn pool_security_submit_status_cancel_and_restart() {
     let _ = wait_state(&server, &id3, "running", 30);
     std::thread::sleep(Duration::from_millis(300));
     drop(server); // kill -9 of the pool process
-    let server = start(&state, &root);
+    let server = start(&state, &root, 2);
     let v = wait_state(&server, &id3, "done", 180);
     assert_eq!(v["failed_items"].as_array().map(|a| a.len()), Some(0));
     assert_eq!(

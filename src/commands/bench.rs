@@ -13,6 +13,9 @@ pub struct EngineBenchArgs {
     /// Synthetic scenes per real-stage run (0 skips it).
     #[arg(long, default_value_t = 4)]
     pub real_items: u64,
+    /// The main pipeline timed on synthetic scenes.
+    #[arg(long, default_value = "pipelines/decompose.yaml")]
+    pub pipeline: std::path::PathBuf,
     /// One JSON object instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -20,9 +23,14 @@ pub struct EngineBenchArgs {
 
 pub fn run(args: EngineBenchArgs) -> anyhow::Result<ExitCode> {
     let scratch = std::env::temp_dir().join(format!("panodecomp-bench-{}", std::process::id()));
-    let report =
-        panodecomp::bench::run_bench(&scratch, args.items, args.memory_items, args.real_items)
-            .map_err(|e| anyhow::anyhow!("{e}"));
+    let report = panodecomp::bench::run_bench(
+        &scratch,
+        args.items,
+        args.memory_items,
+        args.real_items,
+        &args.pipeline,
+    )
+    .map_err(|e| anyhow::anyhow!("{e}"));
     let _ = std::fs::remove_dir_all(&scratch);
     let report = report?;
     if args.json {
@@ -54,6 +62,14 @@ pub fn run(args: EngineBenchArgs) -> anyhow::Result<ExitCode> {
             "real: {} with {} worker(s) per stage: {} items in {:.2}s = {:.3} items/s",
             r.pipeline, r.workers, r.items, r.seconds, r.items_per_s
         );
+        for sh in &r.stage_share {
+            println!(
+                "  stage {:<12} {:>8.1} ms/item  {:>5.1}% of compute",
+                sh.stage,
+                sh.ms_per_item,
+                sh.share * 100.0
+            );
+        }
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -27,6 +27,18 @@ pub struct ServeArgs {
     /// Worker slots shared by all jobs (default: the number of cores).
     #[arg(long)]
     pub workers: Option<usize>,
+    /// Most workers one stage of a submitted pipeline may ask for.
+    #[arg(long, default_value_t = pool::Limits::default().max_workers)]
+    pub max_workers: usize,
+    /// Most rayon threads one stage worker may ask for.
+    #[arg(long, default_value_t = pool::Limits::default().max_threads)]
+    pub max_threads: usize,
+    /// Largest working height (synthetic scenes included) a submission may ask for.
+    #[arg(long, default_value_t = pool::Limits::default().max_height)]
+    pub max_height: usize,
+    /// Most jobs running or queued at once; more submissions get 429.
+    #[arg(long, default_value_t = pool::Limits::default().max_jobs)]
+    pub max_jobs: usize,
 }
 
 #[derive(clap::Args)]
@@ -86,7 +98,13 @@ pub fn serve(args: ServeArgs) -> anyhow::Result<ExitCode> {
         models_default.is_dir().then_some(models_default),
         "models folder",
     )?;
-    let pool = Pool::new(store, roots.clone(), read_roots, workers, handle)?;
+    let limits = pool::Limits {
+        max_workers: args.max_workers.max(1),
+        max_threads: args.max_threads.max(1),
+        max_height: args.max_height.max(16),
+        max_jobs: args.max_jobs.max(1),
+    };
+    let pool = Pool::new(store, roots.clone(), read_roots, workers, limits, handle)?;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()

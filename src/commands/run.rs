@@ -3,7 +3,6 @@
 use anyhow::Context;
 use panodecomp::job::{self, JobRecord, JobState};
 use panodecomp::pipeline::Pipeline;
-use panodecomp::registry::Registry;
 use panodecomp::runtime::{fair::FairShare, progress::JobProgress};
 use panodecomp::store::Store;
 use std::path::PathBuf;
@@ -73,7 +72,7 @@ pub fn load_pipeline(
     input: Option<&PathBuf>,
     out: Option<&PathBuf>,
 ) -> Result<(Pipeline, String), ExitCode> {
-    let registry = Registry::standard();
+    let registry = panodecomp::registry::standard();
     let (mut p, yaml) = match Pipeline::load(path, &registry) {
         Ok(p) => p,
         Err(e) => {
@@ -86,7 +85,10 @@ pub fn load_pipeline(
             eprintln!("--input {}: not a directory", i.display());
             return Err(ExitCode::from(2));
         }
-        p.set_input_dir(i.clone());
+        if let Err(e) = p.set_input_dir(i.clone(), &registry) {
+            eprintln!("{}: --input: {e}", path.display());
+            return Err(ExitCode::from(2));
+        }
     }
     if let Some(o) = out {
         p.sink.dir = o.clone();
@@ -126,7 +128,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         };
     let store = Store::open(&args.state)
         .with_context(|| format!("opening state {}", args.state.display()))?;
-    let registry = Registry::standard();
+    let registry = panodecomp::registry::standard();
     let mut record = JobRecord::new(pipeline, yaml);
     if let Some(old) = store.get_job::<JobRecord>(&record.id)? {
         record.created_ms = old.created_ms;

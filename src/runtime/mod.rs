@@ -3,12 +3,18 @@
 //! An item enters at the ingest stage `input` and moves through the DAG: when a stage has
 //! finished an item, each downstream stage whose inputs are all finished gets it queued
 //! (fan-out and fan-in). Before computing, a worker looks the artifact up in the cache by
-//! its key, the hash of (input content, stage kind, version, parameters, model hash, the
-//! keys of its inputs), so a rerun recomputes nothing and a changed parameter reruns exactly
+//! its key, the hash of (input content, stage kind, version, canonical parameters, model
+//! hash, and for each wired input port its name, the provider's key and output port), so a rerun recomputes nothing and a changed parameter reruns exactly
 //! that stage and what depends on it. Failures fail the item alone (panics included), retry
 //! with backoff when retrying can help, and end in the dead-letter list. When all stages are
 //! done the sink writes the item's files and the committer thread (`commit`), the job's one sled
 //! writer, records the item done, flushing the ledger (group commit) before it counts.
+//!
+//! A worker holds one of the pool's slots ([`fair::FairShare`]) only while its stage looks up
+//! the cache and computes; it gives the slot back before it hands the item downstream, where a
+//! full queue may make it wait. So waiting never holds a slot, and a pool with a single slot
+//! runs any DAG to its end (a waiting worker only ever waits on a stage further down, and the
+//! last stage never waits).
 
 mod commit;
 pub mod fair;
@@ -17,13 +23,13 @@ pub mod queue;
 
 use crate::artifacts::Artifacts;
 use crate::pipeline::{Pipeline, INPUT_STAGE};
-use crate::registry::{Item, Locator, Registry, Stage, StageError, StageInput, StageKind};
+use crate::registry::{Item, Locator, Registry, Stage, StageError, StageInput, StageKind, Wired};
 use crate::store::{
     encode_ledger, hex, ledger_key, now_ms, DeadLetter, ItemLedger, ItemRecord, LedgerEntry,
     StageState, Store, StoreError,
 };
 use commit::{Commit, CommitCtx, Outcome};
-use fair::FairShare;
+use fair::{FairShare, Slot};
 use progress::{JobProgress, StageCounters};
 use queue::BoundedQueue;
 use std::collections::HashMap;
@@ -93,6 +99,8 @@ struct StageRt {
     workers: usize,
     threads: usize,
     inputs: Vec<usize>,
+    /// Wired input ports: (port, providing stage, its artifact `@output`), sorted by port.
+    bindings: Vec<(String, usize, String)>,
     downstream: Vec<usize>,
     write_outputs: bool,
     queue: Arc<BoundedQueue<Msg>>,
@@ -164,6 +172,8 @@ struct Engine {
     stages: Vec<StageRt>,
     store: Store,
     out_dir: PathBuf,
+    /// [`staging_dir`] of this job.
+    tmp_dir: PathBuf,
     retry: crate::pipeline::RetryPolicy,
     stop: Arc<AtomicBool>,
     share: Arc<FairShare>,
@@ -175,7 +185,7 @@ struct Engine {
 /// The hash identifying one stage configuration (kind, version, canonical params, model).
 fn stage_salt(kind: &dyn StageKind, params: &serde_json::Value) -> Result<[u8; 32], StageError> {
     let mut h = blake3::Hasher::new();
-    h.update(b"panodecomp-stage-v1\0");
+    h.update(b"panodecomp-stage-v2\0");
     h.update(kind.name().as_bytes());
     h.update(&kind.version().to_le_bytes());
     h.update(params.to_string().as_bytes());
@@ -245,12 +255,27 @@ pub fn run_job(
             stage: s.id.clone(),
             kind: s.kind.clone(),
         })?;
+        // Validation stored the canonical parameters; a pipeline built by hand gets them here.
         let params = kind
-            .check_params(&s.params)
+            .canonical_params(&s.params)
             .map_err(|reason| RunError::Params {
                 stage: s.id.clone(),
                 reason,
             })?;
+        let mut bindings: Vec<(String, usize, String)> = s
+            .bindings
+            .iter()
+            .filter_map(|b| {
+                index_of(&b.stage).map(|i| {
+                    (
+                        b.port.clone(),
+                        i,
+                        pano_contract::port::artifact_name(&b.output),
+                    )
+                })
+            })
+            .collect();
+        bindings.sort();
         let salt = stage_salt(kind.as_ref(), &params).map_err(|e| RunError::Params {
             stage: s.id.clone(),
             reason: e.to_string(),
@@ -264,6 +289,7 @@ pub fn run_job(
             workers: s.workers.max(1),
             threads: s.threads.max(1),
             inputs: s.inputs.iter().filter_map(|i| index_of(i)).collect(),
+            bindings,
             downstream: pipeline
                 .downstream(&s.id)
                 .iter()
@@ -279,6 +305,9 @@ pub fn run_job(
         });
     }
     let total_workers: usize = stages.iter().map(|s| s.workers).sum();
+    // Temporary files an interrupted run of this job left behind.
+    let tmp_dir = staging_dir(&pipeline.sink.dir, &opts.job_id);
+    let _ = std::fs::remove_dir_all(&tmp_dir);
     let (tx, rx) = crossbeam::channel::unbounded::<Commit>();
     let in_flight = Arc::new(InFlight {
         max: pipeline.queue.capacity * stages.len() + total_workers,
@@ -291,6 +320,7 @@ pub fn run_job(
         stages,
         store: store.clone(),
         out_dir: pipeline.sink.dir.clone(),
+        tmp_dir: tmp_dir.clone(),
         retry: pipeline.retry.clone(),
         stop: opts.stop.clone(),
         share: opts.share.clone(),
@@ -405,12 +435,25 @@ pub fn run_job(
     // All commits were sent; closing the channel ends the committer.
     drop(engine);
     let _ = committer.join();
+    let _ = std::fs::remove_dir_all(&tmp_dir);
     if let Some(e) = source_error {
         return Err(e.into());
     }
     let mut s = summary.lock().unwrap_or_else(|p| p.into_inner()).clone();
     s.elapsed_s = started.elapsed().as_secs_f64();
     Ok(s)
+}
+
+/// A held slot and the stage's `active` count, both given back on drop.
+struct ActiveSlot<'a> {
+    _slot: Slot,
+    active: &'a std::sync::atomic::AtomicU64,
+}
+
+impl Drop for ActiveSlot<'_> {
+    fn drop(&mut self) {
+        self.active.fetch_sub(1, Ordering::Relaxed);
+    }
 }
 
 fn worker_loop(engine: &Arc<Engine>, si: usize, summary: &Mutex<Summary>) {
@@ -432,10 +475,9 @@ fn worker_loop(engine: &Arc<Engine>, si: usize, summary: &Mutex<Summary>) {
             engine.abandon(&msg.ctx);
             continue;
         }
-        let _slot = engine.share.acquire(&engine.job);
+        let slot = engine.share.acquire(&engine.job);
         st.counters.active.fetch_add(1, Ordering::Relaxed);
-        engine.handle(si, msg, &mut instance, pool.as_ref(), summary);
-        st.counters.active.fetch_sub(1, Ordering::Relaxed);
+        engine.handle(si, msg, &mut instance, pool.as_ref(), summary, slot);
     }
 }
 
@@ -457,8 +499,15 @@ impl Engine {
         instance: &mut Option<Box<dyn Stage>>,
         pool: Option<&rayon::ThreadPool>,
         summary: &Mutex<Summary>,
+        slot: Slot,
     ) {
         let st = &self.stages[si];
+        // Released (and the stage counted inactive) when the computation ends, before the
+        // item moves on: handing it downstream may wait on a full queue.
+        let slot = ActiveSlot {
+            _slot: slot,
+            active: &st.counters.active,
+        };
         let ctx = msg.ctx.clone();
         let span = tracing::info_span!("stage", stage = %st.id, item = %ctx.item.id);
         let _e = span.enter();
@@ -509,11 +558,24 @@ impl Engine {
                 h.update(&root);
             }
             let mut upstream = Vec::new();
-            for &i in &st.inputs {
-                if let (Some(k), Some(a)) = (g.keys[i], g.results[i].clone()) {
+            for (port, i, artifact) in &st.bindings {
+                if let (Some(k), Some(a)) = (g.keys[*i], g.results[*i].clone()) {
+                    h.update(port.as_bytes());
+                    h.update(b"\0");
                     h.update(&k);
-                    upstream.push((self.stages[i].id.clone(), a));
+                    h.update(artifact.as_bytes());
+                    h.update(b"\0");
+                    upstream.push(Wired {
+                        port: port.clone(),
+                        from_stage: self.stages[*i].id.clone(),
+                        artifacts: a,
+                        artifact: artifact.clone(),
+                    });
                 }
+            }
+            if st.bindings.is_empty() && !st.inputs.is_empty() {
+                // A stage reading no port still depends on the item.
+                h.update(&root);
             }
             (*h.finalize().as_bytes(), upstream, root, prev)
         };
@@ -557,7 +619,7 @@ impl Engine {
                 let input = StageInput {
                     item: &ctx.item,
                     content: content.as_deref(),
-                    upstream: &upstream,
+                    ports: &upstream,
                 };
                 let inst = instance.as_mut().expect("instantiated above");
                 let run = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| match pool {
@@ -578,6 +640,12 @@ impl Engine {
             }
         };
         let elapsed = t0.elapsed();
+        drop(slot);
+        if matches!(result, Ok((_, false))) {
+            st.counters
+                .busy_us
+                .fetch_add(elapsed.as_micros() as u64, Ordering::Relaxed);
+        }
         metrics::histogram!("panodecomp_stage_seconds", "stage" => st.id.clone())
             .record(elapsed.as_secs_f64());
         match result {
@@ -841,7 +909,6 @@ impl Engine {
         let g = ctx.state.lock().unwrap_or_else(|p| p.into_inner());
         let dir = self.out_dir.join(&ctx.item.id);
         let mut wrote_any = false;
-        remove_partials(&dir);
         let mut written: HashMap<&str, &str> = HashMap::new();
         for (si, st) in self.stages.iter().enumerate() {
             if !st.write_outputs {
@@ -864,7 +931,7 @@ impl Engine {
             }
             let Some(a) = &g.results[si] else { continue };
             for (name, bytes) in a.outputs() {
-                write_atomic(&dir.join(name), bytes)?;
+                write_atomic(&dir.join(name), bytes, &self.tmp_dir)?;
                 wrote_any = true;
             }
         }
@@ -875,21 +942,23 @@ impl Engine {
     }
 }
 
-/// Marks the temporary files of [`write_atomic`] (`.NAME.partial-PID`).
-const PARTIAL: &str = ".partial-";
-
-/// Removes temporary files a killed process left in a folder.
-fn remove_partials(dir: &Path) {
-    for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
-        let n = e.file_name().to_string_lossy().to_string();
-        if n.starts_with('.') && n.contains(PARTIAL) {
-            let _ = std::fs::remove_file(e.path());
-        }
-    }
+/// The folder, inside the sink's folder, where one job writes its files before renaming
+/// them into place (same file system, so the rename is atomic). A killed run leaves its
+/// temporary files only here, never beside the outputs; the next run of the job clears it
+/// at start, and a run that ends removes it.
+pub fn staging_dir(out_dir: &Path, job: &str) -> PathBuf {
+    let safe: String = job
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
+        .collect();
+    out_dir.join(format!(".panodecomp-tmp-{safe}"))
 }
 
-/// Writes a file via a temporary name, fsync and rename: readers never see a partial file.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), RunError> {
+static TMP_SEQ: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+
+/// Writes a file via a temporary file in `tmp_dir`, fsync and rename: readers never see a
+/// partial file, and an interrupted write leaves nothing in the output tree.
+pub fn write_atomic(path: &Path, bytes: &[u8], tmp_dir: &Path) -> Result<(), RunError> {
     use std::io::Write;
     let err = |source| RunError::Sink {
         path: path.display().to_string(),
@@ -898,11 +967,12 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), RunError> {
     if let Some(parent) = path.parent() {
         std::fs::create_dir_all(parent).map_err(err)?;
     }
-    let fname = path
-        .file_name()
-        .map(|n| n.to_string_lossy().to_string())
-        .unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{fname}{PARTIAL}{}", std::process::id()));
+    std::fs::create_dir_all(tmp_dir).map_err(err)?;
+    let tmp = tmp_dir.join(format!(
+        "{}-{}",
+        std::process::id(),
+        TMP_SEQ.fetch_add(1, Ordering::Relaxed)
+    ));
     {
         let mut f = std::fs::File::create(&tmp).map_err(err)?;
         f.write_all(bytes).map_err(err)?;

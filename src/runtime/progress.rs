@@ -1,4 +1,5 @@
-//! Live counters of a job (per stage: queued, active, done, cached, failed, back-pressure),
+//! Live counters of a job (per stage: queued, active, done, cached, failed, back-pressure,
+//! compute time),
 //! read by the terminal progress display and the pool's status API.
 
 use serde::Serialize;
@@ -14,6 +15,8 @@ pub struct StageCounters {
     pub cached: AtomicU64,
     pub failed: AtomicU64,
     pub backpressure_us: AtomicU64,
+    /// Time spent computing (cache misses), microseconds.
+    pub busy_us: AtomicU64,
 }
 
 /// Counters of one job.
@@ -37,6 +40,9 @@ pub struct StageSnapshot {
     pub cached: u64,
     pub failed: u64,
     pub backpressure_ms: f64,
+    /// Time spent computing (cache misses), milliseconds.
+    #[serde(default)]
+    pub busy_ms: f64,
     pub items_per_s: f64,
 }
 
@@ -116,6 +122,7 @@ impl JobProgress {
                     cached: c.cached.load(Ordering::Relaxed),
                     failed: c.failed.load(Ordering::Relaxed),
                     backpressure_ms: c.backpressure_us.load(Ordering::Relaxed) as f64 / 1e3,
+                    busy_ms: c.busy_us.load(Ordering::Relaxed) as f64 / 1e3,
                     items_per_s: done as f64 / elapsed,
                 }
             })

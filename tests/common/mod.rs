@@ -2,6 +2,8 @@
 //! pano-core, and the path of the built binary.
 #![allow(dead_code)]
 
+pub mod pool;
+
 use pano_core::{io, Image};
 use std::path::{Path, PathBuf};
 
@@ -57,7 +59,7 @@ pub fn write_bad_inputs(dir: &Path) {
 /// Writes a pipeline file reading `input` and writing to `out`.
 pub fn write_pipeline(path: &Path, input: &Path, out: &Path, preview_width: usize, workers: usize) {
     let yaml = format!(
-        "name: it\nsource:\n  dir: {}\n  size: 64x128\n  workers: {workers}\nretry: {{ max_attempts: 2, backoff_ms: 10 }}\nstages:\n  - id: preview\n    kind: preview\n    params: {{ width: {preview_width} }}\n    workers: {workers}\n  - id: overlay\n    kind: preview\n    params: {{ width: 64, semantic_overlay: 0.5, file: overlay.jpg }}\n    inputs: [input]\nsink:\n  dir: {}\n",
+        "name: it\nsource:\n  dir: {}\n  size: 64x128\n  workers: {workers}\nretry: {{ max_attempts: 2, backoff_ms: 10 }}\nstages:\n  - id: preview\n    kind: preview\n    params: {{ width: {preview_width} }}\n    workers: {workers}\n  - id: overlay\n    kind: preview\n    params: {{ width: 64, semantic_overlay: 0.5, file: overlay.jpg }}\nsink:\n  dir: {}\n",
         input.display(),
         out.display()
     );
@@ -88,16 +90,19 @@ pub fn tree(dir: &Path) -> Vec<(String, Vec<u8>)> {
     v
 }
 
-/// A pipeline over a manifest whose stages are `(id, kind, inputs)` with one worker each,
-/// writing no files.
+/// A pipeline over a manifest whose stages are `(id, kind, [(port, providing stage)])` with
+/// one worker each (each port reads the provider's output port of the same name), writing
+/// no files.
 pub fn manifest_pipeline(
     name: &str,
     manifest: &Path,
     out: &Path,
     queue: panodecomp::pipeline::QueueConfig,
-    stages: &[(&str, &str, &[&str])],
+    stages: &[(&str, &str, &[(&str, &str)])],
 ) -> panodecomp::pipeline::Pipeline {
-    use panodecomp::pipeline::{Pipeline, RetryPolicy, SinkConfig, SourceSpec, StageSpec};
+    use panodecomp::pipeline::{
+        Binding, Pipeline, RetryPolicy, SinkConfig, SourceSpec, StageSpec, INPUT_STAGE,
+    };
     Pipeline {
         name: name.into(),
         source: SourceSpec::Manifest(manifest.to_path_buf()),
@@ -106,13 +111,29 @@ pub fn manifest_pipeline(
         retry: RetryPolicy::default(),
         stages: stages
             .iter()
-            .map(|(id, kind, inputs)| StageSpec {
-                id: id.to_string(),
-                kind: kind.to_string(),
-                params: serde_json::json!({}),
-                workers: 1,
-                threads: 1,
-                inputs: inputs.iter().map(|s| s.to_string()).collect(),
+            .map(|(id, kind, ports)| {
+                let mut inputs: Vec<String> = ports.iter().map(|(_, s)| s.to_string()).collect();
+                inputs.sort();
+                inputs.dedup();
+                if inputs.is_empty() && *id != INPUT_STAGE {
+                    inputs.push(INPUT_STAGE.into());
+                }
+                StageSpec {
+                    id: id.to_string(),
+                    kind: kind.to_string(),
+                    params: serde_json::json!({}),
+                    workers: 1,
+                    threads: 1,
+                    bindings: ports
+                        .iter()
+                        .map(|(port, stage)| Binding {
+                            port: port.to_string(),
+                            stage: stage.to_string(),
+                            output: port.to_string(),
+                        })
+                        .collect(),
+                    inputs,
+                }
             })
             .collect(),
         sink: SinkConfig {
@@ -129,11 +150,14 @@ pub type StageFn = fn(
 )
     -> Result<panodecomp::artifacts::Artifacts, panodecomp::registry::StageError>;
 
-/// A stage kind for engine tests: a name, whether it ingests, and what it computes.
+/// A stage kind for engine tests: a name, whether it ingests, what it computes, and its
+/// input and output ports (all JSON-typed).
 pub struct FnKind {
     pub name: &'static str,
     pub ingest: bool,
     pub run: StageFn,
+    pub inputs: &'static [&'static str],
+    pub outputs: &'static [&'static str],
 }
 
 struct FnStage(StageFn);
@@ -147,7 +171,16 @@ impl panodecomp::registry::Stage for FnStage {
     }
 }
 
-impl panodecomp::registry::StageKind for FnKind {
+/// Test kinds take no parameters but the working size an ingest kind is given.
+#[derive(Default, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NoParams {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    size: Option<String>,
+}
+
+impl panodecomp::registry::Kind for FnKind {
+    type Params = NoParams;
     fn name(&self) -> &'static str {
         self.name
     }
@@ -157,25 +190,56 @@ impl panodecomp::registry::StageKind for FnKind {
     fn description(&self) -> &'static str {
         "test stage"
     }
-    fn is_ingest(&self) -> bool {
-        self.ingest
+    fn role(&self) -> panodecomp::registry::Role {
+        if self.ingest {
+            panodecomp::registry::Role::Ingest
+        } else {
+            panodecomp::registry::Role::Transform
+        }
     }
-    fn check_params(&self, _: &serde_json::Value) -> Result<serde_json::Value, String> {
-        Ok(serde_json::json!({}))
+    fn inputs(&self) -> Vec<panodecomp::registry::Port> {
+        use panodecomp::registry::{ArtifactType, Port};
+        self.inputs
+            .iter()
+            .map(|n| Port::new(n, ArtifactType::Json))
+            .collect()
+    }
+    fn outputs(&self) -> Vec<panodecomp::registry::Port> {
+        use panodecomp::registry::{ArtifactType, Port};
+        self.outputs
+            .iter()
+            .map(|n| Port::new(n, ArtifactType::Json))
+            .collect()
     }
     fn instantiate(
         &self,
-        _: &serde_json::Value,
+        _: &NoParams,
     ) -> Result<Box<dyn panodecomp::registry::Stage>, panodecomp::registry::StageError> {
         Ok(Box::new(FnStage(self.run)))
     }
 }
 
-/// A registry of test stages `(name, ingest, run)`.
-pub fn registry(kinds: &[(&'static str, bool, StageFn)]) -> panodecomp::registry::Registry {
+/// One test kind: `(name, ingest, run, input ports, output ports)`.
+pub type KindSpec = (
+    &'static str,
+    bool,
+    StageFn,
+    &'static [&'static str],
+    &'static [&'static str],
+);
+
+/// A registry of test kinds.
+pub fn registry(kinds: &[KindSpec]) -> panodecomp::registry::Registry {
     let mut r = panodecomp::registry::Registry::empty();
-    for &(name, ingest, run) in kinds {
-        r.register(std::sync::Arc::new(FnKind { name, ingest, run }));
+    for &(name, ingest, run, inputs, outputs) in kinds {
+        r.register(FnKind {
+            name,
+            ingest,
+            run,
+            inputs,
+            outputs,
+        })
+        .expect("test kinds are well declared");
     }
     r
 }

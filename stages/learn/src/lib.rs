@@ -11,12 +11,14 @@
 //! - [`trainer`]: the seeded, resumable training loop with CSV/PNG loss curves;
 //!   [`net`]: networks with their weights (safetensors + JSON spec); [`eval`]: the
 //!   held-out evaluation; [`manifest`]: `models/manifest.json`.
+//! - [`kinds`]: the stage kinds `hdr`, `semantic` and `layout` on the pano-contract traits.
 
 pub mod augment;
 pub mod data;
 pub mod error;
 pub mod eval;
 pub mod hdr;
+pub mod kinds;
 pub mod layout;
 pub mod loss;
 pub mod manifest;

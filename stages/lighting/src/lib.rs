@@ -12,6 +12,8 @@
 //! - [`mod@bench`]: timings of both searches; [`box_scene`]: analytic box rooms with a known sun,
 //!   for tests and benchmarks.
 //!
+//! - [`kinds`]: the stage kinds `coarse_masks` and `sun_direction`.
+//!
 //! Coordinates follow `CONVENTIONS.md` via `pano_core::geometry` (camera height 1).
 
 pub mod bench;
@@ -19,6 +21,7 @@ pub mod box_scene;
 pub mod encode;
 pub mod error;
 mod fastmath;
+pub mod kinds;
 pub mod metrics;
 pub mod report;
 pub mod room_model;

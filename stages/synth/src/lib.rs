@@ -18,6 +18,7 @@ pub mod camera;
 pub mod error;
 pub mod frames;
 pub mod generate;
+pub mod kind;
 pub mod lighting;
 pub mod lightmap;
 pub mod materials;

@@ -1,63 +1,70 @@
-//! `decode`: the ingest stage of file sources. Reads a JPEG/PNG/EXR/HDR panorama, validates
+//! `decode`: the ingest kind of file sources. Reads a JPEG/PNG/EXR/HDR panorama, validates
 //! it (pano-core's typed errors become bad-input failures naming the file), tone-maps float
 //! HDR input to an LDR photo (automatic exposure, sRGB), and area-resizes it, in linear light,
-//! to the working size. Outputs `@image` (sRGB floats) and `rgb.png`.
+//! to the working size. Provides port `image` (sRGB floats) and writes `rgb.png`.
 
-use crate::artifacts::{encode_image, Artifacts};
-use crate::registry::{typed_params, Locator, Stage, StageError, StageInput, StageKind};
+use pano_contract::{
+    artifacts::encode_image, failed, parse_size, ArtifactType, Artifacts, Kind, Locator, Port,
+    Role, Stage, StageError, StageInput,
+};
 use pano_core::color;
 use pano_core::io::{self, Encoding, ReadOptions};
 use pano_core::resize;
 use serde::{Deserialize, Serialize};
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct DecodeParams {
     /// Working size `HxW`.
-    #[serde(default = "default_size")]
     pub size: String,
 }
 
-fn default_size() -> String {
-    "256x512".into()
+impl Default for DecodeParams {
+    fn default() -> Self {
+        DecodeParams {
+            size: "256x512".into(),
+        }
+    }
 }
 
-pub struct DecodeKind;
+/// The `decode` kind.
+pub struct Decode;
 
-impl StageKind for DecodeKind {
+impl Kind for Decode {
+    type Params = DecodeParams;
     fn name(&self) -> &'static str {
         "decode"
     }
     fn version(&self) -> u32 {
-        1
+        2
     }
     fn description(&self) -> &'static str {
         "read, validate, tone-map (HDR) and area-resize a panorama file to the working size"
     }
-    fn is_ingest(&self) -> bool {
-        true
+    fn role(&self) -> Role {
+        Role::Ingest
     }
-    fn check_params(&self, params: &serde_json::Value) -> Result<serde_json::Value, String> {
-        let (p, canon): (DecodeParams, _) = typed_params(params)?;
-        crate::pipeline::parse_size(&p.size)?;
-        Ok(canon)
+    fn inputs(&self) -> Vec<Port> {
+        Vec::new()
     }
-    fn instantiate(&self, params: &serde_json::Value) -> Result<Box<dyn Stage>, StageError> {
-        let (p, _): (DecodeParams, _) = typed_params(params).map_err(StageError::Failed)?;
-        let (h, w) = crate::pipeline::parse_size(&p.size).map_err(StageError::Failed)?;
-        Ok(Box::new(Decode {
-            height: h,
-            width: w,
-        }))
+    fn outputs(&self) -> Vec<Port> {
+        vec![Port::new("image", ArtifactType::Image)]
+    }
+    fn check(&self, p: &DecodeParams) -> Result<(), String> {
+        parse_size(&p.size).map(|_| ())
+    }
+    fn instantiate(&self, p: &DecodeParams) -> Result<Box<dyn Stage>, StageError> {
+        let (height, width) = parse_size(&p.size).map_err(StageError::Failed)?;
+        Ok(Box::new(DecodeStage { height, width }))
     }
 }
 
-struct Decode {
+struct DecodeStage {
     height: usize,
     width: usize,
 }
 
-impl Stage for Decode {
+impl Stage for DecodeStage {
     fn process(&mut self, input: &StageInput<'_>) -> Result<Artifacts, StageError> {
         let path = match &input.item.locator {
             Locator::File(p) => p,
@@ -92,9 +99,17 @@ impl Stage for Decode {
             }
             Encoding::Srgb8 | Encoding::Srgb16 => decoded.image.map(color::srgb_to_linear),
         };
-        let small = resize::resize_area(&linear, self.height, self.width);
-        let srgb = small.map(|v| color::quantize8(color::linear_to_srgb(v)));
-        let png = io::encode_png8(&srgb).map_err(|e| StageError::Failed(e.to_string()))?;
+        let srgb = if (linear.height, linear.width) == (self.height, self.width)
+            && decoded.encoding == Encoding::Srgb8
+        {
+            // Already 8-bit at the working size: keep the pixels exactly (no round trip
+            // through linear light), so a rendered rgb.png reads back as it was rendered.
+            decoded.image
+        } else {
+            let small = resize::resize_area(&linear, self.height, self.width);
+            small.map(|v| color::quantize8(color::linear_to_srgb(v)))
+        };
+        let png = io::encode_png8(&srgb).map_err(failed)?;
         Ok(Artifacts::new()
             .with("@image", encode_image(&srgb))
             .with("rgb.png", png))

@@ -1,48 +1,43 @@
-//! `semantic`: panoramic semantic segmentation by the pano-learn student network, with the
-//! paper's post-processing (no floor in the top half, no ceiling in the bottom half, one
-//! floor region across the seam, lamps kept only where an upstream `@hdr` exceeds the
-//! threshold). Needs `@image`; outputs the predicted `@semantic`, `semantic.png` (class ids)
-//! and `semantic_color.png`. Later stages list `inputs: [semantic, input]` to prefer it.
+//! `semantic`: panoramic semantic segmentation by the student network ([`crate::segment`]),
+//! with the paper's post-processing ([`crate::postprocess`]: no floor in the top half, no
+//! ceiling in the bottom half, one floor region across the seam, lamps kept only where the
+//! optional `hdr` port exceeds the threshold). Reads port `image`; provides port `semantic`
+//! and writes `semantic.png` (class ids) and `semantic_color.png`.
 
-use crate::artifacts::{decode_image, encode_grid_u8, Artifacts};
-use crate::registry::{typed_params, Stage, StageError, StageInput, StageKind};
-use pano_learn::net::{sha256_file, Net};
-use pano_learn::postprocess::{postprocess, PostParams};
-use pano_learn::segment::Segmenter;
+use crate::net::{sha256_file, Net};
+use crate::postprocess::{postprocess, PostParams};
+use crate::segment::Segmenter;
+use pano_contract::artifacts::{decode_image, encode_grid_u8};
+use pano_contract::{failed, ArtifactType, Artifacts, Kind, Port, Stage, StageError, StageInput};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 
-fn failed(e: impl std::fmt::Display) -> StageError {
-    StageError::Failed(e.to_string())
-}
-
 #[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct SemanticParams {
     /// Weights (with their `.json` spec beside them), relative to the working directory.
-    #[serde(default = "default_model")]
     pub model: PathBuf,
     /// Apply the post-processing rules.
-    #[serde(default = "default_true")]
     pub postprocess: bool,
-    /// Lamps need an estimated HDR luminance above this (when `@hdr` is upstream).
-    #[serde(default = "default_lamp_threshold")]
+    /// Lamps need an estimated HDR luminance above this (when port `hdr` is wired).
     pub lamp_hdr_threshold: f32,
 }
 
-fn default_model() -> PathBuf {
-    "models/semantic_student.safetensors".into()
-}
-fn default_true() -> bool {
-    true
-}
-fn default_lamp_threshold() -> f32 {
-    2.0
+impl Default for SemanticParams {
+    fn default() -> Self {
+        SemanticParams {
+            model: "models/semantic_student.safetensors".into(),
+            postprocess: true,
+            lamp_hdr_threshold: 2.0,
+        }
+    }
 }
 
+/// The `semantic` kind.
 pub struct SemanticKind;
 
-impl StageKind for SemanticKind {
+impl Kind for SemanticKind {
+    type Params = SemanticParams;
     fn name(&self) -> &'static str {
         "semantic"
     }
@@ -52,25 +47,31 @@ impl StageKind for SemanticKind {
     fn description(&self) -> &'static str {
         "7-class panoramic semantic segmentation (student network + post-processing): semantic.png, semantic_color.png"
     }
-    fn check_params(&self, params: &serde_json::Value) -> Result<serde_json::Value, String> {
-        let (p, canon): (SemanticParams, _) = typed_params(params)?;
+    fn inputs(&self) -> Vec<Port> {
+        vec![
+            Port::new("image", ArtifactType::Image),
+            Port::optional("hdr", ArtifactType::HdrImage),
+        ]
+    }
+    fn outputs(&self) -> Vec<Port> {
+        vec![Port::new("semantic", ArtifactType::Labels)]
+    }
+    fn check(&self, p: &SemanticParams) -> Result<(), String> {
         if !(p.lamp_hdr_threshold.is_finite() && p.lamp_hdr_threshold >= 0.0) {
             return Err("lamp_hdr_threshold must be a finite value >= 0".into());
         }
-        Ok(canon)
+        Ok(())
     }
     fn path_params(&self) -> &'static [&'static str] {
         &["model"]
     }
-    fn model_hash(&self, params: &serde_json::Value) -> Result<Option<String>, StageError> {
-        let (p, _): (SemanticParams, _) = typed_params(params).map_err(StageError::Failed)?;
+    fn model_hash(&self, p: &SemanticParams) -> Result<Option<String>, StageError> {
         sha256_file(&p.model).map(Some).map_err(failed)
     }
-    fn instantiate(&self, params: &serde_json::Value) -> Result<Box<dyn Stage>, StageError> {
-        let (p, _): (SemanticParams, _) = typed_params(params).map_err(StageError::Failed)?;
+    fn instantiate(&self, p: &SemanticParams) -> Result<Box<dyn Stage>, StageError> {
         let net = Net::load(&p.model).map_err(failed)?;
         let seg = Segmenter::new(net).map_err(failed)?;
-        Ok(Box::new(SemanticStage { seg, p }))
+        Ok(Box::new(SemanticStage { seg, p: p.clone() }))
     }
 }
 
@@ -81,14 +82,14 @@ struct SemanticStage {
 
 impl Stage for SemanticStage {
     fn process(&mut self, input: &StageInput<'_>) -> Result<Artifacts, StageError> {
-        let img = decode_image(input.get("@image")?, "@image").map_err(failed)?;
+        let img = decode_image(input.get("image")?, "@image").map_err(failed)?;
         self.seg
             .net
             .check_size(img.height, img.width)
             .map_err(|e| StageError::BadInput(format!("semantic network: {e}")))?;
         let (mut sem, _) = self.seg.segment_pano(&img).map_err(failed)?;
         if self.p.postprocess {
-            let hdr = match input.get("@hdr") {
+            let hdr = match input.get("hdr") {
                 Ok(b) => Some(decode_image(b, "@hdr").map_err(failed)?),
                 Err(_) => None,
             };

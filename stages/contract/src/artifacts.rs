@@ -1,9 +1,10 @@
 //! What stages exchange: [`Artifacts`], named byte blobs per item and stage.
 //!
 //! Names that look like files (`semantic.png`, `sun.json`, `gt/semantic.png`) are outputs the
-//! sink writes into the item's folder; names starting with `@` are internal values passed
-//! downstream (`@image`, `@semantic`) in a raw little-endian encoding that costs a copy,
-//! not a PNG encode, to move between stages and through the cache.
+//! sink writes into the item's folder; a name `@NAME` is the value of the kind's output port
+//! `NAME` ([`crate::port`]), passed downstream (`@image`, `@semantic`, `@gt.sunlight`) in a raw
+//! little-endian encoding that costs a copy, not a PNG encode, to move between stages and
+//! through the cache.
 
 use pano_core::{Grid, Image};
 use std::collections::BTreeMap;

@@ -1,33 +1,34 @@
-//! `hdr`: HDR estimation by the pano-learn residue network. Needs `@image` (sRGB);
-//! outputs the estimated linear HDR panorama as `@hdr` (raw float image, for the semantic
-//! stage's lamp rule) and `hdr.exr`.
+//! `hdr`: HDR estimation by the residue network ([`crate::hdr`]). Reads port `image` (sRGB);
+//! provides the estimated linear HDR panorama as port `hdr` (for the semantic stage's lamp
+//! rule) and writes `hdr.exr`.
 
-use crate::artifacts::{decode_image, encode_image, Artifacts};
-use crate::registry::{typed_params, Stage, StageError, StageInput, StageKind};
-use pano_learn::hdr::HdrEstimator;
-use pano_learn::net::{sha256_file, Net};
+use crate::hdr::HdrEstimator;
+use crate::net::{sha256_file, Net};
+use pano_contract::artifacts::{decode_image, encode_image};
+use pano_contract::{failed, ArtifactType, Artifacts, Kind, Port, Stage, StageError, StageInput};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 
-fn failed(e: impl std::fmt::Display) -> StageError {
-    StageError::Failed(e.to_string())
-}
-
 #[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct HdrParams {
     /// Weights (with their `.json` spec beside them), relative to the working directory.
-    #[serde(default = "default_model")]
     pub model: PathBuf,
 }
 
-fn default_model() -> PathBuf {
-    "models/hdr.safetensors".into()
+impl Default for HdrParams {
+    fn default() -> Self {
+        HdrParams {
+            model: "models/hdr.safetensors".into(),
+        }
+    }
 }
 
+/// The `hdr` kind.
 pub struct HdrKind;
 
-impl StageKind for HdrKind {
+impl Kind for HdrKind {
+    type Params = HdrParams;
     fn name(&self) -> &'static str {
         "hdr"
     }
@@ -37,19 +38,19 @@ impl StageKind for HdrKind {
     fn description(&self) -> &'static str {
         "HDR estimation from the LDR panorama (log-space residue U-Net): hdr.exr"
     }
-    fn check_params(&self, params: &serde_json::Value) -> Result<serde_json::Value, String> {
-        let (_, canon): (HdrParams, _) = typed_params(params)?;
-        Ok(canon)
+    fn inputs(&self) -> Vec<Port> {
+        vec![Port::new("image", ArtifactType::Image)]
+    }
+    fn outputs(&self) -> Vec<Port> {
+        vec![Port::new("hdr", ArtifactType::HdrImage)]
     }
     fn path_params(&self) -> &'static [&'static str] {
         &["model"]
     }
-    fn model_hash(&self, params: &serde_json::Value) -> Result<Option<String>, StageError> {
-        let (p, _): (HdrParams, _) = typed_params(params).map_err(StageError::Failed)?;
+    fn model_hash(&self, p: &HdrParams) -> Result<Option<String>, StageError> {
         sha256_file(&p.model).map(Some).map_err(failed)
     }
-    fn instantiate(&self, params: &serde_json::Value) -> Result<Box<dyn Stage>, StageError> {
-        let (p, _): (HdrParams, _) = typed_params(params).map_err(StageError::Failed)?;
+    fn instantiate(&self, p: &HdrParams) -> Result<Box<dyn Stage>, StageError> {
         let net = Net::load(&p.model).map_err(failed)?;
         Ok(Box::new(HdrStage {
             est: HdrEstimator::new(net).map_err(failed)?,
@@ -63,7 +64,7 @@ struct HdrStage {
 
 impl Stage for HdrStage {
     fn process(&mut self, input: &StageInput<'_>) -> Result<Artifacts, StageError> {
-        let img = decode_image(input.get("@image")?, "@image").map_err(failed)?;
+        let img = decode_image(input.get("image")?, "@image").map_err(failed)?;
         if img.channels != 3 {
             return Err(StageError::BadInput(format!(
                 "image with {} channels: the HDR network needs RGB",

@@ -1,0 +1,224 @@
+//! The stage kinds of pano-lighting:
+//! - `coarse_masks`: the coarse specular mask and the coarse sun search with its sunlight
+//!   mask, from ports `image` and `semantic` (`coarse_spec.png`, `coarse_sun.png`; ports
+//!   `coarse_spec`, `coarse_sun`, `sun_coarse`);
+//! - `sun_direction`: the fine sun search against a `sunlight` image on floor and walls,
+//!   seeded by the optional coarse candidates (`sun.json`; port `sun`).
+
+use crate::{
+    coarse_spec_mask, encode_mask_png, CoarseParams, FineParams, SpecMaskParams, SunCandidate,
+    SunMaskParams, SunReport, SunSearch,
+};
+use pano_contract::artifacts::{decode_grid_u8, decode_image, encode_grid_u8};
+use pano_contract::{failed, ArtifactType, Artifacts, Kind, Port, Stage, StageError, StageInput};
+use pano_core::Grid;
+use serde::{Deserialize, Serialize};
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CoarseMasksParams {
+    /// Dilation of window/lamp columns for rough floors, degrees of azimuth.
+    pub spec_dilate_deg: f32,
+    pub include_lamps: bool,
+    /// Grid step of the coarse sun search, degrees.
+    pub step_deg: f32,
+    /// Elevations kept.
+    pub top_k: usize,
+    /// Dilation of the coarse sunlight mask, pixels.
+    pub sun_dilate_px: usize,
+}
+
+impl Default for CoarseMasksParams {
+    fn default() -> Self {
+        CoarseMasksParams {
+            spec_dilate_deg: SpecMaskParams::default().dilate_deg,
+            include_lamps: true,
+            step_deg: CoarseParams::default().step_deg,
+            top_k: CoarseParams::default().top_k,
+            sun_dilate_px: SunMaskParams::default().dilate_px,
+        }
+    }
+}
+
+/// The `coarse_masks` kind.
+pub struct CoarseMasksKind;
+
+impl Kind for CoarseMasksKind {
+    type Params = CoarseMasksParams;
+    fn name(&self) -> &'static str {
+        "coarse_masks"
+    }
+    fn version(&self) -> u32 {
+        2
+    }
+    fn description(&self) -> &'static str {
+        "coarse specular mask and coarse sun direction + sunlight mask from semantics (coarse_spec.png, coarse_sun.png)"
+    }
+    fn inputs(&self) -> Vec<Port> {
+        vec![
+            Port::new("image", ArtifactType::Image),
+            Port::new("semantic", ArtifactType::Labels),
+        ]
+    }
+    fn outputs(&self) -> Vec<Port> {
+        vec![
+            Port::new("coarse_spec", ArtifactType::Mask),
+            Port::new("coarse_sun", ArtifactType::Mask),
+            Port::new("sun_coarse", ArtifactType::Json),
+        ]
+    }
+    fn check(&self, p: &CoarseMasksParams) -> Result<(), String> {
+        if !(0.5..=45.0).contains(&p.step_deg)
+            || p.top_k == 0
+            || !(0.0..=90.0).contains(&p.spec_dilate_deg)
+        {
+            return Err("step_deg must be 0.5..45, top_k at least 1, spec_dilate_deg 0..90".into());
+        }
+        Ok(())
+    }
+    fn instantiate(&self, p: &CoarseMasksParams) -> Result<Box<dyn Stage>, StageError> {
+        Ok(Box::new(CoarseMasks { p: p.clone() }))
+    }
+}
+
+struct CoarseMasks {
+    p: CoarseMasksParams,
+}
+
+fn mask_bytes(m: &Grid<bool>) -> Vec<u8> {
+    encode_grid_u8(&m.map(|&b| if b { 255u8 } else { 0 }))
+}
+
+impl Stage for CoarseMasks {
+    fn process(&mut self, input: &StageInput<'_>) -> Result<Artifacts, StageError> {
+        let img = decode_image(input.get("image")?, "@image").map_err(failed)?;
+        let sem = decode_grid_u8(input.get("semantic")?, "@semantic").map_err(failed)?;
+        let spec = coarse_spec_mask(
+            &sem,
+            &SpecMaskParams {
+                dilate_deg: self.p.spec_dilate_deg,
+                include_lamps: self.p.include_lamps,
+            },
+        );
+        let (candidates, sun) = match SunSearch::new(&sem) {
+            Ok(search) => {
+                let c = search
+                    .coarse(
+                        &img,
+                        &CoarseParams {
+                            step_deg: self.p.step_deg,
+                            top_k: self.p.top_k,
+                            ..Default::default()
+                        },
+                    )
+                    .map_err(failed)?;
+                let m = search.sunlight_mask(
+                    &c,
+                    &SunMaskParams {
+                        dilate_px: self.p.sun_dilate_px,
+                    },
+                );
+                (c, m)
+            }
+            // No floor: no geometry, hence no sunlight can be placed.
+            Err(_) => (Vec::new(), Grid::new(sem.height, sem.width, false)),
+        };
+        Ok(Artifacts::new()
+            .with("coarse_spec.png", encode_mask_png(&spec).map_err(failed)?)
+            .with("coarse_sun.png", encode_mask_png(&sun).map_err(failed)?)
+            .with("@coarse_spec", mask_bytes(&spec))
+            .with("@coarse_sun", mask_bytes(&sun))
+            .with(
+                "@sun_coarse",
+                serde_json::to_vec(&candidates).map_err(failed)?,
+            ))
+    }
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SunDirectionParams {
+    /// Grid step of the fine search, degrees.
+    pub step_deg: f32,
+}
+
+impl Default for SunDirectionParams {
+    fn default() -> Self {
+        SunDirectionParams {
+            step_deg: FineParams::default().step_deg,
+        }
+    }
+}
+
+/// The `sun_direction` kind.
+pub struct SunDirectionKind;
+
+impl Kind for SunDirectionKind {
+    type Params = SunDirectionParams;
+    fn name(&self) -> &'static str {
+        "sun_direction"
+    }
+    fn version(&self) -> u32 {
+        2
+    }
+    fn description(&self) -> &'static str {
+        "fine (1 deg) sun direction search against a sunlight image, floor and walls (sun.json)"
+    }
+    fn inputs(&self) -> Vec<Port> {
+        vec![
+            Port::new("semantic", ArtifactType::Labels),
+            Port::new("sunlight", ArtifactType::Image),
+            Port::optional("sun_coarse", ArtifactType::Json),
+        ]
+    }
+    fn outputs(&self) -> Vec<Port> {
+        vec![Port::new("sun", ArtifactType::Json)]
+    }
+    fn check(&self, p: &SunDirectionParams) -> Result<(), String> {
+        if !(0.25..=10.0).contains(&p.step_deg) {
+            return Err(format!("step_deg must be 0.25..10 (got {})", p.step_deg));
+        }
+        Ok(())
+    }
+    fn instantiate(&self, p: &SunDirectionParams) -> Result<Box<dyn Stage>, StageError> {
+        Ok(Box::new(SunDirection { p: p.clone() }))
+    }
+}
+
+struct SunDirection {
+    p: SunDirectionParams,
+}
+
+impl Stage for SunDirection {
+    fn process(&mut self, input: &StageInput<'_>) -> Result<Artifacts, StageError> {
+        let sem = decode_grid_u8(input.get("semantic")?, "@semantic").map_err(failed)?;
+        let sunlight = decode_image(input.get("sunlight")?, "@sunlight").map_err(failed)?;
+        let coarse: Vec<SunCandidate> = match input.get("sun_coarse") {
+            Ok(b) => serde_json::from_slice(b).map_err(failed)?,
+            Err(_) => Vec::new(),
+        };
+        let report = match SunSearch::new(&sem) {
+            Ok(search) => search
+                .fine(
+                    &sunlight.luminance(),
+                    &coarse,
+                    &FineParams {
+                        step_deg: self.p.step_deg,
+                        ..Default::default()
+                    },
+                )
+                .map_err(failed)?,
+            Err(_) => SunReport {
+                present: false,
+                elevation_deg: 90.0,
+                azimuth_deg: 0.0,
+                score: 0.0,
+                coarse,
+            },
+        };
+        let json = report.to_json().map_err(failed)?;
+        Ok(Artifacts::new()
+            .with("@sun", json.clone())
+            .with("sun.json", json))
+    }
+}
