@@ -90,6 +90,9 @@ pub fn tree(dir: &Path) -> Vec<(String, Vec<u8>)> {
     v
 }
 
+/// A test stage: `(id, kind, [(port, providing stage)])`.
+pub type TestStage<'a> = (&'a str, &'a str, &'a [(&'a str, &'a str)]);
+
 /// A pipeline over a manifest whose stages are `(id, kind, [(port, providing stage)])` with
 /// one worker each (each port reads the provider's output port of the same name), writing
 /// no files.
@@ -98,7 +101,7 @@ pub fn manifest_pipeline(
     manifest: &Path,
     out: &Path,
     queue: panodecomp::pipeline::QueueConfig,
-    stages: &[(&str, &str, &[(&str, &str)])],
+    stages: &[TestStage],
 ) -> panodecomp::pipeline::Pipeline {
     use panodecomp::pipeline::{
         Binding, Pipeline, RetryPolicy, SinkConfig, SourceSpec, StageSpec, INPUT_STAGE,

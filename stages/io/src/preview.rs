@@ -54,7 +54,7 @@ impl Kind for Preview {
         Vec::new()
     }
     fn check(&self, p: &PreviewParams) -> Result<(), String> {
-        if p.width < 2 || p.width % 2 != 0 || p.width > 8192 {
+        if p.width < 2 || !p.width.is_multiple_of(2) || p.width > 8192 {
             return Err(format!("width must be even, 2..8192 (got {})", p.width));
         }
         if !(1..=100).contains(&p.quality) {
