@@ -370,10 +370,12 @@ impl Pipeline {
                 (256, 512)
             }
         };
+        // Without a valid source (an error is reported above), validate the rest against
+        // the ingest kind of a directory source.
         let ingest_kind = source
             .as_ref()
-            .map(SourceSpec::ingest_kind)
-            .unwrap_or("decode");
+            .unwrap_or(&SourceSpec::Dir(PathBuf::new()))
+            .ingest_kind();
         let ingest_params = serde_json::json!({ "size": format!("{}x{}", size.0, size.1) });
         let ingest_params = registry
             .get(ingest_kind)
