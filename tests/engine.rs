@@ -111,6 +111,12 @@ fn bad_inputs_are_recorded_with_reasons_and_everything_else_completes() {
         "{}",
         r.stderr
     );
+    // The warnings logged on stderr (not a terminal here) carry no colour escapes.
+    assert!(r.stderr.contains("WARN"), "{}", r.stderr);
+    assert!(
+        !r.stderr.contains('\u{1b}'),
+        "ANSI escapes in a log that is not a terminal"
+    );
     for (item, reason) in [
         ("bad_truncated", "truncated JPEG"),
         ("bad_zero", "empty (zero bytes)"),
