@@ -10,6 +10,7 @@ use std::sync::Mutex;
 use std::time::Instant;
 
 const DEFAULT_TEXTURES: &str = "../shared/data/textures";
+const DEFAULT_OUTDOOR: &str = "../shared/data/outdoor";
 
 #[derive(clap::Args)]
 #[command(
@@ -39,6 +40,10 @@ pub struct SynthArgs {
     /// Default: ../shared/data/textures when it exists.
     #[arg(long)]
     textures: Option<String>,
+    /// Folder of outdoor HDR panoramas (.hdr/.exr) seen through the windows; `none` for the
+    /// procedural sky only. Default: ../shared/data/outdoor when it exists.
+    #[arg(long)]
+    outdoor: Option<String>,
     /// Worker threads (0 = one per core).
     #[arg(long, default_value_t = 0)]
     threads: usize,
@@ -66,10 +71,15 @@ pub struct SynthArgs {
 }
 
 fn textures_dir(arg: &Option<String>) -> Option<PathBuf> {
+    data_dir(arg, DEFAULT_TEXTURES)
+}
+
+/// `none` -> no folder; a path -> that folder; absent -> `default` when it exists.
+fn data_dir(arg: &Option<String>, default: &str) -> Option<PathBuf> {
     match arg.as_deref() {
         Some("none") => None,
         Some(p) => Some(PathBuf::from(p)),
-        None => Some(PathBuf::from(DEFAULT_TEXTURES)).filter(|p| p.is_dir()),
+        None => Some(PathBuf::from(default)).filter(|p| p.is_dir()),
     }
 }
 
@@ -106,6 +116,7 @@ pub fn run(args: SynthArgs) -> anyhow::Result<ExitCode> {
     let (h, w) = args.size;
     let mut cfg = SynthConfig::new(h, w);
     cfg.textures_dir = textures_dir(&args.textures);
+    cfg.outdoor_dir = data_dir(&args.outdoor, DEFAULT_OUTDOOR);
     cfg.supersampling = args.supersampling;
     if let Some(n) = args.spec_samples {
         cfg.spec_samples = n;

@@ -18,6 +18,9 @@ pub struct SynthParams {
     /// Folder of floor textures (procedural materials only when absent).
     #[serde(default)]
     pub textures: Option<PathBuf>,
+    /// Folder of outdoor HDR panoramas seen through the windows (procedural sky when absent).
+    #[serde(default)]
+    pub outdoor: Option<PathBuf>,
 }
 
 fn default_size() -> String {
@@ -45,13 +48,14 @@ impl StageKind for SynthKind {
         Ok(canon)
     }
     fn path_params(&self) -> &'static [&'static str] {
-        &["textures"]
+        &["textures", "outdoor"]
     }
     fn instantiate(&self, params: &serde_json::Value) -> Result<Box<dyn Stage>, StageError> {
         let (p, _): (SynthParams, _) = typed_params(params).map_err(StageError::Failed)?;
         let (h, w) = crate::pipeline::parse_size(&p.size).map_err(StageError::Failed)?;
         let mut cfg = SynthConfig::new(h, w);
         cfg.textures_dir = p.textures;
+        cfg.outdoor_dir = p.outdoor;
         let synth = Synth::new(cfg).map_err(|e| StageError::Failed(e.to_string()))?;
         Ok(Box::new(SynthStage { synth }))
     }

@@ -252,6 +252,7 @@ pub fn generate(rng: &mut ChaCha8Rng, salt: u64, textures: &[Arc<Texture>]) -> S
             skyline_color: Rgb::ONE,
             sun: None,
             salt,
+            env: None,
         },
         glass_transmission: 0.88,
         camera_params: CameraParams {
@@ -262,6 +263,9 @@ pub fn generate(rng: &mut ChaCha8Rng, salt: u64, textures: &[Arc<Texture>]) -> S
             jpeg_quality: 90,
         },
         floor_texture_name,
+        objects: vec![],
+        wall_finish: crate::walls::WallFinish::default(),
+        camera_fx: crate::camera_fx::CameraFx::default(),
     };
 
     // Camera: inside, at least 0.6 m from every wall.
@@ -355,6 +359,7 @@ pub fn generate(rng: &mut ChaCha8Rng, salt: u64, textures: &[Arc<Texture>]) -> S
                     sky_radiance: Rgb::ZERO,
                     ground_radiance: Rgb::ZERO,
                     glass_fraction: 1.0,
+                    blind: None,
                 };
                 win.glass_fraction = win.compute_glass_fraction();
                 taken[k].push(rect);
@@ -397,6 +402,7 @@ pub fn generate(rng: &mut ChaCha8Rng, salt: u64, textures: &[Arc<Texture>]) -> S
                     dim_radiance: Rgb::ZERO,
                     depth: rng.random_range(1.0..3.5),
                     handle_right: rng.random_bool(0.5),
+                    style: crate::fittings::DoorStyle::Flat,
                 });
                 break;
             }
@@ -603,6 +609,7 @@ pub fn generate(rng: &mut ChaCha8Rng, salt: u64, textures: &[Arc<Texture>]) -> S
         skyline_color: skyline_color * sky_scale as f32,
         sun: sun_dir.map(|s| (s, rgb(1.0, 0.95, 0.85) * (0.8 * sky_scale) as f32)),
         salt: hash(&[salt, 0x0D]),
+        env: None,
     };
     let outdoor = scene.outdoor.clone();
     for win in &mut scene.windows {

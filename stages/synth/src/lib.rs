@@ -15,14 +15,20 @@
 //! on any machine and any thread count (portable `libm` math, hashed per-pixel samples).
 
 pub mod camera;
+pub mod camera_fx;
+pub mod env;
 pub mod error;
+pub mod fittings;
+pub mod floors;
 pub mod frames;
+pub mod furnish;
 pub mod generate;
 pub mod lighting;
 pub mod lightmap;
 pub mod materials;
 pub mod math;
 pub mod noise;
+pub mod objects;
 pub mod outdoor;
 pub mod radiosity;
 pub mod render;
@@ -31,6 +37,7 @@ pub mod scene;
 pub mod sheet;
 pub mod texture;
 pub mod trace;
+pub mod walls;
 
 pub use error::SynthError;
 pub use frames::SunTruth;
@@ -49,6 +56,9 @@ pub struct SynthConfig {
     pub width: usize,
     /// Folder of CC0 floor textures (`.jpg`/`.png`); procedural materials only when `None`.
     pub textures_dir: Option<PathBuf>,
+    /// Folder of outdoor HDR panoramas (`.hdr`/`.exr`) shown through the windows; the
+    /// procedural sky only when `None`.
+    pub outdoor_dir: Option<PathBuf>,
     /// Sub-pixel rays per axis (2 = 4 rays per pixel).
     pub supersampling: usize,
     /// GGX reflection rays per sub-pixel ray on the glossy floor.
@@ -68,6 +78,7 @@ impl SynthConfig {
             height,
             width,
             textures_dir: None,
+            outdoor_dir: None,
             supersampling: 2,
             // Above 512 rows a pixel is small and noise averages out over neighbours.
             spec_samples: if height > 512 { 4 } else { 8 },
@@ -122,6 +133,13 @@ pub struct SceneInfo {
     pub jpeg_quality: u8,
     pub radiosity_patches: usize,
     pub radiosity_iterations: usize,
+    /// Kinds of the objects in the room (cabinet, stair, fan_blade, ...).
+    pub objects: Vec<String>,
+    pub closets: usize,
+    pub blinds: usize,
+    /// The outdoor HDR panorama behind the windows, if one was used.
+    pub outdoor_env: Option<String>,
+    pub wall_texture: String,
     /// Fraction of pixels whose clean 8-bit value is 255 in some channel.
     pub clipped_fraction: f32,
 }
@@ -151,6 +169,10 @@ pub struct Scene {
     pub spec_mask: Grid<u8>,
     pub sun: SunTruth,
     pub layout: Layout,
+    /// The objects standing in the room, written into `layout.json` as `objects`.
+    pub objects: Vec<objects::ObjectTruth>,
+    /// The windows with blinds, written into `layout.json` as `blinds`.
+    pub blinds: Vec<BlindTruth>,
     pub info: SceneInfo,
 }
 
@@ -189,6 +211,7 @@ pub fn scene_id(seed: u64, index: u64) -> String {
 pub struct Synth {
     pub cfg: SynthConfig,
     textures: Vec<Arc<texture::Texture>>,
+    envs: Vec<Arc<env::EnvMap>>,
 }
 
 impl Synth {
@@ -199,12 +222,43 @@ impl Synth {
             Some(d) => texture::load_dir(d)?.into_iter().map(Arc::new).collect(),
             None => vec![],
         };
-        Ok(Synth { cfg, textures })
+        let envs = match &cfg.outdoor_dir {
+            Some(d) => env::load_dir(d)?,
+            None => vec![],
+        };
+        Ok(Synth {
+            cfg,
+            textures,
+            envs,
+        })
+    }
+
+    /// Names of the loaded outdoor panoramas.
+    pub fn outdoor_names(&self) -> Vec<String> {
+        self.envs.iter().map(|e| e.name.clone()).collect()
     }
 
     /// Names of the loaded textures.
     pub fn texture_names(&self) -> Vec<String> {
         self.textures.iter().map(|t| t.name.clone()).collect()
+    }
+
+    /// The scene description of `(seed, index)` (base room and its furnishing), before any
+    /// lighting is solved: cheap, for tests and tools that look at what a scene holds.
+    pub fn describe(&self, seed: u64, index: u64) -> scene::SceneDesc {
+        self.describe_with_rng(seed, index).0
+    }
+
+    fn describe_with_rng(
+        &self,
+        seed: u64,
+        index: u64,
+    ) -> (scene::SceneDesc, rand_chacha::ChaCha8Rng) {
+        let mut rng = rng::scene_rng(seed, index);
+        let salt = rng::hash(&[seed, index, 0x5A17]);
+        let mut desc = generate::generate(&mut rng, salt, &self.textures);
+        furnish::furnish(&mut desc, salt, &self.envs);
+        (desc, rng)
     }
 
     /// The scene description of `(seed, index)` with its lighting solved (for tests and
@@ -214,9 +268,7 @@ impl Synth {
         seed: u64,
         index: u64,
     ) -> (scene::SceneDesc, radiosity::Radiosity, lightmap::Lightmaps) {
-        let mut rng = rng::scene_rng(seed, index);
-        let salt = rng::hash(&[seed, index, 0x5A17]);
-        let mut desc = generate::generate(&mut rng, salt, &self.textures);
+        let (mut desc, mut rng) = self.describe_with_rng(seed, index);
         let patches = radiosity::build_patches(&desc, self.cfg.patch_size);
         let rad = radiosity::solve(&desc, patches);
         // Open doors look onto a dimmer space, lit as a fraction of the room's walls.
@@ -261,7 +313,9 @@ impl Synth {
             ss: self.cfg.supersampling,
             spec_samples: self.cfg.spec_samples,
         };
-        let lin = render::render(&desc, &lm, &prm);
+        let mut lin = render::render(&desc, &lm, &prm);
+        desc.camera_fx
+            .apply(&mut lin, h, w, desc.camera_params.exposure_target);
         let ex = camera::expose(&lin, &desc.camera_params, h, w);
         let i8c = camera::codes(&ex.image);
         let d8c = camera::codes(&ex.diffuse);
@@ -319,6 +373,8 @@ impl Synth {
                 materials::FloorPattern::Tiles { .. } => "tiles",
                 materials::FloorPattern::Carpet { .. } => "carpet",
                 materials::FloorPattern::Image { .. } => "texture",
+                materials::FloorPattern::Laminate { .. } => "laminate",
+                materials::FloorPattern::Concrete { .. } => "concrete",
             }
             .into(),
             floor_texture: desc.floor_texture_name.clone(),
@@ -332,6 +388,15 @@ impl Synth {
             jpeg_quality: desc.camera_params.jpeg_quality,
             radiosity_patches: rad.patches.len(),
             radiosity_iterations: rad.iterations,
+            objects: desc.objects.iter().map(|o| o.kind.to_string()).collect(),
+            closets: desc
+                .doors
+                .iter()
+                .filter(|d| matches!(d.style, fittings::DoorStyle::Closet { .. }))
+                .count(),
+            blinds: desc.windows.iter().filter(|w| w.blind.is_some()).count(),
+            outdoor_env: desc.outdoor.env.as_ref().map(|e| e.map.name.clone()),
+            wall_texture: format!("{:?}", desc.wall_finish.texture),
             clipped_fraction: clipped,
         };
         Ok(Scene {
@@ -351,6 +416,18 @@ impl Synth {
             spec_mask,
             sun: desc.sun_truth(sunlit),
             layout: desc.layout(),
+            objects: desc.objects.iter().map(|o| o.truth(&desc)).collect(),
+            blinds: desc
+                .windows
+                .iter()
+                .enumerate()
+                .filter_map(|(i, w)| {
+                    w.blind.as_ref().map(|b| BlindTruth {
+                        window: i,
+                        bottom: b.bottom as f32,
+                    })
+                })
+                .collect(),
             info,
         })
     }
@@ -378,7 +455,31 @@ fn json<T: Serialize>(file: &str, v: &T) -> Result<Vec<u8>, SynthError> {
     Ok(s)
 }
 
+/// `layout.json`: the layout plus the objects in the room (an extra key).
+#[derive(Serialize)]
+struct LayoutFile<'a> {
+    #[serde(flatten)]
+    layout: &'a Layout,
+    objects: &'a [objects::ObjectTruth],
+    blinds: &'a [BlindTruth],
+}
+
+/// Blinds lowered over window `window`'s glass down to `bottom` metres above the floor.
+#[derive(Clone, Debug, Serialize)]
+pub struct BlindTruth {
+    pub window: usize,
+    pub bottom: f32,
+}
+
 impl Scene {
+    fn layout_with_objects(&self) -> LayoutFile<'_> {
+        LayoutFile {
+            layout: &self.layout,
+            objects: &self.objects,
+            blinds: &self.blinds,
+        }
+    }
+
     /// Every output file of the scene, name -> bytes, per `CONVENTIONS.md` (encoded in
     /// parallel, returned in a fixed order).
     pub fn encode_files(&self) -> Result<Vec<(String, Vec<u8>)>, SynthError> {
@@ -418,7 +519,7 @@ impl Scene {
                     Item::Gray(g) => enc(name, io::encode_gray8(g))?,
                     Item::Exr(img) => enc(name, io::encode_exr(img))?,
                     Item::Sun => json(name, &self.sun)?,
-                    Item::Layout => json(name, &self.layout)?,
+                    Item::Layout => json(name, &self.layout_with_objects())?,
                     Item::Info => json(name, &self.info)?,
                 };
                 Ok((name.to_string(), bytes))

@@ -147,7 +147,7 @@ impl SceneDesc {
                 }
                 let q = p + *s * (dist / dn);
                 let uv = wall.uv(q);
-                if w.is_glass(uv.x, uv.y) && !self.blocked(p, q) {
+                if w.is_glass(uv.x, uv.y) && !self.blocked(p, q) && !self.objects_block(p, q) {
                     acc += c;
                 }
             }

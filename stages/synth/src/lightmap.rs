@@ -22,7 +22,7 @@ pub struct NodeGrid {
 
 impl NodeGrid {
     /// A grid covering `[lo, hi]` with spacing at most `step`.
-    fn covering(lo: DVec2, hi: DVec2, step: f64) -> NodeGrid {
+    pub(crate) fn covering(lo: DVec2, hi: DVec2, step: f64) -> NodeGrid {
         let nu = ((hi.x - lo.x) / step).ceil().max(1.0) as usize + 1;
         let nv = ((hi.y - lo.y) / step).ceil().max(1.0) as usize + 1;
         NodeGrid {
@@ -37,7 +37,7 @@ impl NodeGrid {
     }
 
     /// Fills every node with `f(u, v)` (in parallel over rows of nodes).
-    fn fill(&mut self, f: impl Fn(DVec2) -> Rgb + Sync) {
+    pub(crate) fn fill(&mut self, f: impl Fn(DVec2) -> Rgb + Sync) {
         let (u0, v0, du, dv) = (self.u0, self.v0, self.du, self.dv);
         self.data
             .par_chunks_mut(self.nu)
@@ -68,6 +68,8 @@ pub struct Lightmaps {
     pub floor: NodeGrid,
     pub ceiling: NodeGrid,
     pub walls: Vec<NodeGrid>,
+    /// One map per object of the scene ([`crate::objects::light_maps`]).
+    pub objects: Vec<crate::objects::ObjectLight>,
 }
 
 /// Moves a floor/ceiling node to a point strictly inside the polygon (nodes outside an
@@ -131,5 +133,6 @@ pub fn build(scene: &SceneDesc, rad: &Radiosity, fine: f64, coarse: f64) -> Ligh
         floor,
         ceiling,
         walls,
+        objects: crate::objects::light_maps(scene, rad, 2.0 * fine),
     }
 }

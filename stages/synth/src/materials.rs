@@ -32,6 +32,19 @@ pub enum FloorPattern {
         base: Rgb,
         variation: f64,
     },
+    /// Printed laminate planks ([`crate::floors::laminate_albedo`]).
+    Laminate {
+        plank_width: f64,
+        plank_length: f64,
+        along_x: bool,
+        base: Rgb,
+        prints: u64,
+    },
+    /// Concrete with saw-cut joints ([`crate::floors::concrete_albedo`]).
+    Concrete {
+        base: Rgb,
+        joint: f64,
+    },
     Image {
         texture: Arc<Texture>,
         /// Metres covered by one texture tile.
@@ -127,6 +140,24 @@ impl FloorMaterial {
                 let low = fbm(x * 1.2, y * 1.2, salt ^ 0xCA, 4, fw * 1.2);
                 let fibre = fbm(x * 300.0, y * 300.0, salt ^ 0xF1, 2, fw * 300.0);
                 *base * (1.0 + variation * low + 0.12 * fibre) as f32
+            }
+            FloorPattern::Laminate {
+                plank_width,
+                plank_length,
+                along_x,
+                base,
+                prints,
+            } => crate::floors::laminate_albedo(
+                x,
+                y,
+                fw,
+                (*plank_width, *plank_length, *along_x),
+                *base,
+                *prints,
+                salt,
+            ),
+            FloorPattern::Concrete { base, joint } => {
+                crate::floors::concrete_albedo(x, y, fw, *base, *joint, salt)
             }
             FloorPattern::Image {
                 texture,

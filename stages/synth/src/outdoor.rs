@@ -1,6 +1,7 @@
 //! The outdoor view through the windows: a sky (clear with a sun glow, or overcast), a
 //! skyline of trees and buildings near the horizon and the ground, as radiance per
-//! direction in the room frame (the outdoors is far away, so it depends on direction only).
+//! direction in the room frame (the outdoors is far away, so it depends on direction only),
+//! or a real outdoor HDR panorama ([`crate::env`]).
 
 use crate::math::{atan2, exp, DVec3, PI};
 use crate::noise::value_noise;
@@ -26,6 +27,8 @@ pub struct Outdoor {
     /// Direction toward the sun and the radiance of its glow in the sky, if clear.
     pub sun: Option<(DVec3, Rgb)>,
     pub salt: u64,
+    /// A real outdoor HDR panorama shown instead of the procedural sky and ground.
+    pub env: Option<crate::env::EnvView>,
 }
 
 impl Outdoor {
@@ -40,6 +43,9 @@ impl Outdoor {
 
     /// Radiance seen along unit direction `d` (room frame).
     pub fn radiance(&self, d: DVec3) -> Rgb {
+        if let Some(env) = &self.env {
+            return env.radiance(d);
+        }
         let (az, el) = crate::math::dir_to_angles(d);
         if el < 0.0 {
             // Ground: brighter toward the horizon, with some texture.
@@ -79,7 +85,11 @@ impl Outdoor {
                 let el = if upper { e } else { -e };
                 let d = crate::math::angles_to_dir(az, el);
                 let w = d.dot(n_out).max(0.0) * crate::math::cos(el);
-                sum += self.radiance(d) * w as f32;
+                let r = match &self.env {
+                    Some(env) => env.radiance_no_sun(d),
+                    None => self.radiance(d),
+                };
+                sum += r * w as f32;
                 wsum += w;
             }
         }

@@ -34,7 +34,13 @@ fn albedo_of(scene: &SceneDesc, surface: Surface, uv: DVec2) -> Rgb {
     match scene.element_at(surface, uv) {
         Element::Floor => scene.floor.mean_albedo,
         Element::Ceiling => scene.ceiling_material.base,
-        Element::Wall(_) | Element::Lamp(_) => scene.wall_material.base,
+        Element::Wall(k) => scene.wall_albedo(k, 0.0, 0.0, 1.0, false),
+        Element::Lamp(_) | Element::Object(_) => scene.wall_material.base,
+        Element::Trim(_) => scene.crown_albedo(),
+        Element::Blind(i) => scene.windows[i]
+            .blind
+            .as_ref()
+            .map_or(Rgb::ZERO, |b| b.albedo),
         Element::Baseboard(_) => scene.baseboard_albedo,
         Element::Glass(_) | Element::DoorOpen(_) => Rgb::ZERO,
         Element::Frame(i) => scene.windows[i].frame_albedo,

@@ -117,7 +117,10 @@ impl Ctx<'_> {
         let beyond = ((t - hit.t) * depth_rate).max(0.0);
         let fall = 1.0 - 0.45 * smoothstep(0.0, door.depth + 0.5, beyond);
         let tint = if on_floor {
-            self.scene.floor.mean_albedo / self.scene.wall_material.base.max(Rgb::splat(0.05)) * 0.8
+            // The same floor runs on into the next room.
+            let q = self.scene.camera + d * t;
+            let albedo = self.scene.floor.albedo(q.x, q.y, 0.004 * t);
+            albedo / self.scene.wall_material.base.max(Rgb::splat(0.05)) * 0.8
         } else {
             Rgb::ONE
         };
@@ -164,14 +167,52 @@ impl Ctx<'_> {
             Element::Lamp(i) => {
                 out.amb = sc.lamps[i].radiance;
             }
+            Element::Object(i) => {
+                let ob = &sc.objects[i];
+                if let Some(e) = ob.emission {
+                    out.amb = e;
+                    return out;
+                }
+                let Surface::Object(_, f) = hit.surface else {
+                    return out;
+                };
+                let l = ob.to_local(p);
+                let albedo = if spec_key.is_some() {
+                    ob.albedo_at(f, l, fw)
+                } else {
+                    ob.albedo
+                };
+                let e = self.lm.objects[i].sample(ob, f, l);
+                let (a, s) = self.diffuse(albedo, e, p, ob.face_normal(f), 1.0);
+                out.amb = a;
+                out.sun = s;
+            }
+            Element::Blind(i) => {
+                let Surface::Wall(k) = hit.surface else {
+                    return out;
+                };
+                let (u, z) = (hit.uv.x, hit.uv.y);
+                if let Some(b) = &sc.windows[i].blind {
+                    let e = self.lm.walls[k].sample(u, z);
+                    // Lit from the room, and glowing with the light between the slats.
+                    out.amb = b.albedo(z, fw) * (1.0 / PI as f32) * e
+                        + sc.outdoor.radiance(d) * (sc.glass_transmission * b.openness);
+                }
+            }
             el => {
                 let Surface::Wall(k) = hit.surface else {
                     return out;
                 };
                 let (u, z) = (hit.uv.x, hit.uv.y);
                 let albedo = match el {
-                    Element::Wall(_) if spec_key.is_none() => sc.wall_material.base,
-                    Element::Wall(_) => sc.wall_material.albedo(u + 17.0 * k as f64, z, fw),
+                    Element::Wall(_) => sc.wall_albedo(k, u, z, fw, spec_key.is_some()),
+                    Element::Trim(_) => {
+                        // A shadow line at the trim's lower edge.
+                        let h = sc.height - z;
+                        let crown = sc.wall_finish.crown.map_or(0.0, |c| c.0);
+                        let edge = smoothstep(crown - 0.015, crown, h) as f32;
+                        sc.crown_albedo() * (1.0 - 0.3 * edge)
+                    }
                     Element::Baseboard(_) => {
                         // A slightly darker lip along the top edge of the board.
                         let lip =
@@ -179,7 +220,7 @@ impl Ctx<'_> {
                         sc.baseboard_albedo * (1.0 - 0.25 * lip)
                     }
                     Element::Frame(i) => sc.windows[i].frame_albedo,
-                    Element::DoorLeaf(i) => sc.doors[i].leaf_albedo,
+                    Element::DoorLeaf(i) => crate::fittings::leaf_albedo(&sc.doors[i], u, z, fw),
                     Element::DoorCasing(i) => sc.doors[i].casing_albedo,
                     Element::DoorHandle(_) => Rgb::splat(0.12),
                     _ => Rgb::splat(0.5),
@@ -207,6 +248,21 @@ impl Ctx<'_> {
                 &w.rect,
                 Element::Glass(i),
             ));
+        }
+        for (i, ob) in sc.objects.iter().enumerate() {
+            if ob.emission.is_some() {
+                // The underside of a pendant shade.
+                let (ax, ay) = ob.axes();
+                let h = ob.half;
+                let o = ob.center - ax * h.x - ay * h.y - DVec3::Z * h.z;
+                v.push(LightRect::new(
+                    o,
+                    ax * (2.0 * h.x),
+                    ay * (2.0 * h.y),
+                    -DVec3::Z,
+                    Element::Object(i),
+                ));
+            }
         }
         for (i, l) in sc.lamps.iter().enumerate() {
             match (l.mount, l.rect) {
@@ -384,7 +440,7 @@ pub fn render(scene: &SceneDesc, lm: &Lightmaps, prm: &RenderParams) -> LinearRe
                     semantic::OTHER
                 } else {
                     match scene.trace(cam, rot_z(dc, scene.yaw)) {
-                        Some(hit) => scene.element_at(hit.surface, hit.uv).class(),
+                        Some(hit) => scene.class_of(scene.element_at(hit.surface, hit.uv)),
                         None => semantic::OTHER,
                     }
                 };

@@ -16,6 +16,8 @@ pub enum Surface {
     Floor,
     Ceiling,
     Wall(usize),
+    /// Face `f` of object `i` ([`crate::objects::BoxObject::face_normal`]).
+    Object(usize, u8),
 }
 
 /// One wall: the segment `a -> b` of the counter-clockwise floor polygon.
@@ -130,6 +132,8 @@ pub struct Window {
     pub ground_radiance: Rgb,
     /// Glass area over the opening area.
     pub glass_fraction: f64,
+    /// Blinds lowered over the upper part of the glass, if any.
+    pub blind: Option<crate::fittings::Blind>,
 }
 
 impl Window {
@@ -137,6 +141,9 @@ impl Window {
     pub fn is_glass(&self, u: f64, z: f64) -> bool {
         let inner = self.rect.inset(self.frame);
         if !inner.contains(u, z) {
+            return false;
+        }
+        if self.blind.as_ref().is_some_and(|b| z >= b.bottom) {
             return false;
         }
         let pu = (inner.u1 - inner.u0) / self.panes_u as f64;
@@ -162,7 +169,12 @@ impl Window {
         let h = inner.z1 - inner.z0;
         let gw = (w - self.bar * (self.panes_u as f64 - 1.0)).max(0.0);
         let gh = (h - self.bar * (self.panes_z as f64 - 1.0)).max(0.0);
-        gw * gh / self.rect.area()
+        // Blinds cover the glass above their lower edge (proportionally, mullions aside).
+        let open = match &self.blind {
+            Some(b) => ((b.bottom - inner.z0) / h.max(1e-9)).clamp(0.0, 1.0),
+            None => 1.0,
+        };
+        gw * gh * open / self.rect.area()
     }
 }
 
@@ -181,6 +193,8 @@ pub struct Door {
     pub depth: f64,
     /// Which side the handle is on (u near `u0` when false).
     pub handle_right: bool,
+    /// Leaf style (flat, panelled, closet) and what an open door shows beyond.
+    pub style: crate::fittings::DoorStyle,
 }
 
 /// How a lamp hangs.
@@ -267,6 +281,12 @@ pub struct SceneDesc {
     pub camera_params: CameraParams,
     /// Whether a CC0 image texture was used for the floor.
     pub floor_texture_name: Option<String>,
+    /// Objects standing in the room (labelled "other", or "lamp" for pendant shades).
+    pub objects: Vec<crate::objects::BoxObject>,
+    /// Paint tints per wall, wall texture and crown trim.
+    pub wall_finish: crate::walls::WallFinish,
+    /// Vignetting, tone curve and stitching seams of the 360° camera.
+    pub camera_fx: crate::camera_fx::CameraFx,
 }
 
 impl SceneDesc {

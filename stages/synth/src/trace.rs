@@ -30,6 +30,12 @@ pub enum Element {
     DoorHandle(usize),
     DoorOpen(usize),
     Lamp(usize),
+    /// Blinds over the glass of window `i`.
+    Blind(usize),
+    /// Crown trim along the top of wall `k`.
+    Trim(usize),
+    /// Object `i` ([`crate::objects`]).
+    Object(usize),
 }
 
 impl Element {
@@ -38,13 +44,15 @@ impl Element {
         match self {
             Element::Floor => semantic::FLOOR,
             Element::Ceiling => semantic::CEILING,
-            Element::Wall(_) | Element::Baseboard(_) => semantic::WALL,
-            Element::Glass(_) | Element::Frame(_) => semantic::WINDOW,
+            Element::Wall(_) | Element::Baseboard(_) | Element::Trim(_) => semantic::WALL,
+            Element::Glass(_) | Element::Frame(_) | Element::Blind(_) => semantic::WINDOW,
             Element::DoorLeaf(_)
             | Element::DoorCasing(_)
             | Element::DoorHandle(_)
             | Element::DoorOpen(_) => semantic::DOOR,
             Element::Lamp(_) => semantic::LAMP,
+            // The class of an object is stored with it; see `SceneDesc::class_of`.
+            Element::Object(_) => semantic::OTHER,
         }
     }
 }
@@ -63,6 +71,14 @@ fn in_convex_xy(poly: &[DVec3], x: f64, y: f64) -> bool {
 }
 
 impl SceneDesc {
+    /// The semantic class of an element (objects carry their own class).
+    pub fn class_of(&self, el: Element) -> u8 {
+        match el {
+            Element::Object(i) => self.objects[i].class,
+            e => e.class(),
+        }
+    }
+
     /// The nearest hit of the ray `o + t d` (`t > 1e-9`) from a point inside the room.
     pub fn trace(&self, o: DVec3, d: DVec3) -> Option<Hit> {
         let mut best: Option<Hit> = None;
@@ -117,12 +133,22 @@ impl SceneDesc {
                 uv: DVec2::new(u, z),
             });
         }
+        if let Some((t, i, f)) = self.trace_objects(o, d, tmax) {
+            let p = o + d * t;
+            best = Some(Hit {
+                t,
+                p,
+                surface: Surface::Object(i, f),
+                uv: DVec2::new(p.x, p.y),
+            });
+        }
         best
     }
 
     /// What lies at surface coordinates `uv` of `surface`.
     pub fn element_at(&self, surface: Surface, uv: DVec2) -> Element {
         match surface {
+            Surface::Object(i, _) => Element::Object(i),
             Surface::Floor => Element::Floor,
             Surface::Ceiling => {
                 for (i, l) in self.lamps.iter().enumerate() {
@@ -136,6 +162,11 @@ impl SceneDesc {
                 let (u, z) = (uv.x, uv.y);
                 for (i, w) in self.windows.iter().enumerate() {
                     if w.wall == k && w.rect.contains(u, z) {
+                        let on_blind = w.blind.as_ref().is_some_and(|b| z >= b.bottom)
+                            && w.rect.inset(w.frame).contains(u, z);
+                        if on_blind {
+                            return Element::Blind(i);
+                        }
                         return if w.is_glass(u, z) {
                             Element::Glass(i)
                         } else {
@@ -171,7 +202,9 @@ impl SceneDesc {
                         }
                     }
                 }
-                if z < self.baseboard_height {
+                if self.on_crown(z) {
+                    Element::Trim(k)
+                } else if z < self.baseboard_height {
                     Element::Baseboard(k)
                 } else {
                     Element::Wall(k)
@@ -186,6 +219,7 @@ impl SceneDesc {
             Surface::Floor => DVec3::Z,
             Surface::Ceiling => -DVec3::Z,
             Surface::Wall(k) => self.walls[k].normal3(),
+            Surface::Object(i, f) => self.objects[i].face_normal(f),
         }
     }
 }

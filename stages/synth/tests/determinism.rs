@@ -50,7 +50,7 @@ fn same_seed_same_bytes_whatever_the_threads_or_batch() {
 /// hashes, SIMD-free JPEG decoding), so every machine must reproduce it. An intentional
 /// change to the renderer changes it: print the new value with
 /// `cargo test -p pano-synth --release --test determinism -- --nocapture` and update it.
-const GOLDEN_1_0_32X64: &str = "186d855862db33eda600316cd702c8ec46e19f6d47493f22091a0378cd57cc2f";
+const GOLDEN_1_0_32X64: &str = "61e519a3317e1ac1ee6a80aae35d63295838c51828463f14ecfd7d771538a602";
 
 #[test]
 fn files_match_the_golden_hash_of_the_development_machine() {

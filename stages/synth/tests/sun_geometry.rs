@@ -31,9 +31,9 @@ fn window_hits(
     s: Vec3,
     tol_floor: f32,
     sun_radius: f32,
-) -> Vec<(f32, f32, f32, f32)> {
+) -> Vec<(f32, f32, f32, f32, usize)> {
     let mut out = Vec::new();
-    for win in &layout.windows {
+    for (wi, win) in layout.windows.iter().enumerate() {
         let [c0, c1, _, c3] = win.corners;
         let eu = sub(c1, c0);
         let ev = sub(c3, c0);
@@ -58,7 +58,7 @@ fn window_hits(
         let tol = tol_floor * (1.0 + 1.0 / sn.abs())
             + 1.2 * t * (sun_radius + 0.001).tan() / sn.abs()
             + 0.003;
-        out.push((a, b, tol / lu, tol / lv));
+        out.push((a, b, tol / lu, tol / lv, wi));
     }
     out
 }
@@ -75,6 +75,19 @@ fn sunlit_floor_pixels_project_onto_window_apertures() {
         let sc = s.render(5, k).expect("render");
         let f = files(&sc);
         let layout: Layout = json(&f, "layout.json");
+        // Blinds cover the glass above their lower edge: the open part of each window, as a
+        // fraction of its height.
+        let open_top: Vec<f32> = {
+            let v: serde_json::Value = json(&f, "layout.json");
+            let mut t = vec![1.0f32; layout.windows.len()];
+            for b in v["blinds"].as_array().expect("blinds listed") {
+                let i = b["window"].as_u64().expect("window") as usize;
+                let z = b["bottom"].as_f64().expect("bottom") as f32;
+                let w = &layout.windows[i];
+                t[i] = ((z - w.bottom) / (w.top - w.bottom)).clamp(0.0, 1.0);
+            }
+            t
+        };
         let sun: SunTruth = json(&f, "sun.json");
         let sem = decode_gray(&f, "semantic.png");
         let mask = decode_gray(&f, "gt_sun_mask.png");
@@ -111,12 +124,16 @@ fn sunlit_floor_pixels_project_onto_window_apertures() {
                         continue;
                     };
                     let hits = window_hits(&layout, p, sdir, 0.0, radius);
-                    on_window |= hits.iter().any(|&(a, b, ma, mb)| {
+                    on_window |= hits.iter().any(|&(a, b, ma, mb, _)| {
                         a >= -ma && a <= 1.0 + ma && b >= -mb && b <= 1.0 + mb
                     });
                     let pad = 0.25; // well inside: a quarter of the window away from its edges
-                    deep_inside |= hits.iter().any(|&(a, b, ma, mb)| {
-                        a >= pad + ma && a <= 1.0 - pad - ma && b >= pad + mb && b <= 1.0 - pad - mb
+                    deep_inside |= hits.iter().any(|&(a, b, ma, mb, wi)| {
+                        let top = open_top[wi];
+                        a >= pad + ma
+                            && a <= 1.0 - pad - ma
+                            && b >= pad * top + mb
+                            && b <= top * (1.0 - pad) - mb
                     });
                 }
                 let sunlit = *mask.get(i, j) > 0;
