@@ -19,6 +19,8 @@ pub struct SynthParams {
     pub size: String,
     /// Folder of floor textures (procedural materials only when absent).
     pub textures: Option<PathBuf>,
+    /// Folder of outdoor HDR panoramas seen through the windows (procedural sky when absent).
+    pub outdoor: Option<PathBuf>,
 }
 
 impl Default for SynthParams {
@@ -26,6 +28,7 @@ impl Default for SynthParams {
         SynthParams {
             size: "256x512".into(),
             textures: None,
+            outdoor: None,
         }
     }
 }
@@ -39,7 +42,7 @@ impl Kind for SynthKind {
         "synth"
     }
     fn version(&self) -> u32 {
-        2
+        3
     }
     fn description(&self) -> &'static str {
         "render a synthetic empty room with its ground truth (the synthetic source's ingest stage)"
@@ -61,12 +64,13 @@ impl Kind for SynthKind {
         parse_size(&p.size).map(|_| ())
     }
     fn path_params(&self) -> &'static [&'static str] {
-        &["textures"]
+        &["textures", "outdoor"]
     }
     fn instantiate(&self, p: &SynthParams) -> Result<Box<dyn Stage>, StageError> {
         let (h, w) = parse_size(&p.size).map_err(StageError::Failed)?;
         let mut cfg = SynthConfig::new(h, w);
         cfg.textures_dir = p.textures.clone();
+        cfg.outdoor_dir = p.outdoor.clone();
         let synth = Synth::new(cfg).map_err(failed)?;
         Ok(Box::new(SynthStage { synth }))
     }
