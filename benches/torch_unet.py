@@ -9,11 +9,16 @@ per 256x512 image) on the CPU in channels_last, timed the same way:
 - achieved GFLOP/s (FLOPs from the architecture; a training step counts 3 x forward),
 - the fraction of the machine's sgemm peak measured here (a 2048^3 torch.mm).
 
+With --bf16 the same cases run under bf16 autocast (`torch.autocast("cpu",
+dtype=torch.bfloat16)`: oneDNN bf16 convolutions, on AMX where the CPU has it; fp32 master
+weights and Adam) and the keys carry a `_bf16` suffix (`forward_ms_256x512_b1_bf16`, ...),
+as `panodecomp bench nets` prints them for pano-nn.
+
 PyTorch is installed by the user (`pip install torch`); it is not a dependency of the
 project. Threads: --threads, else RAYON_NUM_THREADS, else all CPUs (as the Rust side).
 
 Usage: python3 benches/torch_unet.py [--json] [--reps N] [--threads N]
-       [--padding panorama|zeros] [--quick]
+       [--padding panorama|zeros] [--quick] [--bf16]
 """
 
 import argparse
@@ -37,6 +42,9 @@ def parse_args():
         "zeros: the conv's built-in zero padding (PyTorch's fastest path)",
     )
     p.add_argument("--quick", action="store_true", help="skip the batch-4 forward")
+    p.add_argument(
+        "--bf16", action="store_true", help="bf16 autocast; keys get a _bf16 suffix"
+    )
     return p.parse_args()
 
 
@@ -155,9 +163,12 @@ def main():
     params = sum(p.numel() for p in model.parameters())
     gflop = model.forward_flops(256, 512) / 1e9
 
+    def autocast():
+        return torch.autocast("cpu", dtype=torch.bfloat16, enabled=args.bf16)
+
     def time_forward(n, h, w):
         x = torch.rand(n, 3, h, w).to(memory_format=cl)
-        with torch.inference_mode():
+        with torch.inference_mode(), autocast():
             return median_ms(lambda: model(x), args.reps)
 
     def time_train(n, h, w):
@@ -168,7 +179,8 @@ def main():
 
         def step():
             opt.zero_grad(set_to_none=True)
-            loss = (net(x) - t).abs().mean()
+            with autocast():
+                loss = (net(x) - t).abs().mean()
             loss.backward()
             opt.step()
 
@@ -204,6 +216,18 @@ def main():
         "flop_note": "forward FLOPs = 2 x conv multiply-adds from the architecture; "
         "a training step counts 3 x forward",
     }
+    if args.bf16:
+        report["framework"] += ", bf16 autocast"
+        timed = [
+            "forward_ms_256x512_b1",
+            "forward_ms_256x512_b4",
+            "train_step_ms_128x256_b4",
+            "train_step_ms_256x512_b1",
+            "forward_gflops_256x512_b1",
+        ]
+        for key in timed:
+            report[key + "_bf16"] = report.pop(key)
+        report["bf16_path"] = "onednn (amx)" if "amx" in open_cpuinfo() else "onednn"
     if args.json:
         print(json.dumps(report))
     else:
@@ -212,12 +236,21 @@ def main():
             f"load {load_start} -> {report['load_avg_end']}"
         )
         print(f"params {params / 1e6:.2f} M, {gflop:.1f} GFLOP per 256x512 forward")
+        sfx = " bf16" if args.bf16 else ""
+        print(f"(times{sfx})")
         print(f"forward 256x512 b1      {f1:8.1f} ms  ({fwd1:.1f} GFLOP/s, {100 * fwd1 / peak:.0f}% of peak)")
         if f4 is not None:
             print(f"forward 256x512 b4      {f4:8.1f} ms")
         print(f"train step 128x256 b4   {t4:8.1f} ms")
         print(f"train step 256x512 b1   {t1:8.1f} ms  ({tr1:.1f} GFLOP/s)")
     return 0
+
+
+def open_cpuinfo():
+    try:
+        return open("/proc/cpuinfo").read()
+    except OSError:
+        return ""
 
 
 if __name__ == "__main__":

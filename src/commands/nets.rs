@@ -1,7 +1,9 @@
 //! `panodecomp bench nets`: forward and training-step times of the project's networks on
 //! the pano-nn layer (GFLOP/s, fraction of the sgemm peak measured in the same run), and
-//! with `--torch` the PyTorch reference (`benches/torch_unet.py`) run alternately on the
-//! same threads, with the time ratios.
+//! with `--torch` the PyTorch reference (`benches/torch_unet.py`, fp32 and, where pano-nn
+//! has a bf16 path, `--bf16` autocast) run alternately on the same threads, with the time
+//! ratios. The `*_bf16` keys are the same cases with bf16 convolutions (`bf16_path`: amx,
+//! avx512bf16 or fp32), printed beside the bf16 tile-GEMM peak.
 
 use anyhow::{bail, Context};
 use pano_nn::bench::{self, BenchOptions, BenchReport};
@@ -10,11 +12,15 @@ use std::path::PathBuf;
 use std::process::{Command, ExitCode};
 
 /// The keys both benchmarks print and the comparison divides.
-const KEYS: [&str; 4] = [
+const KEYS: [&str; 8] = [
     "forward_ms_256x512_b1",
     "forward_ms_256x512_b4",
     "train_step_ms_128x256_b4",
     "train_step_ms_256x512_b1",
+    "forward_ms_256x512_b1_bf16",
+    "forward_ms_256x512_b4_bf16",
+    "train_step_ms_128x256_b4_bf16",
+    "train_step_ms_256x512_b1_bf16",
 ];
 
 /// Freed tensors are large; without this mimalloc returns their pages to the OS within
@@ -44,6 +50,9 @@ pub struct NetsBenchArgs {
     /// Alternating rounds of pano-nn and PyTorch; each figure is the median over rounds.
     #[arg(long, default_value_t = 1)]
     rounds: usize,
+    /// Skip the bf16 cases.
+    #[arg(long)]
+    no_bf16: bool,
 }
 
 pub fn bench(args: NetsBenchArgs) -> anyhow::Result<ExitCode> {
@@ -70,6 +79,9 @@ pub fn bench(args: NetsBenchArgs) -> anyhow::Result<ExitCode> {
         opts.nets.truncate(1);
         opts.batch4 = false;
     }
+    if args.no_bf16 {
+        opts.bf16 = false;
+    }
     let mut ours: Vec<BenchReport> = Vec::new();
     let mut torch: Vec<Value> = Vec::new();
     for round in 0..args.rounds {
@@ -81,7 +93,15 @@ pub fn bench(args: NetsBenchArgs) -> anyhow::Result<ExitCode> {
             if !args.json {
                 eprintln!("round {}/{}: PyTorch", round + 1, args.rounds);
             }
-            torch.push(run_torch(&args, ours[0].threads)?);
+            let mut t = run_torch(&args, ours[0].threads, false)?;
+            if opts.bf16 {
+                let b = run_torch(&args, ours[0].threads, true)?;
+                for key in KEYS.iter().filter(|k| k.ends_with("_bf16")) {
+                    t[*key] = b[*key].clone();
+                }
+                t["framework_bf16"] = b["framework"].clone();
+            }
+            torch.push(t);
         }
     }
     let last = ours.last().context("no benchmark round ran")?;
@@ -133,10 +153,14 @@ fn median_of(reports: &[Value], key: &str) -> Value {
     json!(v[v.len() / 2])
 }
 
-fn run_torch(args: &NetsBenchArgs, threads: usize) -> anyhow::Result<Value> {
+fn run_torch(args: &NetsBenchArgs, threads: usize, bf16: bool) -> anyhow::Result<Value> {
     let mut cmd = Command::new("python3");
-    cmd.arg(&args.torch_script)
-        .arg("--json")
+    if bf16 {
+        cmd.arg(&args.torch_script).arg("--bf16");
+    } else {
+        cmd.arg(&args.torch_script);
+    }
+    cmd.arg("--json")
         .args(["--reps", &args.reps.to_string()])
         .args(["--threads", &threads.to_string()])
         .args(["--padding", &args.torch_padding]);
@@ -166,7 +190,7 @@ fn run_torch(args: &NetsBenchArgs, threads: usize) -> anyhow::Result<Value> {
 fn print_comparison(report: &Value, torch: bool) {
     println!();
     println!(
-        "{:<26} {:>12} {:>12} {:>8}",
+        "{:<30} {:>12} {:>12} {:>8}",
         "case (median ms)",
         "pano-nn",
         if torch { "PyTorch" } else { "" },
@@ -181,7 +205,7 @@ fn print_comparison(report: &Value, torch: bool) {
             _ => String::new(),
         };
         println!(
-            "{:<26} {:>12} {:>12} {:>8}",
+            "{:<30} {:>12} {:>12} {:>8}",
             key,
             fmt(ours),
             if torch { fmt(theirs) } else { String::new() },

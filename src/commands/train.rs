@@ -18,6 +18,7 @@ use pano_learn::train_semantic::{
 };
 use pano_learn::trainer::{train as run_training, Progress, TrainRun, TrainSummary};
 use pano_learn::{data::Scene, manifest};
+use pano_nn::precision::{self, Precision};
 use serde_json::{json, Map, Value};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -64,6 +65,10 @@ struct CommonArgs {
     channels: Vec<usize>,
     #[arg(long, default_value_t = 96)]
     bottleneck: usize,
+    /// Convolution precision: bf16 (bf16 inputs and weights, fp32 accumulation, fp32
+    /// master weights and Adam) or fp32. Default: bf16 where the CPU has a bf16 path.
+    #[arg(long)]
+    precision: Option<Precision>,
 }
 
 #[derive(clap::Args)]
@@ -190,6 +195,7 @@ fn record(
     f.insert("final_loss".into(), json!(s.final_loss));
     f.insert("resumed_from".into(), json!(s.resumed_from));
     f.insert("params".into(), json!(net.num_params()));
+    f.insert("precision".into(), json!(net.precision.name()));
     f.insert("spec".into(), serde_json::to_value(&net.spec)?);
     f.extend(extra);
     manifest::update(&out.join("manifest.json"), name, f)?;
@@ -219,6 +225,12 @@ fn run_for(c: &CommonArgs, name: &str, steps: u64, lr: f64) -> TrainRun {
 
 /// `panodecomp train ...`.
 pub fn train(args: TrainArgs) -> anyhow::Result<ExitCode> {
+    let common = match &args.what {
+        TrainWhat::Semantic(a) => &a.common,
+        TrainWhat::Hdr(a) => &a.common,
+    };
+    // Every network created from here on (Net::new / Net::load) trains at this precision.
+    precision::set_default(common.precision.unwrap_or_else(Precision::best));
     match args.what {
         TrainWhat::Semantic(a) => train_semantic(a),
         TrainWhat::Hdr(a) => train_hdr(a),

@@ -6,6 +6,7 @@ use crate::artifacts::{decode_image, encode_image, Artifacts};
 use crate::registry::{typed_params, Stage, StageError, StageInput, StageKind};
 use pano_learn::hdr::HdrEstimator;
 use pano_learn::net::{sha256_file, Net};
+use pano_nn::precision::Precision;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 
@@ -19,6 +20,11 @@ pub struct HdrParams {
     /// Weights (with their `.json` spec beside them), relative to the working directory.
     #[serde(default = "default_model")]
     pub model: PathBuf,
+    /// Precision of the network's convolutions: `fp32` (default) or `bf16` (bf16 inputs
+    /// and weights, fp32 accumulation; runs in fp32 where the CPU has no bf16 path).
+    /// Part of the cache key.
+    #[serde(default)]
+    pub precision: Precision,
 }
 
 fn default_model() -> PathBuf {
@@ -50,7 +56,7 @@ impl StageKind for HdrKind {
     }
     fn instantiate(&self, params: &serde_json::Value) -> Result<Box<dyn Stage>, StageError> {
         let (p, _): (HdrParams, _) = typed_params(params).map_err(StageError::Failed)?;
-        let net = Net::load(&p.model).map_err(failed)?;
+        let net = Net::load(&p.model).map_err(failed)?.with_precision(p.precision);
         Ok(Box::new(HdrStage {
             est: HdrEstimator::new(net).map_err(failed)?,
         }))

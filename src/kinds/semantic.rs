@@ -9,6 +9,7 @@ use crate::registry::{typed_params, Stage, StageError, StageInput, StageKind};
 use pano_learn::net::{sha256_file, Net};
 use pano_learn::postprocess::{postprocess, PostParams};
 use pano_learn::segment::Segmenter;
+use pano_nn::precision::Precision;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 
@@ -22,6 +23,11 @@ pub struct SemanticParams {
     /// Weights (with their `.json` spec beside them), relative to the working directory.
     #[serde(default = "default_model")]
     pub model: PathBuf,
+    /// Precision of the network's convolutions: `fp32` (default) or `bf16` (bf16 inputs
+    /// and weights, fp32 accumulation; runs in fp32 where the CPU has no bf16 path).
+    /// Part of the cache key.
+    #[serde(default)]
+    pub precision: Precision,
     /// Apply the post-processing rules.
     #[serde(default = "default_true")]
     pub postprocess: bool,
@@ -68,7 +74,7 @@ impl StageKind for SemanticKind {
     }
     fn instantiate(&self, params: &serde_json::Value) -> Result<Box<dyn Stage>, StageError> {
         let (p, _): (SemanticParams, _) = typed_params(params).map_err(StageError::Failed)?;
-        let net = Net::load(&p.model).map_err(failed)?;
+        let net = Net::load(&p.model).map_err(failed)?.with_precision(p.precision);
         let seg = Segmenter::new(net).map_err(failed)?;
         Ok(Box::new(SemanticStage { seg, p }))
     }

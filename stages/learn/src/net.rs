@@ -1,13 +1,16 @@
 //! A network with its weights: a pano-nn [`UNet`] built from a [`NetSpec`], its candle
 //! `VarMap`, seeded initialisation, and save/load as safetensors with the spec in a JSON
 //! sidecar (`x.safetensors` + `x.json`). Every learned stage goes through this type, so a
-//! faster convolution only has to be dropped into pano-nn.
+//! faster convolution only has to be dropped into pano-nn. [`Net::precision`] selects the
+//! convolutions' precision (fp32, or mixed bf16 via `pano_nn::precision`) for its forward
+//! passes and their backward; weights stay fp32 either way.
 
 use crate::error::{LearnError, Result};
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
 use pano_nn::layers::{Norm, UNet, UNetConfig};
 use pano_nn::ops::Activation;
+use pano_nn::precision::{self, Precision};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
@@ -56,6 +59,9 @@ pub struct Net {
     pub spec: NetSpec,
     pub vm: VarMap,
     pub unet: UNet,
+    /// Precision of [`Net::forward`] / [`Net::infer`] (the process default of
+    /// `pano_nn::precision` when created).
+    pub precision: Precision,
 }
 
 /// The JSON sidecar of a weights file.
@@ -72,7 +78,12 @@ impl Net {
             spec.unet.clone(),
         )?;
         pano_nn::layers::init::reseed(&vm, seed)?;
-        Ok(Net { spec, vm, unet })
+        Ok(Net {
+            spec,
+            vm,
+            unet,
+            precision: precision::default_precision(),
+        })
     }
 
     /// Loads weights and spec (`weights` + its `.json` sidecar).
@@ -117,14 +128,20 @@ impl Net {
         std::fs::write(&sp, s).map_err(|e| LearnError::io(&sp, e))
     }
 
-    /// Forward pass with autograd.
+    /// The network at precision `p`.
+    pub fn with_precision(mut self, p: Precision) -> Net {
+        self.precision = p;
+        self
+    }
+
+    /// Forward pass with autograd (its backward runs at the same precision).
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        Ok(self.unet.forward(x)?)
+        Ok(precision::scoped(self.precision, || self.unet.forward(x))?)
     }
 
     /// Forward pass without autograd.
     pub fn infer(&self, x: &Tensor) -> Result<Tensor> {
-        Ok(self.unet.infer(x)?)
+        Ok(precision::scoped(self.precision, || self.unet.infer(x))?)
     }
 
     /// Input sizes must be multiples of this.

@@ -1,12 +1,15 @@
 //! Network benchmark: forward and training-step times of U-Nets, achieved GFLOP/s and the
 //! fraction of the machine's single-precision GEMM peak measured in the same run (a large
-//! `gemm`-crate sgemm on the same threads). Used by `benches/unet.rs` and
-//! `panodecomp bench nets`; `benches/torch_unet.py` prints the same keys for PyTorch.
+//! `gemm`-crate sgemm on the same threads); the same cases at bf16 (`*_bf16` keys, on
+//! the path of [`crate::precision::Bf16Path::detect`]) beside the bf16 tile-GEMM peak.
+//! Used by `benches/unet.rs` and `panodecomp bench nets`; `benches/torch_unet.py` prints
+//! the same keys for PyTorch (`--bf16`: bf16 autocast).
 
 use crate::error::Result;
 use crate::kernels::{threads, Isa};
 use crate::layers::{UNet, UNetConfig};
 use crate::optim::Adam;
+use crate::precision::{self, Bf16Path, Precision};
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
 use serde::Serialize;
@@ -21,6 +24,8 @@ pub struct BenchOptions {
     pub nets: Vec<(String, UNetConfig)>,
     /// Also time the 256x512 batch-4 forward pass (the slowest case).
     pub batch4: bool,
+    /// Also time every case at bf16 (where the CPU has a bf16 path).
+    pub bf16: bool,
 }
 
 impl Default for BenchOptions {
@@ -29,6 +34,7 @@ impl Default for BenchOptions {
             reps: 5,
             nets: project_networks(),
             batch4: true,
+            bf16: Bf16Path::detect() != Bf16Path::Fp32,
         }
     }
 }
@@ -70,6 +76,14 @@ pub struct NetFigures {
     /// Forward GFLOP/s at 256x512 batch 1 over the measured sgemm peak.
     pub forward_peak_fraction_256x512_b1: f64,
     pub train_peak_fraction_256x512_b1: f64,
+    /// The same cases at bf16 (absent without `bf16`).
+    pub forward_ms_256x512_b1_bf16: Option<f64>,
+    pub forward_ms_256x512_b4_bf16: Option<f64>,
+    pub train_step_ms_128x256_b4_bf16: Option<f64>,
+    pub train_step_ms_256x512_b1_bf16: Option<f64>,
+    pub forward_gflops_256x512_b1_bf16: Option<f64>,
+    /// Forward bf16 GFLOP/s over the measured bf16 tile-GEMM peak.
+    pub forward_bf16_peak_fraction_256x512_b1: Option<f64>,
 }
 
 /// The whole report.
@@ -79,6 +93,10 @@ pub struct BenchReport {
     pub threads: usize,
     pub isa: String,
     pub gemm_peak_gflops: f64,
+    /// The bf16 path of the `*_bf16` figures: `amx`, `avx512bf16` or `fp32`.
+    pub bf16_path: String,
+    /// Peak of the bf16 GEMM block on that path, all threads, L1-resident (0 on `fp32`).
+    pub bf16_tile_peak_gflops: f64,
     pub load_avg_start: String,
     pub load_avg_end: String,
     pub reps: usize,
@@ -158,10 +176,22 @@ fn random_input(n: usize, h: usize, w: usize, c: usize, dev: &Device) -> Result<
 
 /// Median forward time (ms, no autograd graph) of `net` on an `n x h x w` batch.
 pub fn time_forward(net: &UNet, n: usize, h: usize, w: usize, reps: usize) -> Result<f64> {
+    time_forward_at(precision::current(), net, n, h, w, reps)
+}
+
+/// [`time_forward`] at precision `p`.
+pub fn time_forward_at(
+    p: Precision,
+    net: &UNet,
+    n: usize,
+    h: usize,
+    w: usize,
+    reps: usize,
+) -> Result<f64> {
     let dev = Device::Cpu;
     let x = random_input(n, h, w, net.config().in_channels, &dev)?;
     median_ms(reps, || {
-        let y = net.infer(&x)?;
+        let y = precision::scoped(p, || net.infer(&x))?;
         std::hint::black_box(&y);
         Ok(())
     })
@@ -169,6 +199,18 @@ pub fn time_forward(net: &UNet, n: usize, h: usize, w: usize, reps: usize) -> Re
 
 /// Median training-step time (ms): forward, L1 loss, backward, Adam step.
 pub fn time_train_step(cfg: &UNetConfig, n: usize, h: usize, w: usize, reps: usize) -> Result<f64> {
+    time_train_step_at(precision::current(), cfg, n, h, w, reps)
+}
+
+/// [`time_train_step`] at precision `p` (fp32 master weights and Adam either way).
+pub fn time_train_step_at(
+    p: Precision,
+    cfg: &UNetConfig,
+    n: usize,
+    h: usize,
+    w: usize,
+    reps: usize,
+) -> Result<f64> {
     let dev = Device::Cpu;
     let vm = VarMap::new();
     let net = UNet::new(VarBuilder::from_varmap(&vm, DType::F32, &dev), cfg.clone())?;
@@ -176,7 +218,7 @@ pub fn time_train_step(cfg: &UNetConfig, n: usize, h: usize, w: usize, reps: usi
     let x = random_input(n, h, w, cfg.in_channels, &dev)?;
     let t = random_input(n, h, w, cfg.out_channels, &dev)?;
     median_ms(reps, || {
-        let y = net.forward(&x)?;
+        let y = precision::scoped(p, || net.forward(&x))?;
         let loss = crate::loss::l1(&y, &t)?;
         let grads = loss.backward()?;
         opt.step(&grads)?;
@@ -188,21 +230,49 @@ pub fn time_train_step(cfg: &UNetConfig, n: usize, h: usize, w: usize, reps: usi
 pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
     let load_avg_start = load_avg();
     let peak = gemm_peak_gflops(2048, 4);
+    let path = if opts.bf16 {
+        Bf16Path::detect()
+    } else {
+        Bf16Path::Fp32
+    };
+    let bf16_peak = crate::kernels::tilegemm::peak_gflops(path, 4);
+    let fp32 = Precision::Fp32;
     let dev = Device::Cpu;
     let mut nets = Vec::new();
     for (name, cfg) in &opts.nets {
         let vm = VarMap::new();
         let net = UNet::new(VarBuilder::from_varmap(&vm, DType::F32, &dev), cfg.clone())?;
         let g = |h, w| cfg.forward_flops(h, w) as f64 / 1e9;
-        let f1 = time_forward(&net, 1, 256, 512, opts.reps)?;
+        let f1 = time_forward_at(fp32, &net, 1, 256, 512, opts.reps)?;
         let f4 = if opts.batch4 {
-            Some(time_forward(&net, 4, 256, 512, opts.reps)?)
+            Some(time_forward_at(fp32, &net, 4, 256, 512, opts.reps)?)
         } else {
             None
         };
+        let bf = Precision::Bf16;
+        let (bf1, bf4) = if opts.bf16 {
+            let b1 = time_forward_at(bf, &net, 1, 256, 512, opts.reps)?;
+            let b4 = if opts.batch4 {
+                Some(time_forward_at(bf, &net, 4, 256, 512, opts.reps)?)
+            } else {
+                None
+            };
+            (Some(b1), b4)
+        } else {
+            (None, None)
+        };
         drop(net);
-        let t4 = time_train_step(cfg, 4, 128, 256, opts.reps)?;
-        let t1 = time_train_step(cfg, 1, 256, 512, opts.reps)?;
+        let t4 = time_train_step_at(fp32, cfg, 4, 128, 256, opts.reps)?;
+        let t1 = time_train_step_at(fp32, cfg, 1, 256, 512, opts.reps)?;
+        let (bt4, bt1) = if opts.bf16 {
+            (
+                Some(time_train_step_at(bf, cfg, 4, 128, 256, opts.reps)?),
+                Some(time_train_step_at(bf, cfg, 1, 256, 512, opts.reps)?),
+            )
+        } else {
+            (None, None)
+        };
+        let bfwd1 = bf1.map(|f| g(256, 512) / (f / 1e3));
         let fwd1 = g(256, 512) / (f1 / 1e3);
         let tr1 = 3.0 * g(256, 512) / (t1 / 1e3);
         nets.push(NetFigures {
@@ -219,6 +289,14 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
             train_gflops_256x512_b1: tr1,
             forward_peak_fraction_256x512_b1: fwd1 / peak,
             train_peak_fraction_256x512_b1: tr1 / peak,
+            forward_ms_256x512_b1_bf16: bf1,
+            forward_ms_256x512_b4_bf16: bf4,
+            train_step_ms_128x256_b4_bf16: bt4,
+            train_step_ms_256x512_b1_bf16: bt1,
+            forward_gflops_256x512_b1_bf16: bfwd1,
+            forward_bf16_peak_fraction_256x512_b1: bfwd1
+                .filter(|_| bf16_peak > 0.0)
+                .map(|v| v / bf16_peak),
         });
     }
     let primary = nets
@@ -230,6 +308,8 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
         threads: threads(),
         isa: format!("{:?}", Isa::detect()),
         gemm_peak_gflops: peak,
+        bf16_path: path.name().into(),
+        bf16_tile_peak_gflops: bf16_peak,
         load_avg_start,
         load_avg_end: load_avg(),
         reps: opts.reps,
@@ -278,6 +358,29 @@ pub fn table(r: &BenchReport) -> String {
             n.forward_gflops_256x512_b1,
             100.0 * n.forward_peak_fraction_256x512_b1
         );
+    }
+    if r.networks.iter().any(|n| n.forward_ms_256x512_b1_bf16.is_some()) {
+        s += &format!(
+            "bf16 ({} path, tile-GEMM peak {:.0} GFLOP/s):\n",
+            r.bf16_path, r.bf16_tile_peak_gflops
+        );
+        let f = |v: Option<f64>| v.map(|v| format!("{v:.1}")).unwrap_or_else(|| "-".into());
+        for n in &r.networks {
+            s += &format!(
+                "{:<26} {:>7} {:>7} {:>10} {:>10} {:>12} {:>12} {:>9} {:>6}\n",
+                n.name,
+                "",
+                "",
+                f(n.forward_ms_256x512_b1_bf16),
+                f(n.forward_ms_256x512_b4_bf16),
+                f(n.train_step_ms_128x256_b4_bf16),
+                f(n.train_step_ms_256x512_b1_bf16),
+                f(n.forward_gflops_256x512_b1_bf16),
+                n.forward_bf16_peak_fraction_256x512_b1
+                    .map(|v| format!("{:.0}%", 100.0 * v))
+                    .unwrap_or_else(|| "-".into()),
+            );
+        }
     }
     s
 }

@@ -58,5 +58,6 @@ pub mod layers;
 pub mod loss;
 pub mod ops;
 pub mod optim;
+pub mod precision;
 
 pub use error::{NnError, Result};

@@ -265,7 +265,7 @@ pub(super) fn add_vecs<T: Copy + std::ops::AddAssign>(mut a: Vec<T>, b: Vec<T>) 
 }
 
 /// Splits `total` items into about `parts` contiguous chunks of at least `min` items.
-fn chunk_len(total: usize, parts: usize, min: usize) -> usize {
+pub(super) fn chunk_len(total: usize, parts: usize, min: usize) -> usize {
     total.div_ceil(parts.max(1)).max(min).max(1)
 }
 
@@ -295,7 +295,7 @@ fn pack_panels(
     pack
 }
 
-fn check_forward(
+pub(super) fn check_forward(
     s: &ConvShape,
     x: &[f32],
     w: &[f32],
@@ -312,14 +312,14 @@ fn check_forward(
     Ok(())
 }
 
-fn check_input_grad(s: &ConvShape, dy: &[f32], w: &[f32], dx: &[f32]) -> Result<()> {
+pub(super) fn check_input_grad(s: &ConvShape, dy: &[f32], w: &[f32], dx: &[f32]) -> Result<()> {
     s.validate()?;
     check_len("conv output gradient", dy.len(), s.out_len())?;
     check_len("conv weight", w.len(), s.weight_len())?;
     check_len("conv input gradient", dx.len(), s.in_len())
 }
 
-fn check_weight_grad(s: &ConvShape, x: &[f32], dy: &[f32], dw: &[f32]) -> Result<()> {
+pub(super) fn check_weight_grad(s: &ConvShape, x: &[f32], dy: &[f32], dw: &[f32]) -> Result<()> {
     s.validate()?;
     check_len("conv input", x.len(), s.in_len())?;
     check_len("conv output gradient", dy.len(), s.out_len())?;
@@ -570,7 +570,7 @@ pub fn input_grad_direct(
 }
 
 /// Adds every padded position's gradient into the input position it was copied from.
-fn fold_padding(dxp: &[f32], s: &ConvShape, pad: Padding, dx: &mut [f32]) {
+pub(super) fn fold_padding(dxp: &[f32], s: &ConvShape, pad: Padding, dx: &mut [f32]) {
     let (p, hp, wp, cin) = (s.pad(), s.hp(), s.wp(), s.cin);
     let col_src = col_sources(pad.cols, p, s.w, wp);
     let mut rows_of: Vec<Vec<usize>> = vec![Vec::new(); s.h];
@@ -728,7 +728,7 @@ pub fn weight_grad_direct(
 }
 
 /// Bias gradient: the sum of `dy` over pixels, per output channel.
-fn bias_grad(dy: &[f32], s: &ConvShape, db: &mut [f32]) -> Result<()> {
+pub(super) fn bias_grad(dy: &[f32], s: &ConvShape, db: &mut [f32]) -> Result<()> {
     check_len("conv bias gradient", db.len(), s.cout)?;
     let sums = dy
         .par_chunks(s.cout * s.wo().max(1) * 8)

@@ -1,12 +1,15 @@
 //! Convolution as a candle custom op: `act(conv(pad(x), w) + b)` on NHWC input with OIHW
-//! weights, and its backward (input, weight and bias gradients) on the fast drivers.
+//! weights, and its backward (input, weight and bias gradients) on the fast drivers, in
+//! fp32 or in mixed bf16 precision ([`crate::precision`]).
 
 use super::access::{check_f32, dims4, slice, tensor, with_values};
 use super::activation::grad_before_leaky;
 use crate::error::{NnError, Result};
-use crate::kernels::conv::{self, ConvShape, Padding};
+use crate::kernels::conv::{ConvShape, Padding};
+use crate::kernels::conv_bf16 as conv;
 use crate::kernels::scratch::Scratch;
-use crate::kernels::{Act, Isa};
+use crate::kernels::Act;
+use crate::precision::{self, Precision};
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Tensor};
 
 /// The convolution op; apply it with [`conv2d`].
@@ -16,11 +19,14 @@ pub struct Conv2dOp {
     pub padding: Padding,
     /// Activation fused into the output (ReLU or LeakyReLU, or none).
     pub act: Act,
+    /// Precision of the forward and backward passes.
+    pub precision: Precision,
 }
 
 /// `act(conv2d(x, w) + b)` with `x` NHWC `(n, h, w, cin)`, `w` OIHW `(cout, cin, k, k)`
 /// (odd `k`, padded by `k / 2` with `padding`), `b` `(cout)`; the result is
-/// `(n, ho, wo, cout)`.
+/// `(n, ho, wo, cout)`. Runs at the calling thread's [`precision::current`] precision
+/// (forward and backward).
 pub fn conv2d(
     x: &Tensor,
     w: &Tensor,
@@ -35,6 +41,7 @@ pub fn conv2d(
         stride,
         padding,
         act,
+        precision: precision::current(),
     };
     let (x, w) = (x.contiguous()?, w.contiguous()?);
     // Validate here so shape errors are typed rather than strings from inside candle.
@@ -94,7 +101,7 @@ impl Conv2dOp {
         };
         let mut out = vec![0.0f32; s.out_len()];
         conv::forward(
-            Isa::detect(),
+            self.precision.path(),
             xs,
             &s,
             self.padding,
@@ -119,7 +126,7 @@ impl Conv2dOp {
         grad: &Tensor,
     ) -> candle_core::Result<(Option<Tensor>, Tensor, Option<Tensor>)> {
         let s = self.shape(x.layout(), w.layout())?;
-        let isa = Isa::detect();
+        let isa = self.precision.path();
         with_values(grad, |g| {
             // Gradient of the pre-activation output (the incoming gradient itself without
             // an activation), in a pooled buffer.
