@@ -56,7 +56,9 @@ impl StageKind for HdrKind {
     }
     fn instantiate(&self, params: &serde_json::Value) -> Result<Box<dyn Stage>, StageError> {
         let (p, _): (HdrParams, _) = typed_params(params).map_err(StageError::Failed)?;
-        let net = Net::load(&p.model).map_err(failed)?.with_precision(p.precision);
+        let net = Net::load(&p.model)
+            .map_err(failed)?
+            .with_precision(p.precision);
         Ok(Box::new(HdrStage {
             est: HdrEstimator::new(net).map_err(failed)?,
         }))

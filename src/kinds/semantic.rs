@@ -74,7 +74,9 @@ impl StageKind for SemanticKind {
     }
     fn instantiate(&self, params: &serde_json::Value) -> Result<Box<dyn Stage>, StageError> {
         let (p, _): (SemanticParams, _) = typed_params(params).map_err(StageError::Failed)?;
-        let net = Net::load(&p.model).map_err(failed)?.with_precision(p.precision);
+        let net = Net::load(&p.model)
+            .map_err(failed)?
+            .with_precision(p.precision);
         let seg = Segmenter::new(net).map_err(failed)?;
         Ok(Box::new(SemanticStage { seg, p }))
     }

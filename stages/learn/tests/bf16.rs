@@ -61,7 +61,10 @@ fn committed_models_agree_under_bf16() {
         let (mut max_log, mut max_rel) = (0f32, 0f32);
         for ((a, b), l) in e32.data.iter().zip(&e16.data).zip(&sc.rgb.data) {
             let lin = pano_core::color::srgb_to_linear(*l);
-            let (ra, rb) = ((a - lin + 1.0).max(1e-6).ln(), (b - lin + 1.0).max(1e-6).ln());
+            let (ra, rb) = (
+                (a - lin + 1.0).max(1e-6).ln(),
+                (b - lin + 1.0).max(1e-6).ln(),
+            );
             max_log = max_log.max((ra - rb).abs());
             max_rel = max_rel.max((a - b).abs() / a.abs().max(1.0));
         }
@@ -71,7 +74,10 @@ fn committed_models_agree_under_bf16() {
             sc.id, raw, post, max_log, max_rel
         );
         assert!(raw >= 0.995 && post >= 0.995, "{}: {raw} / {post}", sc.id);
-        assert!(l32.data != l16.data || e32.data != e16.data, "bf16 ran as fp32");
+        assert!(
+            l32.data != l16.data || e32.data != e16.data,
+            "bf16 ran as fp32"
+        );
         assert!(max_log < 0.05, "{}: log residue {max_log}", sc.id);
         assert!(max_rel < 0.05, "{}: hdr {max_rel}", sc.id);
     }

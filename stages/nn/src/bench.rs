@@ -359,7 +359,10 @@ pub fn table(r: &BenchReport) -> String {
             100.0 * n.forward_peak_fraction_256x512_b1
         );
     }
-    if r.networks.iter().any(|n| n.forward_ms_256x512_b1_bf16.is_some()) {
+    if r.networks
+        .iter()
+        .any(|n| n.forward_ms_256x512_b1_bf16.is_some())
+    {
         s += &format!(
             "bf16 ({} path, tile-GEMM peak {:.0} GFLOP/s):\n",
             r.bf16_path, r.bf16_tile_peak_gflops

@@ -6,8 +6,8 @@
 //! All three passes are one implicit GEMM over a bf16 image whose channels are padded to
 //! a multiple of 32 ([`BfImage`]): output pixel `(r, c)` reads the image at
 //! `(r * stride, c * stride) + tap` for each tap, 32 pixels of a row per block.
-//! - forward: the padded input (or, for fewer than 16 input channels, an im2col copy
-//!   with all taps in one reduction) times the VNNI-packed weights.
+//! - forward: the padded input times the VNNI-packed weights (layers with fewer than
+//!   [`MIN_BF16_CHANNELS`] input channels run in fp32, as does their weight gradient).
 //! - input gradient: for each of the `stride²` output phases `(a, b)`, the padded input
 //!   gradient at `(st·i + a, st·j + b)` is a stride-1 correlation of the zero-padded
 //!   output gradient with the taps `ky ≡ a`, `kx ≡ b` (transposed weights); written
@@ -19,7 +19,7 @@ use super::conv::{self, ConvShape, PadMode, Padding};
 use super::microkernel::{Act, Isa};
 use super::scratch::{Scratch, SharedMut};
 use super::threads;
-use super::tilegemm::{self, convert, pack_vnni, Bf16Buf, Block, BLOCK_B};
+use super::tilegemm::{self, convert, pack_vnni, Bf16Buf, Block, Packed, BLOCK_B};
 use crate::error::Result;
 use crate::precision::Bf16Path;
 use rayon::prelude::*;
@@ -94,7 +94,12 @@ fn bf_image(
                 }
             }
         });
-    BfImage { buf, h: hz, w: wz, c: cz }
+    BfImage {
+        buf,
+        h: hz,
+        w: wz,
+        c: cz,
+    }
 }
 
 /// Zeros of slack after an image read with pixel stride `st` (the A rows of a tail block
@@ -112,9 +117,7 @@ struct Gemm<'a> {
     n: usize,
     rows: usize,
     cols: usize,
-    b: &'a [u16],
-    kc: usize,
-    nb: usize,
+    b: &'a Packed,
     out: SharedMut,
     img_pitch: usize,
     row_pitch: usize,
@@ -129,61 +132,67 @@ fn run_gemm(path: Bf16Path, g: &Gemm) {
     if total == 0 || g.cols == 0 {
         return;
     }
-    let seg_b: Vec<isize> = (0..g.taps.len())
-        .map(|t| (t * g.kc * g.nb * BLOCK_B) as isize)
-        .collect();
+    let seg_b: Vec<isize> = (0..g.taps.len()).map(|t| g.b.seg(t)).collect();
+    let (nb, bvals) = (g.b.nb, g.b.buf.as_slice());
     let crows = conv::chunk_len(total, threads() * 4, 1);
     let abase = g.img.buf.as_slice();
     let lda = g.stride * g.img.c;
-    (0..total.div_ceil(crows)).into_par_iter().for_each(|chunk| {
-        let mut cbuf = [0f32; 1024];
-        let (r0, r1) = (chunk * crows, ((chunk + 1) * crows).min(total));
-        for jb in (0..g.nb).step_by(2) {
-            let nt = 2.min(g.nb - jb);
-            let ncols = (16 * nt).min(g.ncols - 16 * jb);
-            let bias = g.bias.map_or(std::ptr::null(), |b| b[16 * jb..].as_ptr());
-            for row in r0..r1 {
-                let (nn, r) = (row / g.rows, row % g.rows);
-                for c0 in (0..g.cols).step_by(32) {
-                    let blk = Block {
-                        a: abase[g.img.px(nn, r * g.stride, c0 * g.stride)..].as_ptr(),
-                        lda,
-                        b: g.b[jb * BLOCK_B..].as_ptr(),
-                        nseg: g.taps.len(),
-                        seg_a: g.taps.as_ptr(),
-                        seg_b: seg_b.as_ptr(),
-                        kc: g.kc,
-                        a_chunk: 32,
-                        b_chunk: g.nb * BLOCK_B,
-                        nt,
-                        c: cbuf.as_mut_ptr(),
-                        ldc: 32,
-                        accumulate: false,
-                    };
-                    // SAFETY: valid rows' taps stay inside the image and tail rows inside
-                    // its slack; B holds taps x kc x nb blocks; cbuf is 32 x 32.
-                    unsafe { tilegemm::run(path, &blk) };
-                    let dst = g.out.ptr().wrapping_add(
-                        nn * g.img_pitch + r * g.row_pitch + c0 * g.px_pitch + 16 * jb,
-                    );
-                    // SAFETY: rows r0..r1 of the output are this task's; the caller sized
-                    // the output for rows x cols pixels at these pitches.
-                    unsafe {
-                        tilegemm::store(
-                            &cbuf,
-                            32.min(g.cols - c0),
-                            ncols,
-                            dst,
-                            g.px_pitch,
-                            bias,
-                            g.act,
-                        )
-                    };
+    (0..total.div_ceil(crows))
+        .into_par_iter()
+        .for_each(|chunk| {
+            let mut cbuf = [0f32; 1024];
+            let (r0, r1) = (chunk * crows, ((chunk + 1) * crows).min(total));
+            for jb in (0..nb).step_by(2) {
+                let nt = 2.min(nb - jb);
+                let ncols = (16 * nt).min(g.ncols - 16 * jb);
+                let bias = g.bias.map_or(std::ptr::null(), |b| b[16 * jb..].as_ptr());
+                for row in r0..r1 {
+                    let (nn, r) = (row / g.rows, row % g.rows);
+                    for c0 in (0..g.cols).step_by(32) {
+                        let blk = Block {
+                            a: abase[g.img.px(nn, r * g.stride, c0 * g.stride)..].as_ptr(),
+                            lda,
+                            b: bvals[jb * BLOCK_B..].as_ptr(),
+                            nseg: g.taps.len(),
+                            seg_a: g.taps.as_ptr(),
+                            seg_b: seg_b.as_ptr(),
+                            kc: g.b.kc,
+                            a_chunk: 32,
+                            b_chunk: g.b.chunk(),
+                            nt,
+                            c: cbuf.as_mut_ptr(),
+                            ldc: 32,
+                            accumulate: false,
+                        };
+                        // SAFETY: valid rows' taps stay inside the image and tail rows inside
+                        // its slack; B holds kc x taps x nb blocks; cbuf is 32 x 32.
+                        unsafe { tilegemm::run(path, &blk) };
+                        let dst = g.out.ptr().wrapping_add(
+                            nn * g.img_pitch + r * g.row_pitch + c0 * g.px_pitch + 16 * jb,
+                        );
+                        // SAFETY: rows r0..r1 of the output are this task's; the caller sized
+                        // the output for rows x cols pixels at these pitches.
+                        unsafe {
+                            tilegemm::store(
+                                &cbuf,
+                                32.min(g.cols - c0),
+                                ncols,
+                                dst,
+                                g.px_pitch,
+                                bias,
+                                g.act,
+                            )
+                        };
+                    }
                 }
             }
-        }
-    });
+        });
 }
+
+/// Fewer input channels than this run the forward and weight-gradient passes in fp32:
+/// a 32-wide reduction chunk would be mostly zeros, and those layers (the first of a
+/// network) are a few percent of its work.
+pub const MIN_BF16_CHANNELS: usize = 16;
 
 /// Forward convolution at bf16 on `path` ([`conv::forward`]'s contract).
 #[allow(clippy::too_many_arguments)]
@@ -197,50 +206,37 @@ pub fn forward(
     act: Act,
     out: &mut [f32],
 ) -> Result<()> {
-    if path == Bf16Path::Fp32 {
+    if path == Bf16Path::Fp32 || s.cin < MIN_BF16_CHANNELS {
         return conv::forward(Isa::detect(), x, s, pad, w, bias, act, out);
     }
     conv::check_forward(s, x, w, bias, out)?;
-    let (p, hp, wp, ho, wo, kk) = (s.pad(), s.hp(), s.wp(), s.ho(), s.wo(), s.k * s.k);
-    let outp = SharedMut(out.as_mut_ptr());
-    let (img, taps, stride, kdim, wvalue): (_, Vec<isize>, _, _, Box<dyn Fn(usize, usize, usize) -> f32 + Sync>) =
-        if s.cin < 16 && s.k > 1 {
-            // Few channels: one reduction over all taps (im2col), padded to 32.
-            let kdim = kk * s.cin;
-            let img = im2col(x, s, pad, chunked(kdim));
-            let wv = move |_t: usize, k: usize, n: usize| w[(n * s.cin + k % s.cin) * kk + k / s.cin];
-            (img, vec![0], 1, kdim, Box::new(wv))
-        } else {
-            let cz = chunked(s.cin);
-            let img = bf_image(
-                x,
-                (s.n, s.h, s.w, s.cin),
-                (hp, wp),
-                |r| pad.rows.map(r as isize - p as isize, s.h),
-                &col_map(pad.cols, p, s.w, wp),
-                cz,
-                slack(s.stride, cz),
-            );
-            let taps = (0..kk)
-                .map(|t| (((t / s.k) * wp + t % s.k) * cz) as isize)
-                .collect();
-            let wv = move |t: usize, k: usize, n: usize| w[(n * s.cin + k) * kk + t];
-            (img, taps, s.stride, s.cin, Box::new(wv))
-        };
-    let (b, kc, nb) = pack_vnni(taps.len(), kdim, s.cout, wvalue);
+    let (p, hp, wp, kk) = (s.pad(), s.hp(), s.wp(), s.k * s.k);
+    let cz = chunked(s.cin);
+    let img = bf_image(
+        x,
+        (s.n, s.h, s.w, s.cin),
+        (hp, wp),
+        |r| pad.rows.map(r as isize - p as isize, s.h),
+        &col_map(pad.cols, p, s.w, wp),
+        cz,
+        slack(s.stride, cz),
+    );
+    let taps: Vec<isize> = (0..kk)
+        .map(|t| (((t / s.k) * wp + t % s.k) * cz) as isize)
+        .collect();
+    let b = pack_vnni(kk, s.cin, s.cout, |t, k, n| w[(n * s.cin + k) * kk + t]);
+    let (ho, wo) = (s.ho(), s.wo());
     run_gemm(
         path,
         &Gemm {
             img: &img,
             taps: &taps,
-            stride,
+            stride: s.stride,
             n: s.n,
             rows: ho,
             cols: wo,
-            b: b.as_slice(),
-            kc,
-            nb,
-            out: outp,
+            b: &b,
+            out: SharedMut(out.as_mut_ptr()),
             img_pitch: ho * wo * s.cout,
             row_pitch: wo * s.cout,
             px_pitch: s.cout,
@@ -263,34 +259,6 @@ fn col_map(mode: PadMode, p: usize, w: usize, wz: usize) -> Vec<Option<usize>> {
             }
         })
         .collect()
-}
-
-/// The im2col image `n x ho x wo x kz` of `x`: value `tap * cin + ci` of output pixel
-/// `(oh, ow)` is the padded input at `(oh * st + ky, ow * st + kx)`, channel `ci`.
-fn im2col(x: &[f32], s: &ConvShape, pad: Padding, kz: usize) -> BfImage {
-    let (p, ho, wo, kk) = (s.pad() as isize, s.ho(), s.wo(), s.k * s.k);
-    let mut buf = Bf16Buf::take(s.n * ho * wo * kz + slack(1, kz));
-    let (body, tail) = buf.as_mut_slice().split_at_mut(s.n * ho * wo * kz);
-    tail.fill(0);
-    body.par_chunks_mut(wo * kz)
-        .enumerate()
-        .for_each(|(row, dst)| {
-            let (nn, oh) = (row / ho, row % ho);
-            let mut tmp = vec![0f32; kz];
-            for (ow, d) in dst.chunks_exact_mut(kz).enumerate() {
-                tmp.fill(0.0);
-                for t in 0..kk {
-                    let iy = (oh * s.stride + t / s.k) as isize - p;
-                    let ix = (ow * s.stride + t % s.k) as isize - p;
-                    if let (Some(sy), Some(sx)) = (pad.rows.map(iy, s.h), pad.cols.map(ix, s.w)) {
-                        let src = &x[((nn * s.h + sy) * s.w + sx) * s.cin..][..s.cin];
-                        tmp[t * s.cin..(t + 1) * s.cin].copy_from_slice(src);
-                    }
-                }
-                convert(&tmp, d);
-            }
-        });
-    BfImage { buf, h: ho, w: wo, c: kz }
 }
 
 /// Input gradient at bf16 on `path` ([`conv::input_grad`]'s contract: `dy` is the
@@ -346,7 +314,7 @@ pub fn input_grad(
                 .iter()
                 .map(|&(ky, kx)| (((big - ky / st) * wz + (big - kx / st)) * cz) as isize)
                 .collect();
-            let (bp, kc, nb) = pack_vnni(tk.len(), s.cout, s.cin, |t, co, ci| {
+            let bp = pack_vnni(tk.len(), s.cout, s.cin, |t, co, ci| {
                 let (ky, kx) = tk[t];
                 w[((co * s.cin + ci) * k + ky) * k + kx]
             });
@@ -359,9 +327,7 @@ pub fn input_grad(
                     n: s.n,
                     rows: (hp - a).div_ceil(st),
                     cols: (wp - b).div_ceil(st),
-                    b: bp.as_slice(),
-                    kc,
-                    nb,
+                    b: &bp,
                     out: SharedMut(dxpp.ptr().wrapping_add((a * wp + b) * s.cin)),
                     img_pitch: hp * wp * s.cin,
                     row_pitch: st * wp * s.cin,
@@ -390,7 +356,7 @@ pub fn weight_grad(
     dw: &mut [f32],
     db: Option<&mut [f32]>,
 ) -> Result<()> {
-    if path == Bf16Path::Fp32 {
+    if path == Bf16Path::Fp32 || s.cin < MIN_BF16_CHANNELS {
         return conv::weight_grad(Isa::detect(), x, s, pad, dy, dw, db);
     }
     conv::check_weight_grad(s, x, dy, dw)?;
@@ -417,14 +383,23 @@ pub fn weight_grad(
                 return;
             };
             let srow = &x[(nn * s.h + sr) * s.w * s.cin..][..s.w * s.cin];
-            let mut px = vec![0u16; s.cin];
+            // The padded row in bf16, then transposed with sequential writes.
+            let mut prow = vec![0u16; wp * s.cin];
             for (c, src) in col_src.iter().enumerate() {
-                let Some(sc) = src else { continue };
-                convert(&srow[sc * s.cin..(sc + 1) * s.cin], &mut px);
-                let (ph, jc) = (c % st, c / st);
-                let base = ph * plane + jc;
-                for (ci, &v) in px.iter().enumerate() {
-                    dst[base + ci * wq] = v;
+                if let Some(sc) = src {
+                    convert(
+                        &srow[sc * s.cin..(sc + 1) * s.cin],
+                        &mut prow[c * s.cin..(c + 1) * s.cin],
+                    );
+                }
+            }
+            for ph in 0..st {
+                let ncol = (wp.saturating_sub(ph)).div_ceil(st);
+                for ci in 0..s.cin {
+                    let d = &mut dst[ph * plane + ci * wq..][..ncol];
+                    for (jc, v) in d.iter_mut().enumerate() {
+                        *v = prow[(jc * st + ph) * s.cin + ci];
+                    }
                 }
             }
         });
@@ -435,18 +410,25 @@ pub fn weight_grad(
         .par_chunks_mut(row_len)
         .enumerate()
         .for_each(|(row, dst)| {
-            dst.fill(0);
-            let mut px = vec![0u16; s.cout];
-            for ow in 0..wo {
-                convert(&dy[(row * wo + ow) * s.cout..][..s.cout], &mut px);
-                let (q, pr, e) = (ow / 32, (ow % 32) / 2, ow % 2);
-                for (co, &v) in px.iter().enumerate() {
-                    let (j, c) = (co / 16, co % 16);
-                    dst[(q * nbco + j) * BLOCK_B + pr * 32 + 2 * c + e] = v;
+            let mut drow = vec![0u16; nq * 32 * s.cout];
+            convert(
+                &dy[row * wo * s.cout..(row + 1) * wo * s.cout],
+                &mut drow[..wo * s.cout],
+            );
+            // Sequential writes: block (q, j), pair row r, column c, pixel of the pair e.
+            for (blk, d) in dst.chunks_exact_mut(BLOCK_B).enumerate() {
+                let (q, j) = (blk / nbco, blk % nbco);
+                for (i, v) in d.iter_mut().enumerate() {
+                    let (r, c, e) = (i / 32, (i % 32) / 2, i % 2);
+                    let co = j * 16 + c;
+                    *v = if co < s.cout {
+                        drow[(q * 32 + 2 * r + e) * s.cout + co]
+                    } else {
+                        0
+                    };
                 }
             }
         });
-
     let rows = s.n * ho;
     let row_bytes = 2 * (row_len + k * plane * st);
     let brows = ((1 << 20) / row_bytes.max(1)).clamp(1, rows.div_ceil(2 * threads()).max(1));
@@ -497,15 +479,16 @@ pub fn weight_grad(
         )
         .reduce_with(conv::add_vecs)
         .unwrap_or_else(|| vec![0.0; acc_len]);
-    dw.par_chunks_mut(s.cin * kk)
-        .enumerate()
-        .for_each(|(co, dst)| {
-            for ci in 0..s.cin {
-                for tap in 0..kk {
-                    dst[ci * kk + tap] = total[(tap * cz + ci) * coutp + co];
-                }
+    // OIHW from [tap][ci][co]: for each input channel the kk accumulator rows stay in L1
+    // while every output channel's kk taps are written together.
+    for ci in 0..s.cin {
+        for co in 0..s.cout {
+            let d = &mut dw[(co * s.cin + ci) * kk..][..kk];
+            for (tap, v) in d.iter_mut().enumerate() {
+                *v = total[(tap * cz + ci) * coutp + co];
             }
-        });
+        }
+    }
     if let Some(db) = db {
         conv::bias_grad(dy, s, db)?;
     }
@@ -581,7 +564,12 @@ mod tests {
                 conv::forward(isa, &x, &s, pad, &w, Some(&b), act, &mut y32).unwrap();
                 let e = rel_err(&y16, &y32);
                 assert!(e < TOL, "{path:?} forward {s:?}: {e}");
-                assert!(e > 0.0, "{path:?} forward {s:?} identical to fp32: not bf16");
+                if s.cin >= MIN_BF16_CHANNELS {
+                    assert!(
+                        e > 0.0,
+                        "{path:?} forward {s:?} identical to fp32: not bf16"
+                    );
+                }
                 let (mut d16, mut d32) = (vec![0.0; s.in_len()], vec![0.0; s.in_len()]);
                 input_grad(path, &dy, &s, pad, &w, &mut d16).unwrap();
                 conv::input_grad(isa, &dy, &s, pad, &w, &mut d32).unwrap();

@@ -9,7 +9,7 @@
 //! - B: VNNI blocks of 16 columns: pair row `r` (reductions `2r`, `2r + 1`) of column
 //!   block `j` of chunk `q` of segment `s` is the 32 values at
 //!   `b + seg_b[s] + q * b_chunk + j * 512 + 32 r`, column `c`'s pair at `2c`, `2c + 1`.
-//!   [`pack_vnni`] writes this layout.
+//!   [`pack_vnni`] writes this layout for weights.
 
 use super::microkernel::Act;
 use super::scratch::Scratch;
@@ -148,13 +148,20 @@ unsafe fn convert512(src: &[f32], dst: &mut [u16]) {
     let mut i = 0;
     while i + 16 <= n {
         let v = _mm512_cvtneps_pbh(_mm512_loadu_ps(src.as_ptr().add(i)));
-        _mm256_storeu_si256(dst.as_mut_ptr().add(i) as *mut __m256i, std::mem::transmute(v));
+        _mm256_storeu_si256(
+            dst.as_mut_ptr().add(i) as *mut __m256i,
+            std::mem::transmute(v),
+        );
         i += 16;
     }
     if i < n {
         let m: __mmask16 = (1u16 << (n - i)) - 1;
         let v = _mm512_cvtneps_pbh(_mm512_maskz_loadu_ps(m, src.as_ptr().add(i)));
-        _mm256_mask_storeu_epi16(dst.as_mut_ptr().add(i) as *mut i16, m, std::mem::transmute(v));
+        _mm256_mask_storeu_epi16(
+            dst.as_mut_ptr().add(i) as *mut i16,
+            m,
+            std::mem::transmute(v),
+        );
     }
 }
 
@@ -192,37 +199,56 @@ impl Bf16Buf {
     }
 }
 
-/// B packed for [`Block`]: `ntap` segments of `kc` chunks of `nb` VNNI blocks; the value
+/// B packed for [`Block`]: `ntap` segments of `kc` 32-wide reduction chunks of `nb`
+/// VNNI blocks of 16 columns, stored chunk-major (`[chunk][segment][block]`); the value
 /// at (segment `t`, reduction `k`, column `n`) is `value(t, k, n)` for `k < kdim`,
-/// `n < ndim`, zero beyond. Segment `t` starts at `t * kc * nb * BLOCK_B`, chunks are
-/// `nb * BLOCK_B` apart.
+/// `n < ndim`, zero beyond. Segment `t` starts at `t * nb * BLOCK_B` ([`Packed::seg`]),
+/// chunks are [`Packed::chunk`] apart. Each chunk is written by one task, columns outer,
+/// reductions, then segments, innermost (the order of an OIHW weight's memory for the
+/// forward pass).
+pub struct Packed {
+    pub buf: Bf16Buf,
+    pub ntap: usize,
+    pub kc: usize,
+    pub nb: usize,
+}
+
+impl Packed {
+    /// Offset of segment `t`.
+    pub fn seg(&self, t: usize) -> isize {
+        (t * self.nb * BLOCK_B) as isize
+    }
+    /// Values between reduction chunks.
+    pub fn chunk(&self) -> usize {
+        self.ntap * self.nb * BLOCK_B
+    }
+}
+
 pub fn pack_vnni(
     ntap: usize,
     kdim: usize,
     ndim: usize,
     value: impl Fn(usize, usize, usize) -> f32 + Sync,
-) -> (Bf16Buf, usize, usize) {
+) -> Packed {
     let (kc, nb) = (kdim.div_ceil(32), ndim.div_ceil(16));
-    let mut pack = Bf16Buf::take(ntap * kc * nb * BLOCK_B);
-    pack.as_mut_slice()
-        .par_chunks_mut(BLOCK_B)
+    let mut buf = Bf16Buf::take(kc * ntap * nb * BLOCK_B);
+    buf.as_mut_slice()
+        .par_chunks_mut(ntap * nb * BLOCK_B)
         .enumerate()
-        .for_each(|(blk, dst)| {
-            let (t, q, j) = (blk / (kc * nb), (blk / nb) % kc, blk % nb);
-            for r in 0..16 {
-                for c in 0..16 {
-                    for e in 0..2 {
-                        let (k, n) = (q * 32 + 2 * r + e, j * 16 + c);
-                        dst[r * 32 + 2 * c + e] = if k < kdim && n < ndim {
-                            to_bf16(value(t, k, n))
-                        } else {
-                            0
-                        };
+        .for_each(|(q, dst)| {
+            dst.fill(0);
+            let k1 = kdim.min(q * 32 + 32);
+            for n in 0..ndim {
+                let (j, c) = (n / 16, n % 16);
+                for k in q * 32..k1 {
+                    let (r, e) = ((k % 32) / 2, k % 2);
+                    for t in 0..ntap {
+                        dst[(t * nb + j) * BLOCK_B + r * 32 + 2 * c + e] = to_bf16(value(t, k, n));
                     }
                 }
             }
         });
-    (pack, kc, nb)
+    Packed { buf, ntap, kc, nb }
 }
 
 /// Writes `rows x ncols` of a 32 x 32 block result `cbuf` to `dst` (row `i` at
@@ -352,23 +378,23 @@ mod tests {
         let bv = crate::kernels::conv::tests::rand_vec(nseg * kdim * ndim, 6);
         let mut a = vec![0u16; av.len()];
         convert(&av, &mut a);
-        let (bp, kc, nb) = pack_vnni(nseg, kdim, ndim, |t, k, n| bv[(t * kdim + k) * ndim + n]);
+        let bp = pack_vnni(nseg, kdim, ndim, |t, k, n| bv[(t * kdim + k) * ndim + n]);
         let bf = |x: f32| half::bf16::from_f32(x).to_f64();
         let seg_a: Vec<isize> = (0..nseg).map(|s| (s * 32 * kdim) as isize).collect();
-        let seg_b: Vec<isize> = (0..nseg).map(|s| (s * kc * nb * BLOCK_B) as isize).collect();
+        let seg_b: Vec<isize> = (0..nseg).map(|s| bp.seg(s)).collect();
         for path in paths {
             for nt in [1, 2] {
                 let mut c = vec![1.0f32; 32 * 32];
                 let blk = Block {
                     a: a.as_ptr(),
                     lda: kdim,
-                    b: bp.as_slice().as_ptr(),
+                    b: bp.buf.as_slice().as_ptr(),
                     nseg,
                     seg_a: seg_a.as_ptr(),
                     seg_b: seg_b.as_ptr(),
-                    kc,
+                    kc: bp.kc,
                     a_chunk: 32,
-                    b_chunk: nb * BLOCK_B,
+                    b_chunk: bp.chunk(),
                     nt,
                     c: c.as_mut_ptr(),
                     ldc: 32,
