@@ -6,6 +6,7 @@ use crate::hdr::HdrEstimator;
 use crate::net::{sha256_file, Net};
 use pano_contract::artifacts::{decode_image, encode_image};
 use pano_contract::{failed, ArtifactType, Artifacts, Kind, Port, Stage, StageError, StageInput};
+use pano_nn::precision::Precision;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 
@@ -14,12 +15,17 @@ use std::path::PathBuf;
 pub struct HdrParams {
     /// Weights (with their `.json` spec beside them), relative to the working directory.
     pub model: PathBuf,
+    /// Precision of the network's convolutions: `fp32` (default) or `bf16` (bf16 inputs
+    /// and weights, fp32 accumulation; runs in fp32 where the CPU has no bf16 path).
+    /// Part of the cache key.
+    pub precision: Precision,
 }
 
 impl Default for HdrParams {
     fn default() -> Self {
         HdrParams {
             model: "models/hdr.safetensors".into(),
+            precision: Precision::default(),
         }
     }
 }
@@ -51,7 +57,8 @@ impl Kind for HdrKind {
         sha256_file(&p.model).map(Some).map_err(failed)
     }
     fn instantiate(&self, p: &HdrParams) -> Result<Box<dyn Stage>, StageError> {
-        let net = Net::load(&p.model).map_err(failed)?;
+        let net = Net::load(&p.model).map_err(failed)?
+            .with_precision(p.precision);
         Ok(Box::new(HdrStage {
             est: HdrEstimator::new(net).map_err(failed)?,
         }))

@@ -9,6 +9,7 @@ use crate::postprocess::{postprocess, PostParams};
 use crate::segment::Segmenter;
 use pano_contract::artifacts::{decode_image, encode_grid_u8};
 use pano_contract::{failed, ArtifactType, Artifacts, Kind, Port, Stage, StageError, StageInput};
+use pano_nn::precision::Precision;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 
@@ -17,6 +18,10 @@ use std::path::PathBuf;
 pub struct SemanticParams {
     /// Weights (with their `.json` spec beside them), relative to the working directory.
     pub model: PathBuf,
+    /// Precision of the network's convolutions: `fp32` (default) or `bf16` (bf16 inputs
+    /// and weights, fp32 accumulation; runs in fp32 where the CPU has no bf16 path).
+    /// Part of the cache key.
+    pub precision: Precision,
     /// Apply the post-processing rules.
     pub postprocess: bool,
     /// Lamps need an estimated HDR luminance above this (when port `hdr` is wired).
@@ -27,6 +32,7 @@ impl Default for SemanticParams {
     fn default() -> Self {
         SemanticParams {
             model: "models/semantic_student.safetensors".into(),
+            precision: Precision::default(),
             postprocess: true,
             lamp_hdr_threshold: 2.0,
         }
@@ -69,7 +75,8 @@ impl Kind for SemanticKind {
         sha256_file(&p.model).map(Some).map_err(failed)
     }
     fn instantiate(&self, p: &SemanticParams) -> Result<Box<dyn Stage>, StageError> {
-        let net = Net::load(&p.model).map_err(failed)?;
+        let net = Net::load(&p.model).map_err(failed)?
+            .with_precision(p.precision);
         let seg = Segmenter::new(net).map_err(failed)?;
         Ok(Box::new(SemanticStage { seg, p: p.clone() }))
     }
