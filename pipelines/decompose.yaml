@@ -3,9 +3,9 @@
 # a directory of real panoramas instead. Model paths are relative to the working directory
 # (run from the repository root).
 #
-# Semantics are predicted (stage `semantic`); `sun_direction` still reads the ground-truth
-# sunlight image `@sunlight` of synthetic scenes until the sunlight detection network exists,
-# so on real inputs that stage fails its items with a clear reason.
+# Everything is predicted from the panorama alone: semantics (stage `semantic`), the
+# lighting effects (stage `effects`: spec.png, sunlight.png) and the sun direction, found by
+# the fine search on the PREDICTED sunlight (stage `sun`); no stage reads ground truth.
 name: decompose
 source:
   synth: { count: 8, seed: 1 }
@@ -25,9 +25,13 @@ stages:
   - id: masks
     kind: coarse_masks
     inputs: [semantic, input]
+  - id: effects
+    kind: effects
+    params: { height: 128 }
+    inputs: [input]
   - id: sun
     kind: sun_direction
-    inputs: [semantic, input, masks]
+    inputs: [semantic, masks, effects]
   - id: preview
     kind: preview
     params: { width: 512, semantic_overlay: 0.35 }

@@ -30,7 +30,7 @@ const DEFAULT_TEXTURES: &str = "../shared/data/textures";
     after_help = "Scenes are rendered with pano-synth (seed 9001 unless --seed) or read from \
 --scenes DIR/<scene_id>/ as written by `panodecomp synth` (rgb.png, semantic.png, sunlight.png, \
 spec.png, gt_sun_mask.png, gt_spec_mask.png, sun.json). The fine search is scored on the \
-ground-truth sunlight image. Predicted semantics: --pred-semantics DIR/<scene_id>/semantic.png."
+ground-truth sunlight image (with --end-to-end also on predictions only). Predicted semantics: --pred-semantics DIR/<scene_id>/semantic.png."
 )]
 pub struct EvalArgs {
     /// Number of held-out scenes (indices 0..N).
@@ -60,6 +60,16 @@ pub struct EvalArgs {
     /// OUT/gt_semantics/<scene_id>/ (and OUT/pred_semantics/<scene_id>/).
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Also run end to end on predictions only, as the main pipeline does: semantics from
+    /// the HDR + semantic models of --models, sunlight from its effects model.
+    #[arg(long)]
+    end_to_end: bool,
+    /// Models for --end-to-end (hdr, semantic_student, effects .safetensors).
+    #[arg(long, default_value = "models")]
+    models: PathBuf,
+    /// Working height of the effects network for --end-to-end (default: the scene's).
+    #[arg(long)]
+    effects_height: Option<usize>,
     /// Print JSON instead of the table.
     #[arg(long)]
     json: bool,
@@ -72,6 +82,7 @@ pub struct EvalArgs {
 }
 
 /// One evaluation scene: input, semantics and ground truth.
+#[derive(Clone)]
 struct EvalScene {
     id: String,
     rgb: Image,
@@ -455,6 +466,20 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
     let mut bench = Vec::new();
     let mut gt = Accumulator::default();
     let mut pred = Accumulator::default();
+    let mut e2e = Accumulator::default();
+    let e2e_models = if args.end_to_end {
+        let p = args.models.join("effects.safetensors");
+        Some((
+            pano_learn::effects_data::MaskPredictor::load(&args.models)
+                .with_context(|| format!("loading the models of {}", args.models.display()))?,
+            pano_learn::effects::EffectsNet::new(
+                pano_learn::net::Net::load(&p)
+                    .with_context(|| format!("loading {}", p.display()))?,
+            )?,
+        ))
+    } else {
+        None
+    };
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     for k in 0..args.count {
         if args.bench_only && k >= bench_n {
@@ -498,6 +523,21 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
             let out_pred = args.out.as_ref().map(|o| o.join("pred_semantics"));
             evaluate(&sc, &sem, args.strong_spec, out_pred.as_deref(), &mut pred)?;
         }
+        if let Some((predictor, effects)) = &e2e_models {
+            // Predictions only: the scene's ground truth is used for scoring, never as input.
+            let m = predictor.predict(&sc.rgb)?;
+            let e = effects.predict_at(&sc.rgb, args.effects_height)?;
+            let mut pred_sc = sc.clone();
+            pred_sc.sunlight = e.sunlight.luminance();
+            let out_e2e = args.out.as_ref().map(|o| o.join("end_to_end"));
+            evaluate(
+                &pred_sc,
+                &m.semantic,
+                args.strong_spec,
+                out_e2e.as_deref(),
+                &mut e2e,
+            )?;
+        }
         if !args.json {
             eprint!("\r{}/{} scenes", k + 1, args.count);
         }
@@ -514,6 +554,9 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
         sources.push(gt.finish("ground truth"));
         if args.pred_semantics.is_some() {
             sources.push(pred.finish("predicted"));
+        }
+        if args.end_to_end {
+            sources.push(e2e.finish("end to end: predicted semantics + predicted sunlight"));
         }
     }
     let report = EvalReport {

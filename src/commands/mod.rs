@@ -1,6 +1,7 @@
 //! One module per CLI command; each parses its own arguments and returns an exit code.
 
 pub mod bench;
+pub mod effects;
 pub mod lighting;
 pub mod nets;
 pub mod pool;

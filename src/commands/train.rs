@@ -34,6 +34,8 @@ enum TrainWhat {
     Semantic(SemanticArgs),
     /// HDR estimation (log-space residue U-Net).
     Hdr(HdrArgs),
+    /// Lighting effects (specular + direct sunlight), the paper's GAN or a variant.
+    Effects(super::effects::TrainEffectsArgs),
 }
 
 #[derive(clap::Args, Clone)]
@@ -222,6 +224,7 @@ pub fn train(args: TrainArgs) -> anyhow::Result<ExitCode> {
     match args.what {
         TrainWhat::Semantic(a) => train_semantic(a),
         TrainWhat::Hdr(a) => train_hdr(a),
+        TrainWhat::Effects(a) => super::effects::train(a),
     }
 }
 
@@ -324,10 +327,14 @@ fn train_hdr(a: HdrArgs) -> anyhow::Result<ExitCode> {
 }
 
 #[derive(clap::Args)]
+#[command(args_conflicts_with_subcommands = true)]
 pub struct EvalArgs {
-    /// Held-out scene folders (`panodecomp synth --seed 9001 --size 256x512`).
+    #[command(subcommand)]
+    what: Option<EvalWhat>,
+    /// Held-out scene folders (`panodecomp synth --seed 9001 --size 256x512`); required
+    /// unless a subcommand is given.
     #[arg(long)]
-    data: PathBuf,
+    data: Option<PathBuf>,
     #[arg(long, default_value_t = 10_000)]
     limit: usize,
     /// Folder of the weights (semantic_student, semantic_teacher, hdr .safetensors).
@@ -344,6 +351,12 @@ pub struct EvalArgs {
     json: Option<PathBuf>,
 }
 
+#[derive(clap::Subcommand)]
+enum EvalWhat {
+    /// The lighting-effects networks: the paper's Table 1 (floor mIoU of spec / sunlight).
+    Effects(super::effects::EvalEffectsArgs),
+}
+
 fn optional_net(p: PathBuf) -> anyhow::Result<Option<Net>> {
     if p.is_file() {
         Ok(Some(
@@ -357,8 +370,14 @@ fn optional_net(p: PathBuf) -> anyhow::Result<Option<Net>> {
 
 /// `panodecomp eval`.
 pub fn eval(a: EvalArgs) -> anyhow::Result<ExitCode> {
-    let scenes = load_scenes(&a.data, a.limit, true)
-        .with_context(|| format!("loading held-out scenes from {}", a.data.display()))?;
+    if let Some(EvalWhat::Effects(e)) = a.what {
+        return super::effects::eval(e);
+    }
+    let Some(data) = a.data.clone() else {
+        bail!("--data is required (held-out scene folders)");
+    };
+    let scenes = load_scenes(&data, a.limit, true)
+        .with_context(|| format!("loading held-out scenes from {}", data.display()))?;
     let m = EvalModels {
         student: optional_net(a.models.join("semantic_student.safetensors"))?
             .map(Segmenter::new)
@@ -376,7 +395,7 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<ExitCode> {
         r.scenes,
         r.size.0,
         r.size.1,
-        a.data.display(),
+        data.display(),
         r.seconds
     );
     let mut head = format!("{:<22}", "IoU %");
@@ -426,7 +445,7 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<ExitCode> {
         let eval_of = |rep: &Option<pano_learn::metrics::IouReport>| {
             rep.as_ref().map(serde_json::to_value).transpose()
         };
-        let split = json!({"data": a.data.display().to_string(), "scenes": r.scenes, "size": format!("{}x{}", r.size.0, r.size.1)});
+        let split = json!({"data": data.display().to_string(), "scenes": r.scenes, "size": format!("{}x{}", r.size.0, r.size.1)});
         if r.student.is_some() {
             let mut f = Map::new();
             f.insert("eval".into(), json!({"split": split, "student": eval_of(&r.student)?, "student_post": eval_of(&r.student_post)?,

@@ -1,7 +1,9 @@
 //! `coarse_masks` and `sun_direction`: pano-lighting's coarse specular / sunlight masks and
-//! sun-direction search as stages. Both need `@semantic` (ground truth from `synth` until the
-//! semantic stage exists); `coarse_masks` needs `@image`, `sun_direction` a sunlight image
-//! `@sunlight` (ground truth for now, later the detection network's output).
+//! sun-direction search as stages. Both need `@semantic` (the `semantic` stage's
+//! prediction); `coarse_masks` needs `@image`, `sun_direction` the PREDICTED sunlight image
+//! `@sunlight_pred` of the `effects` stage (never the ground truth) and, when given, the
+//! coarse candidates `@sun_coarse` of `coarse_masks`. Its fine search (1 deg, floor and
+//! walls) decides whether direct sunlight is present (`sun.json` `present`).
 
 use crate::artifacts::{decode_grid_u8, decode_image, Artifacts};
 use crate::registry::{typed_params, Stage, StageError, StageInput, StageKind};
@@ -149,7 +151,7 @@ impl StageKind for SunDirectionKind {
         "sun_direction"
     }
     fn version(&self) -> u32 {
-        1
+        2
     }
     fn description(&self) -> &'static str {
         "fine (1 deg) sun direction search against a sunlight image, floor and walls (sun.json)"
@@ -174,7 +176,8 @@ struct SunDirection {
 impl Stage for SunDirection {
     fn process(&mut self, input: &StageInput<'_>) -> Result<Artifacts, StageError> {
         let sem = decode_grid_u8(input.get("@semantic")?, "@semantic").map_err(failed)?;
-        let sunlight = decode_image(input.get("@sunlight")?, "@sunlight").map_err(failed)?;
+        let sunlight =
+            decode_image(input.get("@sunlight_pred")?, "@sunlight_pred").map_err(failed)?;
         let coarse: Vec<SunCandidate> = match input.get("@sun_coarse") {
             Ok(b) => serde_json::from_slice(b).map_err(failed)?,
             Err(_) => Vec::new(),

@@ -2,6 +2,7 @@
 //! engine's [`crate::registry::Stage`] contract. Each module registers one kind.
 
 pub mod decode;
+pub mod effects;
 pub mod hdr;
 pub mod layout;
 pub mod lighting;
@@ -22,4 +23,5 @@ pub fn register_all(r: &mut Registry) {
     r.register(Arc::new(semantic::SemanticKind));
     r.register(Arc::new(hdr::HdrKind));
     r.register(Arc::new(layout::LayoutKind));
+    r.register(Arc::new(effects::EffectsKind));
 }

@@ -5,6 +5,9 @@
 //!   paper's perspective-to-panorama transfer ([`train_semantic`]: teacher on
 //!   perspective crops, student on panoramas), the 14-view voting baseline, and the
 //!   [`postprocess`] rules.
+//! - [`effects`]: lighting-effects detection (specular and direct sunlight), trained by
+//!   [`train_effects`] with the paper's local [`discriminator`]s on the predicted coarse
+//!   masks of [`effects_data`].
 //! - [`hdr`]: HDR estimation, a U-Net predicting the log-space HDR-LDR residue.
 //! - [`layout`]: room geometry from a semantic map (floor/ceiling-wall boundaries, wall
 //!   points at camera height 1, an optional Manhattan fit) as a `layout.json` `Layout`.
@@ -14,8 +17,12 @@
 
 pub mod augment;
 pub mod data;
+pub mod discriminator;
+pub mod effects;
+pub mod effects_data;
 pub mod error;
 pub mod eval;
+pub mod eval_effects;
 pub mod hdr;
 pub mod layout;
 pub mod loss;
@@ -25,6 +32,7 @@ pub mod net;
 pub mod plot;
 pub mod postprocess;
 pub mod segment;
+pub mod train_effects;
 pub mod train_semantic;
 pub mod trainer;
 pub mod views;

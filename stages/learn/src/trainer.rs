@@ -75,7 +75,8 @@ impl TrainRun {
     pub fn plot_path(&self) -> PathBuf {
         self.path(".loss.png")
     }
-    fn lr_at(&self, step: u64) -> f64 {
+    /// The learning rate of `step` (cosine decay from `lr` to `lr * lr_final_frac`).
+    pub fn lr_at(&self, step: u64) -> f64 {
         let t = step as f64 / self.steps.max(1) as f64;
         let f = self.lr_final_frac
             + (1.0 - self.lr_final_frac) * 0.5 * (1.0 + (std::f64::consts::PI * t).cos());

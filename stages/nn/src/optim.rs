@@ -145,6 +145,41 @@ impl Adam {
         Ok(())
     }
 
+    /// The optimiser's state: the step count and each variable's first and second moment
+    /// estimates, in the order of the variables given to [`Adam::new`] (for checkpoints).
+    pub fn state(&self) -> (u64, Vec<(&[f32], &[f32])>) {
+        let v = self
+            .vars
+            .iter()
+            .map(|(_, m, v)| (m.as_slice(), v.as_slice()))
+            .collect();
+        (self.step, v)
+    }
+
+    /// Restores a state from [`Adam::state`] of an optimiser over the same variables.
+    pub fn set_state(&mut self, step: u64, moments: Vec<(Vec<f32>, Vec<f32>)>) -> Result<()> {
+        if moments.len() != self.vars.len() {
+            return Err(NnError::Shape(format!(
+                "adam state of {} variables for {}",
+                moments.len(),
+                self.vars.len()
+            )));
+        }
+        for ((var, m, v), (m2, v2)) in self.vars.iter_mut().zip(moments) {
+            if m2.len() != var.elem_count() || v2.len() != var.elem_count() {
+                return Err(NnError::Shape(format!(
+                    "adam state of {} values for a variable of {}",
+                    m2.len(),
+                    var.elem_count()
+                )));
+            }
+            *m = m2;
+            *v = v2;
+        }
+        self.step = step;
+        Ok(())
+    }
+
     pub fn learning_rate(&self) -> f64 {
         self.params.lr
     }

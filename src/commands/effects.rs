@@ -1,0 +1,522 @@
+//! `panodecomp train effects` and `panodecomp eval effects`: the lighting-effects network
+//! (pano-learn `effects`, `train_effects`) trained the paper's way or one of its
+//! variants, and the paper's Table 1 (specular / sunlight mIoU on the floor) on a
+//! held-out split, with the contact sheet `docs/effects_sheet.png`.
+//!
+//! Training samples carry the predicted semantics and coarse masks of the committed HDR
+//! and semantic models (cached beside the data folder, `<data>.masks/`), never the
+//! renderer's ground truth; the supervised and hybrid variants also read the synthetic
+//! ground-truth components.
+
+use anyhow::{bail, Context};
+use pano_core::{Grid, Image};
+use pano_learn::effects::{Effects, EffectsNet};
+use pano_learn::effects_data::{
+    default_cache, real_sample, synthetic_samples, EffectsSample, MaskPredictor,
+};
+use pano_learn::eval_effects::{iou_curve, FloorCase, IouCurve, THRESHOLDS};
+use pano_learn::manifest;
+use pano_learn::net::{sha256_file, Net};
+use pano_learn::train_effects::{
+    train_effects, EffectsTrainParams, EffectsTrainer, StepLosses, Variant,
+};
+use pano_learn::trainer::TrainRun;
+use serde_json::{json, Map, Value};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+/// The held-out synthetic split.
+const HELD_OUT_SEED: u64 = 9001;
+
+#[derive(clap::Args)]
+pub struct TrainEffectsArgs {
+    /// Training scene folders (from `panodecomp synth`); never the held-out seed 9001.
+    #[arg(long)]
+    data: PathBuf,
+    /// Use at most this many scenes.
+    #[arg(long, default_value_t = 10_000)]
+    limit: usize,
+    /// Folder of the HDR and semantic models whose predictions make the coarse masks.
+    #[arg(long, default_value = "models")]
+    models: PathBuf,
+    /// Output folder of weights, checkpoints, loss curves and manifest.json.
+    #[arg(long, default_value = "models")]
+    out: PathBuf,
+    /// no_gan, no_overlap, full, supervised or hybrid.
+    #[arg(long, default_value = "full")]
+    variant: String,
+    /// File stem of the weights (default effects_<variant>).
+    #[arg(long)]
+    name: Option<String>,
+    /// Cache of the predicted masks (default <data>.masks).
+    #[arg(long)]
+    cache: Option<PathBuf>,
+    /// Real HDR panoramas used without ground truth by the hybrid variant.
+    #[arg(long, default_value = "../shared/data/real")]
+    real: PathBuf,
+    /// Share of the synthetic scenes whose ground truth the hybrid variant withholds.
+    #[arg(long, default_value_t = 0.25)]
+    withhold: f64,
+    #[arg(long, default_value_t = 300)]
+    steps: u64,
+    #[arg(long, default_value_t = 4)]
+    batch: usize,
+    /// Training height (width = 2 x height).
+    #[arg(long, default_value_t = 128)]
+    height: usize,
+    #[arg(long, value_delimiter = ',', default_value = "16,32,64")]
+    channels: Vec<usize>,
+    #[arg(long, default_value_t = 64)]
+    bottleneck: usize,
+    /// Generator learning rate (cosine decay to 5%).
+    #[arg(long, default_value_t = 2e-3)]
+    lr: f64,
+    /// Discriminator learning rate (constant).
+    #[arg(long, default_value_t = 2e-4)]
+    d_lr: f64,
+    /// Base channels of the discriminators.
+    #[arg(long, default_value_t = 16)]
+    d_channels: usize,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Continue from the checkpoint in --out.
+    #[arg(long)]
+    resume: bool,
+    #[arg(long, default_value_t = 50)]
+    checkpoint_every: u64,
+}
+
+fn command_line() -> String {
+    std::env::args().collect::<Vec<_>>().join(" ")
+}
+
+fn seeds_of(samples: &[EffectsSample]) -> Vec<u64> {
+    let mut v: Vec<u64> = samples
+        .iter()
+        .filter_map(|s| {
+            s.id.strip_prefix("synth_s")?
+                .split('_')
+                .next()?
+                .parse()
+                .ok()
+        })
+        .collect();
+    v.sort_unstable();
+    v.dedup();
+    v
+}
+
+fn load_split(
+    data: &Path,
+    limit: usize,
+    pred: &MaskPredictor,
+    cache: Option<&PathBuf>,
+) -> anyhow::Result<Vec<EffectsSample>> {
+    let cache = cache.cloned().unwrap_or_else(|| default_cache(data));
+    eprintln!(
+        "loading {} (predicted masks cached in {})",
+        data.display(),
+        cache.display()
+    );
+    synthetic_samples(data, limit, pred, &cache)
+        .with_context(|| format!("loading scenes from {}", data.display()))
+}
+
+pub fn train(a: TrainEffectsArgs) -> anyhow::Result<ExitCode> {
+    let Some(variant) = Variant::parse(&a.variant) else {
+        bail!(
+            "unknown variant {:?} (no_gan, no_overlap, full, supervised, hybrid)",
+            a.variant
+        );
+    };
+    if a.batch == 0 || a.height == 0 || !a.height.is_multiple_of(8) {
+        bail!("--batch must be at least 1 and --height a multiple of 8");
+    }
+    let pred = MaskPredictor::load(&a.models).with_context(|| {
+        format!(
+            "loading the HDR and semantic models of {}",
+            a.models.display()
+        )
+    })?;
+    let all = load_split(&a.data, a.limit, &pred, a.cache.as_ref())?;
+    let seeds = seeds_of(&all);
+    if seeds.contains(&HELD_OUT_SEED) {
+        bail!(
+            "{} holds held-out scenes (seed 9001): refusing to train on them",
+            a.data.display()
+        );
+    }
+    let (mut sup, mut unsup) = (all, Vec::new());
+    if variant == Variant::Hybrid {
+        let keep = ((sup.len() as f64) * (1.0 - a.withhold)).round().max(1.0) as usize;
+        unsup = sup.split_off(keep.min(sup.len()));
+        for s in &mut unsup {
+            s.gt = None;
+        }
+        let cache = a.cache.clone().unwrap_or_else(|| default_cache(&a.data));
+        if a.real.is_dir() {
+            for p in pano_learn::data::real_hdr_paths(&a.real)? {
+                unsup.push(
+                    real_sample(&p, &pred, &cache)
+                        .with_context(|| format!("reading {}", p.display()))?,
+                );
+            }
+        } else {
+            eprintln!("{} not found: hybrid without real images", a.real.display());
+        }
+        eprintln!(
+            "hybrid: {} supervised scenes, {} images without ground truth",
+            sup.len(),
+            unsup.len()
+        );
+    }
+    let name = a
+        .name
+        .clone()
+        .unwrap_or_else(|| format!("effects_{}", variant.name()));
+    let params = EffectsTrainParams {
+        batch: a.batch,
+        height: a.height,
+        d_channels: a.d_channels,
+        d_lr: a.d_lr,
+        ..EffectsTrainParams::paper(variant)
+    };
+    let g = EffectsNet::fresh(a.channels.clone(), a.bottleneck, a.seed)?;
+    let mut trainer = EffectsTrainer::new(g, params.clone(), a.lr, a.seed)?;
+    let run = TrainRun {
+        out_dir: a.out.clone(),
+        name: name.clone(),
+        steps: a.steps,
+        lr: a.lr,
+        lr_final_frac: 0.05,
+        seed: a.seed,
+        checkpoint_every: a.checkpoint_every,
+        resume: a.resume,
+    };
+    let s = train_effects(
+        &run,
+        &mut trainer,
+        &sup,
+        &unsup,
+        |step, l: &StepLosses, t| {
+            if step.is_multiple_of(10) || step == a.steps {
+                eprintln!(
+                "{name} step {step:>5}/{} G {:.4} (adv {:.3}/{:.3}/{:.3} sparse {:.4}/{:.4} sup {:.4} mask {:.4}) D {:.3}/{:.3}/{:.3} {t:.0} s",
+                a.steps,
+                l.generator,
+                l.adv_spec,
+                l.adv_sun,
+                l.adv_overlap,
+                l.sparse_spec,
+                l.sparse_sun,
+                l.supervised,
+                l.mask_label,
+                l.d_spec,
+                l.d_sun,
+                l.d_overlap
+            );
+            }
+        },
+    )?;
+    let weights = run.weights_path();
+    let sha = sha256_file(&weights)?;
+    let mut f = Map::new();
+    f.insert("file".into(), json!(format!("{name}.safetensors")));
+    f.insert("sha256".into(), json!(sha));
+    f.insert("command".into(), json!(command_line()));
+    f.insert("variant".into(), json!(variant.name()));
+    f.insert("data_seed".into(), json!(seeds));
+    f.insert("train_scenes".into(), json!(sup.len()));
+    f.insert("unlabelled_images".into(), json!(unsup.len()));
+    f.insert(
+        "train_resolution".into(),
+        json!(format!("{}x{}", a.height, 2 * a.height)),
+    );
+    f.insert("steps".into(), json!(s.steps));
+    f.insert(
+        "wall_time_s".into(),
+        json!((s.wall_time_s * 10.0).round() / 10.0),
+    );
+    f.insert("threads".into(), json!(rayon::current_num_threads()));
+    f.insert("first_loss".into(), json!(s.first.generator));
+    f.insert("final_loss".into(), json!(s.last.generator));
+    f.insert("first_losses".into(), serde_json::to_value(s.first)?);
+    f.insert("final_losses".into(), serde_json::to_value(s.last)?);
+    f.insert("resumed_from".into(), json!(s.resumed_from));
+    f.insert("params".into(), json!(trainer.g.net.num_params()));
+    f.insert(
+        "discriminator_params".into(),
+        json!(trainer.ds.iter().map(|d| d.num_params()).sum::<usize>()),
+    );
+    f.insert("train_params".into(), serde_json::to_value(&params)?);
+    f.insert("spec".into(), serde_json::to_value(&trainer.g.net.spec)?);
+    f.insert(
+        "masks_from".into(),
+        json!(format!(
+            "predicted: {}/hdr.safetensors + semantic_student.safetensors",
+            a.models.display()
+        )),
+    );
+    manifest::update(&a.out.join("manifest.json"), &name, f)?;
+    eprintln!(
+        "{name}: {} steps in {:.0} s, G loss {:.4} -> {:.4}, weights {} (sha256 {sha})",
+        s.steps,
+        s.wall_time_s,
+        s.first.generator,
+        s.last.generator,
+        weights.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+#[derive(clap::Args)]
+pub struct EvalEffectsArgs {
+    /// Held-out scene folders (`panodecomp synth --seed 9001 --size 256x512`).
+    #[arg(long)]
+    data: PathBuf,
+    /// Development scene folders (another seed): each method's threshold is also chosen
+    /// there and reported on --data.
+    #[arg(long)]
+    dev: Option<PathBuf>,
+    #[arg(long, default_value_t = 10_000)]
+    limit: usize,
+    /// Folder of the models (effects_*.safetensors, effects.safetensors, and the HDR and
+    /// semantic models for the coarse masks).
+    #[arg(long, default_value = "models")]
+    models: PathBuf,
+    /// Working height of the effects network (default: the input's height).
+    #[arg(long)]
+    height: Option<usize>,
+    /// Store each model's figures in <models>/manifest.json.
+    #[arg(long)]
+    update_manifest: bool,
+    /// Also write the report as JSON here.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Write the contact sheet (held-out scenes + real panoramas) here.
+    #[arg(long)]
+    sheet: Option<PathBuf>,
+    /// Real HDR panoramas for the sheet.
+    #[arg(long, default_value = "../shared/data/real")]
+    real: PathBuf,
+}
+
+/// The rows of Table 1: (row label, model file stem or None for the coarse masks).
+const ROWS: [(&str, Option<&str>); 7] = [
+    ("coarse masks", None),
+    ("no GAN (masks as labels)", Some("effects_no_gan")),
+    ("GAN, no overlap D", Some("effects_no_overlap")),
+    ("full GAN (paper)", Some("effects_full")),
+    ("supervised", Some("effects_supervised")),
+    ("hybrid", Some("effects_hybrid")),
+    ("shipped (effects)", Some("effects")),
+];
+
+/// The paper's figures on real ZInD (spec, sunlight), per row.
+fn paper(row: usize) -> Option<(f64, f64)> {
+    [
+        Some((6.7, 3.0)),
+        Some((8.7, 19.9)),
+        Some((34.6, 30.0)),
+        Some((38.9, 47.2)),
+        None,
+        None,
+        None,
+    ][row]
+}
+
+/// Score maps (spec, sunlight) of one scene under one method.
+fn scores(
+    s: &EffectsSample,
+    net: Option<&EffectsNet>,
+    h: Option<usize>,
+) -> anyhow::Result<(Grid<f32>, Grid<f32>)> {
+    Ok(match net {
+        None => (
+            s.coarse_spec.map(|&v| f32::from(u8::from(v))),
+            s.coarse_sun.map(|&v| f32::from(u8::from(v))),
+        ),
+        Some(n) => {
+            let e = n.predict_at(&s.rgb, h)?;
+            (e.spec.luminance(), e.sunlight.luminance())
+        }
+    })
+}
+
+fn curves(
+    samples: &[EffectsSample],
+    net: Option<&EffectsNet>,
+    h: Option<usize>,
+) -> anyhow::Result<(IouCurve, IouCurve)> {
+    let maps: Vec<(Grid<f32>, Grid<f32>)> = samples
+        .iter()
+        .map(|s| scores(s, net, h))
+        .collect::<anyhow::Result<_>>()?;
+    let mut cs = Vec::new();
+    let mut cl = Vec::new();
+    for (s, (ms, ml)) in samples.iter().zip(&maps) {
+        let (Some((gs, gl)), Some(sem)) = (s.gt_masks.as_ref(), s.gt_semantic.as_ref()) else {
+            bail!("scene {} has no ground truth", s.id);
+        };
+        cs.push(FloorCase {
+            score: ms,
+            truth: gs,
+            gt_semantic: sem,
+        });
+        cl.push(FloorCase {
+            score: ml,
+            truth: gl,
+            gt_semantic: sem,
+        });
+    }
+    Ok((iou_curve(&cs, &THRESHOLDS), iou_curve(&cl, &THRESHOLDS)))
+}
+
+pub fn eval(a: EvalEffectsArgs) -> anyhow::Result<ExitCode> {
+    let pred = MaskPredictor::load(&a.models)?;
+    let test = load_split(&a.data, a.limit, &pred, None)?;
+    let dev = match &a.dev {
+        Some(d) => Some(load_split(d, a.limit, &pred, None)?),
+        None => None,
+    };
+    let mut rows = Vec::new();
+    println!(
+        "Table 1 on {} ({} scenes): floor mIoU % at each method's best threshold (paper: real ZInD)",
+        a.data.display(),
+        test.len()
+    );
+    println!(
+        "{:<26} {:>7} {:>6} {:>7} {:>6} | {:>9} {:>9} | {:>11}",
+        "method", "spec", "t", "sun", "t", "spec@dev", "sun@dev", "paper s/l"
+    );
+    for (k, (label, stem)) in ROWS.iter().enumerate() {
+        let net = match stem {
+            None => None,
+            Some(st) => {
+                let p = a.models.join(format!("{st}.safetensors"));
+                if !p.is_file() {
+                    eprintln!("{} not found: row skipped", p.display());
+                    continue;
+                }
+                Some(EffectsNet::new(Net::load(&p)?)?)
+            }
+        };
+        let (cs, cl) = curves(&test, net.as_ref(), a.height)?;
+        let ((ts, bs), (tl, bl)) = (cs.best(), cl.best());
+        let at_dev = match &dev {
+            Some(d) => {
+                let (ds, dl) = curves(d, net.as_ref(), a.height)?;
+                Some((cs.at(ds.best().0), cl.at(dl.best().0)))
+            }
+            None => None,
+        };
+        let fmt = |v: Option<f64>| v.map(|x| format!("{x:.1}")).unwrap_or_else(|| "-".into());
+        println!(
+            "{:<26} {:>7.1} {:>6} {:>7.1} {:>6} | {:>9} {:>9} | {:>11}",
+            label,
+            bs,
+            if stem.is_some() {
+                format!("{ts}")
+            } else {
+                "-".into()
+            },
+            bl,
+            if stem.is_some() {
+                format!("{tl}")
+            } else {
+                "-".into()
+            },
+            fmt(at_dev.map(|x| x.0)),
+            fmt(at_dev.map(|x| x.1)),
+            paper(k)
+                .map(|(s, l)| format!("{s} / {l}"))
+                .unwrap_or_else(|| "-".into())
+        );
+        let row = json!({
+            "method": label,
+            "model": stem,
+            "spec_miou": bs, "spec_threshold": ts,
+            "sun_miou": bl, "sun_threshold": tl,
+            "spec_miou_at_dev_threshold": at_dev.map(|x| x.0),
+            "sun_miou_at_dev_threshold": at_dev.map(|x| x.1),
+            "spec_curve": cs, "sun_curve": cl,
+        });
+        if a.update_manifest {
+            if let Some(st) = stem {
+                let mut f = Map::new();
+                f.insert(
+                    "heldout_table1".into(),
+                    json!({
+                        "data": a.data.display().to_string(),
+                        "scenes": test.len(),
+                        "spec_floor_miou": (bs * 10.0).round() / 10.0,
+                        "spec_threshold": ts,
+                        "sun_floor_miou": (bl * 10.0).round() / 10.0,
+                        "sun_threshold": tl,
+                        "spec_at_dev_threshold": at_dev.map(|x| (x.0 * 10.0).round() / 10.0),
+                        "sun_at_dev_threshold": at_dev.map(|x| (x.1 * 10.0).round() / 10.0),
+                        "command": command_line(),
+                    }),
+                );
+                manifest::update(&a.models.join("manifest.json"), st, f)?;
+            }
+        }
+        rows.push(row);
+    }
+    if let Some(j) = &a.json {
+        std::fs::write(j, serde_json::to_string_pretty(&Value::Array(rows))?)
+            .with_context(|| format!("writing {}", j.display()))?;
+    }
+    if let Some(sheet) = &a.sheet {
+        let p = a.models.join("effects.safetensors");
+        let net =
+            EffectsNet::new(Net::load(&p).with_context(|| format!("loading {}", p.display()))?)?;
+        let cache = default_cache(&a.data);
+        let mut real = Vec::new();
+        if a.real.is_dir() {
+            for path in pano_learn::data::real_hdr_paths(&a.real)? {
+                real.push(real_sample(&path, &pred, &cache)?);
+            }
+        }
+        let img = effects_sheet(&net, &test[..test.len().min(4)], &real, a.height)?;
+        pano_core::io::write_png8(sheet, &img)
+            .with_context(|| format!("writing {}", sheet.display()))?;
+        eprintln!("wrote {}", sheet.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Components are dim: the sheet shows them at this gain.
+const SHEET_GAIN: f32 = 2.0;
+
+/// input | predicted spec | predicted sunlight | gt spec | gt sunlight (x2), one row per
+/// scene; the real panoramas have no ground truth (black panels).
+pub fn effects_sheet(
+    net: &EffectsNet,
+    synthetic: &[EffectsSample],
+    real: &[EffectsSample],
+    h: Option<usize>,
+) -> anyhow::Result<Image> {
+    use pano_synth::sheet::{panel, tile};
+    let ph = 128;
+    let gain = |i: &Image| i.map(|v| (v * SHEET_GAIN).min(1.0));
+    let mut panels = Vec::new();
+    for s in synthetic.iter().chain(real) {
+        let e: Effects = net.predict_at(&s.rgb, h)?;
+        panels.push(panel(&s.rgb, ph, &s.id));
+        panels.push(panel(&gain(&e.spec), ph, "pred spec x2"));
+        panels.push(panel(&gain(&e.sunlight), ph, "pred sunlight x2"));
+        match &s.gt {
+            Some(g) => {
+                panels.push(panel(&gain(&g.spec), ph, "gt spec x2"));
+                panels.push(panel(&gain(&g.sunlight), ph, "gt sunlight x2"));
+            }
+            None => {
+                let black = Image::new(ph, 2 * ph, 3);
+                panels.push(panel(&black, ph, "no ground truth"));
+                panels.push(panel(&black, ph, "no ground truth"));
+            }
+        }
+    }
+    Ok(tile(&panels, 5))
+}

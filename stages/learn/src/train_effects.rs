@@ -1,0 +1,688 @@
+//! Training of the lighting-effects network (paper section 5) and its variants.
+//!
+//! The paper's formulation ([`Variant::Full`]): the generator `G` (the effects U-Net)
+//! predicts `I_spec` and `I_sunl`; three local per-pixel discriminators
+//! ([`crate::discriminator`]) see `I - I_spec`, `I - I_sunl` and `I - I_spec - I_sunl` and
+//! are trained with a per-pixel BCE to find the coarse specular mask, the coarse sunlight
+//! mask and their product. `G` is trained so that, INSIDE each mask, the discriminator
+//! sees no effect left (BCE toward 0 there), plus the region sparsity losses
+//! `λ1 |x| outside the ROI + λ2 |x| in the ROI outside the mask + λ3 |x| in the mask`
+//! (per-pixel mean), ROI = floor for specular (λ = 10, 3, 1) and floor + walls (+ doors)
+//! for sunlight (λ = 5, 1, 1). The five terms have weight 1. The masks and ROIs come
+//! from the predicted semantics of [`crate::effects_data`], never from ground truth.
+//!
+//! Variants: [`Variant::NoGan`] (the coarse masks as labels: L1 toward `M ⊙ I`),
+//! [`Variant::NoOverlap`] (no third discriminator), [`Variant::Supervised`] (L1 on both
+//! ground-truth components of synthetic scenes) and [`Variant::Hybrid`] (half of each batch
+//! supervised on synthetic scenes, half with the paper's losses on images used without
+//! ground truth: the tone-mapped real HDRs and withheld synthetic scenes).
+//!
+//! The loop is seeded (each step's data from [`step_rng`]) and resumable: the checkpoint
+//! holds the generator, the discriminators and every Adam state (moments and step count).
+//! Each step logs all loss terms to `<name>.loss.csv`; `<name>.loss.png` plots the
+//! generator total, and `<name>.gan.png` the discriminator and adversarial terms.
+
+use crate::augment::{roll_flip_grid, roll_flip_image};
+use crate::discriminator::{balanced_weights, weighted_bce_with_logits, LocalDiscriminator};
+use crate::effects::{effects_input, EffectsNet};
+use crate::effects_data::{resize_sample, EffectsSample};
+use crate::error::{LearnError, Result};
+use crate::plot::{plot_curves, smooth};
+use crate::trainer::{step_rng, TrainRun};
+use candle_core::{Device, Tensor};
+use pano_core::semantic::{DOOR, FLOOR, WALL};
+use pano_core::{Grid, Image};
+use pano_nn::optim::Adam;
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::io::Write;
+use std::path::Path;
+use std::time::Instant;
+
+/// Which loss the network is trained with.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Variant {
+    NoGan,
+    NoOverlap,
+    Full,
+    Supervised,
+    Hybrid,
+}
+
+impl Variant {
+    pub const ALL: [Variant; 5] = [
+        Variant::NoGan,
+        Variant::NoOverlap,
+        Variant::Full,
+        Variant::Supervised,
+        Variant::Hybrid,
+    ];
+
+    /// The command-line / manifest name (`no_gan`, `no_overlap`, `full`, ...).
+    pub fn name(self) -> &'static str {
+        match self {
+            Variant::NoGan => "no_gan",
+            Variant::NoOverlap => "no_overlap",
+            Variant::Full => "full",
+            Variant::Supervised => "supervised",
+            Variant::Hybrid => "hybrid",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<Variant> {
+        Variant::ALL.into_iter().find(|v| v.name() == s)
+    }
+
+    /// Number of discriminators the variant trains.
+    pub fn discriminators(self) -> usize {
+        match self {
+            Variant::NoGan | Variant::Supervised => 0,
+            Variant::NoOverlap => 2,
+            Variant::Full | Variant::Hybrid => 3,
+        }
+    }
+
+    /// Whether the variant needs ground-truth components.
+    pub fn supervised(self) -> bool {
+        matches!(self, Variant::Supervised | Variant::Hybrid)
+    }
+}
+
+/// Hyper-parameters of the effects training.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct EffectsTrainParams {
+    pub variant: Variant,
+    /// Panoramas per step (the hybrid splits it between supervised and paper losses).
+    pub batch: usize,
+    /// Training height (width = 2 x height).
+    pub height: usize,
+    /// Region sparsity weights (outside ROI, ROI outside mask, mask) for specular.
+    pub lambda_spec: [f32; 3],
+    /// The same for sunlight.
+    pub lambda_sun: [f32; 3],
+    /// Base channels of the discriminators.
+    pub d_channels: usize,
+    /// Learning rate of the discriminators (Adam, constant).
+    pub d_lr: f64,
+}
+
+impl EffectsTrainParams {
+    /// The paper's weights for a variant.
+    pub fn paper(variant: Variant) -> EffectsTrainParams {
+        EffectsTrainParams {
+            variant,
+            batch: 4,
+            height: 128,
+            lambda_spec: [10.0, 3.0, 1.0],
+            lambda_sun: [5.0, 1.0, 1.0],
+            d_channels: 16,
+            d_lr: 2e-4,
+        }
+    }
+}
+
+/// The loss terms of one step (0 where a variant has no such term).
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct StepLosses {
+    pub generator: f64,
+    pub adv_spec: f64,
+    pub adv_sun: f64,
+    pub adv_overlap: f64,
+    pub sparse_spec: f64,
+    pub sparse_sun: f64,
+    pub supervised: f64,
+    pub mask_label: f64,
+    pub d_spec: f64,
+    pub d_sun: f64,
+    pub d_overlap: f64,
+}
+
+const CSV_HEADER: &str = "step,loss,adv_spec,adv_sun,adv_overlap,sparse_spec,sparse_sun,supervised,mask_label,d_spec,d_sun,d_overlap,lr,elapsed_s";
+
+/// One batch as tensors.
+struct Batch {
+    /// Network input `(n, h, w, 4)`.
+    x: Tensor,
+    /// sRGB image `(n, h, w, 3)`.
+    img: Tensor,
+    /// Coarse masks `(n, h, w, 1)` (0/1) and their flat values.
+    m_spec: Tensor,
+    m_sun: Tensor,
+    m_both: Tensor,
+    flat: [Vec<f32>; 3],
+    /// Sparsity weight maps `(n, h, w, 1)`.
+    w_spec: Tensor,
+    w_sun: Tensor,
+    /// Ground-truth components `(n, h, w, 3)`, when every sample has them.
+    gt: Option<(Tensor, Tensor)>,
+}
+
+fn t4(v: Vec<f32>, n: usize, h: usize, w: usize, c: usize) -> Result<Tensor> {
+    Ok(Tensor::from_vec(v, (n, h, w, c), &Device::Cpu)?)
+}
+
+fn augment(s: &EffectsSample, rng: &mut impl Rng) -> EffectsSample {
+    let shift = rng.random_range(0..s.rgb.width);
+    let flip = rng.random_bool(0.5);
+    let im = |i: &Image| roll_flip_image(i, shift, flip);
+    let gr = |g: &Grid<u8>| roll_flip_grid(g, shift, flip);
+    let gb = |g: &Grid<bool>| gr(&g.map(|&v| u8::from(v))).map(|&v| v > 0);
+    EffectsSample {
+        id: s.id.clone(),
+        rgb: im(&s.rgb),
+        semantic: gr(&s.semantic),
+        coarse_spec: gb(&s.coarse_spec),
+        coarse_sun: gb(&s.coarse_sun),
+        gt: s.gt.as_ref().map(|e| crate::effects::Effects {
+            spec: im(&e.spec),
+            sunlight: im(&e.sunlight),
+        }),
+        gt_semantic: None,
+        gt_masks: None,
+    }
+}
+
+/// Sparsity weight of a pixel: `l[0]` outside the ROI, `l[1]` in the ROI outside the
+/// mask, `l[2]` in the mask.
+fn sparsity_weight(in_roi: bool, in_mask: bool, l: [f32; 3]) -> f32 {
+    if in_mask {
+        l[2]
+    } else if in_roi {
+        l[1]
+    } else {
+        l[0]
+    }
+}
+
+fn make_batch(samples: &[EffectsSample], p: &EffectsTrainParams) -> Result<Batch> {
+    let n = samples.len();
+    let (h, w) = (samples[0].rgb.height, samples[0].rgb.width);
+    let mut xs = Vec::with_capacity(n);
+    let mut img = Vec::with_capacity(n * h * w * 3);
+    let mut flat: [Vec<f32>; 3] = Default::default();
+    let (mut ws, mut wl) = (Vec::new(), Vec::new());
+    let (mut gs, mut gl) = (Vec::new(), Vec::new());
+    let all_gt = samples.iter().all(|s| s.gt.is_some());
+    for s in samples {
+        if (s.rgb.height, s.rgb.width) != (h, w) {
+            return Err(LearnError::Data(
+                "samples of different sizes in a batch".into(),
+            ));
+        }
+        xs.push(effects_input(&s.rgb)?);
+        img.extend_from_slice(&s.rgb.data);
+        for k in 0..h * w {
+            let c = s.semantic.data[k];
+            let ms = s.coarse_spec.data[k];
+            let ml = s.coarse_sun.data[k];
+            flat[0].push(f32::from(u8::from(ms)));
+            flat[1].push(f32::from(u8::from(ml)));
+            flat[2].push(f32::from(u8::from(ms && ml)));
+            ws.push(sparsity_weight(c == FLOOR, ms, p.lambda_spec));
+            wl.push(sparsity_weight(
+                c == FLOOR || c == WALL || c == DOOR,
+                ml,
+                p.lambda_sun,
+            ));
+        }
+        if all_gt {
+            if let Some(e) = &s.gt {
+                gs.extend_from_slice(&e.spec.data);
+                gl.extend_from_slice(&e.sunlight.data);
+            }
+        }
+    }
+    let gt = if all_gt {
+        Some((t4(gs, n, h, w, 3)?, t4(gl, n, h, w, 3)?))
+    } else {
+        None
+    };
+    Ok(Batch {
+        x: Tensor::cat(&xs, 0)?,
+        img: t4(img, n, h, w, 3)?,
+        m_spec: t4(flat[0].clone(), n, h, w, 1)?,
+        m_sun: t4(flat[1].clone(), n, h, w, 1)?,
+        m_both: t4(flat[2].clone(), n, h, w, 1)?,
+        flat,
+        w_spec: t4(ws, n, h, w, 1)?,
+        w_sun: t4(wl, n, h, w, 1)?,
+        gt,
+    })
+}
+
+/// Draws `n` augmented samples from `pool` at the training height.
+fn draw(
+    pool: &[EffectsSample],
+    n: usize,
+    p: &EffectsTrainParams,
+    rng: &mut impl Rng,
+) -> Vec<EffectsSample> {
+    (0..n)
+        .map(|_| {
+            let s = &pool[rng.random_range(0..pool.len())];
+            augment(&resize_sample(s, p.height), rng)
+        })
+        .collect()
+}
+
+fn scalar(t: &Tensor) -> Result<f64> {
+    Ok(t.to_scalar::<f32>()? as f64)
+}
+
+/// The generator, the discriminators and their optimisers.
+pub struct EffectsTrainer {
+    pub g: EffectsNet,
+    pub ds: Vec<LocalDiscriminator>,
+    opt_g: Adam,
+    opt_d: Vec<Adam>,
+    pub params: EffectsTrainParams,
+}
+
+/// What a finished training reports.
+#[derive(Clone, Debug, Serialize)]
+pub struct EffectsSummary {
+    pub steps: u64,
+    pub wall_time_s: f64,
+    pub first: StepLosses,
+    pub last: StepLosses,
+    pub resumed_from: Option<u64>,
+}
+
+#[derive(Serialize, Deserialize)]
+struct CheckpointState {
+    step: u64,
+    elapsed_s: f64,
+    adam_steps: Vec<u64>,
+}
+
+impl EffectsTrainer {
+    pub fn new(g: EffectsNet, params: EffectsTrainParams, lr: f64, seed: u64) -> Result<Self> {
+        let ds = (0..params.variant.discriminators())
+            .map(|k| LocalDiscriminator::new(3, params.d_channels, seed ^ (0xD15C + k as u64)))
+            .collect::<Result<Vec<_>>>()?;
+        let opt_g = Adam::new(g.net.vm.all_vars(), lr)?;
+        let opt_d = ds
+            .iter()
+            .map(|d| {
+                Adam::with_params(
+                    d.vm.all_vars(),
+                    pano_nn::optim::AdamParams {
+                        lr: params.d_lr,
+                        beta1: 0.5,
+                        beta2: 0.999,
+                        eps: 1e-8,
+                    },
+                )
+            })
+            .collect::<pano_nn::Result<Vec<_>>>()?;
+        Ok(EffectsTrainer {
+            g,
+            ds,
+            opt_g,
+            opt_d,
+            params,
+        })
+    }
+
+    /// The paper's generator terms on a batch; returns `(adv total, sparsity total)` and
+    /// fills `l`. Also returns the predictions for the discriminator step.
+    fn paper_terms(&self, b: &Batch, l: &mut StepLosses) -> Result<(Tensor, Tensor, Tensor)> {
+        let (s, u) = self.g.forward(&b.x)?;
+        let sparse_s = (s.broadcast_mul(&b.w_spec)?).mean_all()?;
+        let sparse_u = (u.broadcast_mul(&b.w_sun)?).mean_all()?;
+        l.sparse_spec += scalar(&sparse_s)?;
+        l.sparse_sun += scalar(&sparse_u)?;
+        let mut total = (sparse_s + sparse_u)?;
+        let residuals = [(&b.img - &s)?, (&b.img - &u)?, ((&b.img - &s)? - &u)?];
+        let masks = [&b.m_spec, &b.m_sun, &b.m_both];
+        for (k, d) in self.ds.iter().enumerate() {
+            let z = d.forward(&(&residuals[k] - 0.5)?, false)?;
+            let zero = z.zeros_like()?;
+            // Inside the mask, the residual should carry no effect: BCE toward 0.
+            let adv = weighted_bce_with_logits(&z, &zero, masks[k])?;
+            let v = scalar(&adv)?;
+            match k {
+                0 => l.adv_spec += v,
+                1 => l.adv_sun += v,
+                _ => l.adv_overlap += v,
+            }
+            total = (total + adv)?;
+        }
+        Ok((total, s, u))
+    }
+
+    /// The discriminators' step on the detached predictions of a batch.
+    fn discriminator_step(
+        &mut self,
+        b: &Batch,
+        s: &Tensor,
+        u: &Tensor,
+        l: &mut StepLosses,
+    ) -> Result<()> {
+        if self.ds.is_empty() {
+            return Ok(());
+        }
+        let (s, u) = (s.detach(), u.detach());
+        let residuals = [(&b.img - &s)?, (&b.img - &u)?, ((&b.img - &s)? - &u)?];
+        let labels = [&b.m_spec, &b.m_sun, &b.m_both];
+        let dims = b.m_spec.dims().to_vec();
+        let mut total: Option<Tensor> = None;
+        for (k, d) in self.ds.iter().enumerate() {
+            let z = d.forward(&(&residuals[k] - 0.5)?, true)?;
+            let wts = Tensor::from_vec(balanced_weights(&b.flat[k]), dims.clone(), &Device::Cpu)?;
+            let loss = weighted_bce_with_logits(&z, labels[k], &wts)?;
+            let v = scalar(&loss)?;
+            match k {
+                0 => l.d_spec += v,
+                1 => l.d_sun += v,
+                _ => l.d_overlap += v,
+            }
+            total = Some(match total {
+                Some(t) => (t + loss)?,
+                None => loss,
+            });
+        }
+        if let Some(t) = total {
+            let grads = t.backward()?;
+            for o in &mut self.opt_d {
+                o.step(&grads)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// One training step; `sup` and `unsup` are the pools with and without (used)
+    /// ground truth.
+    pub fn step(
+        &mut self,
+        sup: &[EffectsSample],
+        unsup: &[EffectsSample],
+        rng: &mut impl Rng,
+    ) -> Result<StepLosses> {
+        let p = self.params.clone();
+        let mut l = StepLosses::default();
+        let (total, paper_batch) = match p.variant {
+            Variant::Supervised => {
+                let b = make_batch(&draw(sup, p.batch, &p, rng), &p)?;
+                (self.supervised_term(&b, &mut l)?, None)
+            }
+            Variant::NoGan => {
+                let b = make_batch(&draw(sup, p.batch, &p, rng), &p)?;
+                let (s, u) = self.g.forward(&b.x)?;
+                let ts = b.img.broadcast_mul(&b.m_spec)?;
+                let tu = b.img.broadcast_mul(&b.m_sun)?;
+                let loss = (pano_nn::loss::l1(&s, &ts)? + pano_nn::loss::l1(&u, &tu)?)?;
+                l.mask_label = scalar(&loss)?;
+                (loss, None)
+            }
+            Variant::NoOverlap | Variant::Full => {
+                let b = make_batch(&draw(sup, p.batch, &p, rng), &p)?;
+                let (t, s, u) = self.paper_terms(&b, &mut l)?;
+                (t, Some((b, s, u)))
+            }
+            Variant::Hybrid => {
+                let ns = p.batch.div_ceil(2);
+                let bs = make_batch(&draw(sup, ns, &p, rng), &p)?;
+                let sup_t = self.supervised_term(&bs, &mut l)?;
+                let pool = if unsup.is_empty() { sup } else { unsup };
+                let bu = make_batch(&draw(pool, (p.batch - ns).max(1), &p, rng), &p)?;
+                let (t, s, u) = self.paper_terms(&bu, &mut l)?;
+                ((sup_t + t)?, Some((bu, s, u)))
+            }
+        };
+        l.generator = scalar(&total)?;
+        if !l.generator.is_finite() {
+            return Err(LearnError::Model(format!(
+                "generator loss is {}",
+                l.generator
+            )));
+        }
+        self.opt_g.step(&total.backward()?)?;
+        if let Some((b, s, u)) = paper_batch {
+            self.discriminator_step(&b, &s, &u, &mut l)?;
+        }
+        Ok(l)
+    }
+
+    fn supervised_term(&self, b: &Batch, l: &mut StepLosses) -> Result<Tensor> {
+        let (gs, gl) = b.gt.as_ref().ok_or_else(|| {
+            LearnError::Data("supervised loss on a sample without ground truth".into())
+        })?;
+        let (s, u) = self.g.forward(&b.x)?;
+        let loss = (pano_nn::loss::l1(&s, gs)? + pano_nn::loss::l1(&u, gl)?)?;
+        l.supervised += scalar(&loss)?;
+        Ok(loss)
+    }
+
+    fn save_checkpoint(&self, run: &TrainRun, step: u64, elapsed_s: f64) -> Result<()> {
+        let base = run.out_dir.join(&run.name);
+        self.g.net.save(&base.with_extension("ckpt.safetensors"))?;
+        let mut opt = HashMap::new();
+        let mut adam_steps = Vec::new();
+        let mut put = |prefix: String, o: &Adam| -> Result<()> {
+            let (st, moments) = o.state();
+            adam_steps.push(st);
+            for (i, (m, v)) in moments.into_iter().enumerate() {
+                opt.insert(
+                    format!("{prefix}.m.{i}"),
+                    Tensor::from_slice(m, m.len(), &Device::Cpu)?,
+                );
+                opt.insert(
+                    format!("{prefix}.v.{i}"),
+                    Tensor::from_slice(v, v.len(), &Device::Cpu)?,
+                );
+            }
+            Ok(())
+        };
+        put("g".into(), &self.opt_g)?;
+        for (k, o) in self.opt_d.iter().enumerate() {
+            put(format!("d{k}"), o)?;
+        }
+        let op = base.with_extension("ckpt.optim.safetensors");
+        candle_core::safetensors::save(&opt, &op).map_err(|e| LearnError::BadFile {
+            path: op.clone(),
+            reason: e.to_string(),
+        })?;
+        for (k, d) in self.ds.iter().enumerate() {
+            d.save_weights(&base.with_extension(format!("ckpt.d{k}.safetensors")))?;
+        }
+        let st = CheckpointState {
+            step,
+            elapsed_s,
+            adam_steps,
+        };
+        let sp = base.with_extension("ckpt.state.json");
+        let s = serde_json::to_string(&st).map_err(|e| LearnError::Model(e.to_string()))?;
+        std::fs::write(&sp, s).map_err(|e| LearnError::io(&sp, e))
+    }
+
+    /// Restores a checkpoint; returns `(step, elapsed_s)`, or `None` without one.
+    fn load_checkpoint(&mut self, run: &TrainRun) -> Result<Option<(u64, f64)>> {
+        let base = run.out_dir.join(&run.name);
+        let sp = base.with_extension("ckpt.state.json");
+        if !sp.is_file() {
+            return Ok(None);
+        }
+        let s = std::fs::read_to_string(&sp).map_err(|e| LearnError::io(&sp, e))?;
+        let st: CheckpointState = serde_json::from_str(&s).map_err(|e| LearnError::BadFile {
+            path: sp.clone(),
+            reason: e.to_string(),
+        })?;
+        self.g
+            .net
+            .load_weights(&base.with_extension("ckpt.safetensors"))?;
+        for (k, d) in self.ds.iter_mut().enumerate() {
+            d.load_weights(&base.with_extension(format!("ckpt.d{k}.safetensors")))?;
+        }
+        let op = base.with_extension("ckpt.optim.safetensors");
+        let t =
+            candle_core::safetensors::load(&op, &Device::Cpu).map_err(|e| LearnError::BadFile {
+                path: op.clone(),
+                reason: e.to_string(),
+            })?;
+        let take = |prefix: &str, o: &mut Adam, step: u64| -> Result<()> {
+            let n = o.state().1.len();
+            let mut moments = Vec::with_capacity(n);
+            for i in 0..n {
+                let get = |k: &str| -> Result<Vec<f32>> {
+                    let key = format!("{prefix}.{k}.{i}");
+                    let v = t.get(&key).ok_or_else(|| LearnError::BadFile {
+                        path: op.clone(),
+                        reason: format!("no {key}"),
+                    })?;
+                    Ok(v.to_vec1::<f32>()?)
+                };
+                moments.push((get("m")?, get("v")?));
+            }
+            Ok(o.set_state(step, moments)?)
+        };
+        let steps = |k: usize| st.adam_steps.get(k).copied().unwrap_or(0);
+        take("g", &mut self.opt_g, steps(0))?;
+        for k in 0..self.opt_d.len() {
+            take(&format!("d{k}"), &mut self.opt_d[k], steps(k + 1))?;
+        }
+        Ok(Some((st.step, st.elapsed_s)))
+    }
+}
+
+/// Trains `trainer` for `run.steps` steps (resuming from its checkpoint with
+/// `run.resume`), logging every term, saving the final weights `<name>.safetensors`.
+pub fn train_effects(
+    run: &TrainRun,
+    trainer: &mut EffectsTrainer,
+    sup: &[EffectsSample],
+    unsup: &[EffectsSample],
+    mut progress: impl FnMut(u64, &StepLosses, f64),
+) -> Result<EffectsSummary> {
+    if sup.is_empty() {
+        return Err(LearnError::Data("no training samples".into()));
+    }
+    if trainer.params.variant.supervised() && sup.iter().any(|s| s.gt.is_none()) {
+        return Err(LearnError::Data(
+            "the supervised pool has samples without ground truth".into(),
+        ));
+    }
+    std::fs::create_dir_all(&run.out_dir).map_err(|e| LearnError::io(&run.out_dir, e))?;
+    let (mut start, mut elapsed0, mut resumed_from) = (0, 0.0, None);
+    if run.resume {
+        if let Some((s, e)) = trainer.load_checkpoint(run)? {
+            start = s.min(run.steps);
+            elapsed0 = e;
+            resumed_from = Some(start);
+        }
+    }
+    let csv = run.csv_path();
+    let mut log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(resumed_from.is_some())
+        .write(true)
+        .truncate(resumed_from.is_none())
+        .open(&csv)
+        .map_err(|e| LearnError::io(&csv, e))?;
+    if resumed_from.is_none() {
+        writeln!(log, "{CSV_HEADER}").map_err(|e| LearnError::io(&csv, e))?;
+    }
+    let t0 = Instant::now();
+    let (mut first, mut last) = (None, StepLosses::default());
+    for step in start..run.steps {
+        let lr = run.lr_at(step);
+        trainer.opt_g.set_learning_rate(lr);
+        let mut rng = step_rng(run.seed, step);
+        let l = trainer.step(sup, unsup, &mut rng)?;
+        let elapsed = elapsed0 + t0.elapsed().as_secs_f64();
+        writeln!(
+            log,
+            "{step},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{lr:.3e},{elapsed:.2}",
+            l.generator,
+            l.adv_spec,
+            l.adv_sun,
+            l.adv_overlap,
+            l.sparse_spec,
+            l.sparse_sun,
+            l.supervised,
+            l.mask_label,
+            l.d_spec,
+            l.d_sun,
+            l.d_overlap
+        )
+        .map_err(|e| LearnError::io(&csv, e))?;
+        first.get_or_insert(l);
+        last = l;
+        progress(step + 1, &l, elapsed);
+        if (step + 1) % run.checkpoint_every.max(1) == 0 || step + 1 == run.steps {
+            trainer.save_checkpoint(run, step + 1, elapsed)?;
+        }
+    }
+    drop(log);
+    trainer.g.net.save(&run.weights_path())?;
+    write_effects_plots(
+        &csv,
+        &run.plot_path(),
+        &run.out_dir.join(format!("{}.gan.png", run.name)),
+    )?;
+    Ok(EffectsSummary {
+        steps: run.steps,
+        wall_time_s: elapsed0 + t0.elapsed().as_secs_f64(),
+        first: first.unwrap_or_default(),
+        last,
+        resumed_from,
+    })
+}
+
+/// Reads every column of an effects loss CSV: `(header, rows)`.
+pub fn read_effects_csv(csv: &Path) -> Result<(Vec<String>, Vec<Vec<f64>>)> {
+    let s = std::fs::read_to_string(csv).map_err(|e| LearnError::io(csv, e))?;
+    let mut lines = s.lines();
+    let header = lines
+        .next()
+        .map(|h| h.split(',').map(str::to_string).collect())
+        .unwrap_or_default();
+    let rows = lines
+        .map(|l| {
+            l.split(',')
+                .filter_map(|v| v.parse().ok())
+                .collect::<Vec<f64>>()
+        })
+        .filter(|r: &Vec<f64>| !r.is_empty())
+        .collect();
+    Ok((header, rows))
+}
+
+/// The generator-loss plot and, when the CSV has discriminator terms, the GAN plot
+/// (25-step moving averages: D spec red, D sun orange, D overlap purple; adversarial
+/// spec blue, sun cyan, overlap green).
+pub fn write_effects_plots(csv: &Path, loss_png: &Path, gan_png: &Path) -> Result<()> {
+    let (header, rows) = read_effects_csv(csv)?;
+    let col = |name: &str| -> Vec<(f64, f64)> {
+        let Some(k) = header.iter().position(|h| h == name) else {
+            return Vec::new();
+        };
+        rows.iter()
+            .filter(|r| r.len() > k)
+            .map(|r| (r[0], r[k]))
+            .collect()
+    };
+    let g = col("loss");
+    let gs = smooth(&g, 25);
+    let img = plot_curves(&[(&g, [0.7, 0.7, 0.7]), (&gs, [0.1, 0.2, 0.8])], 640, 360);
+    pano_core::io::write_png8(loss_png, &img)?;
+    let series: Vec<(Vec<(f64, f64)>, [f32; 3])> = [
+        ("d_spec", [0.85, 0.1, 0.1]),
+        ("d_sun", [0.95, 0.55, 0.0]),
+        ("d_overlap", [0.5, 0.1, 0.6]),
+        ("adv_spec", [0.1, 0.2, 0.85]),
+        ("adv_sun", [0.0, 0.7, 0.8]),
+        ("adv_overlap", [0.1, 0.6, 0.1]),
+    ]
+    .into_iter()
+    .map(|(n, c)| (smooth(&col(n), 25), c))
+    .filter(|(v, _)| v.iter().any(|p| p.1 > 0.0))
+    .collect();
+    if !series.is_empty() {
+        let curves: Vec<_> = series.iter().map(|(v, c)| (&v[..], *c)).collect();
+        pano_core::io::write_png8(gan_png, &plot_curves(&curves, 640, 360))?;
+    }
+    Ok(())
+}
