@@ -296,7 +296,16 @@ pub fn run_bench(
                         ..stage("input", "synth", &[], workers)
                     },
                     stage("masks", "coarse_masks", &["input"], workers),
-                    stage("sun", "sun_direction", &["input", "masks"], workers),
+                    StageSpec {
+                        params: serde_json::json!({"height": 128}),
+                        ..stage("effects", "effects", &["input"], workers)
+                    },
+                    stage(
+                        "sun",
+                        "sun_direction",
+                        &["input", "masks", "effects"],
+                        workers,
+                    ),
                 ],
                 sink: SinkConfig {
                     dir: scratch.join("out-real"),
@@ -309,7 +318,8 @@ pub fn run_bench(
                 .build()?
                 .install(|| run(&store, &standard, &p, &format!("bench-real-{workers}")))?;
             real.push(RealFigures {
-                pipeline: "synth -> coarse_masks -> sun_direction (1 thread per worker)".into(),
+                pipeline: "synth -> coarse_masks, effects -> sun_direction (1 thread per worker)"
+                    .into(),
                 items: real_items,
                 workers,
                 seconds: s.elapsed_s,

@@ -203,7 +203,7 @@ pub fn synthetic_sample(dir: &Path, pred: &MaskPredictor, cache: &Path) -> Resul
             });
         }
     }
-    // The predicted fields are filled in below, at the working size.
+    // The predicted fields are filled in by `with_predictions`, at the working size.
     let (h, w) = (rgb.height, rgb.width);
     let full = EffectsSample {
         id: id.clone(),
@@ -215,8 +215,28 @@ pub fn synthetic_sample(dir: &Path, pred: &MaskPredictor, cache: &Path) -> Resul
         gt_semantic: Some(gt_sem),
         gt_masks: Some((gt_spec, gt_sun)),
     };
-    let mut s = resize_sample(&full, PREDICT_HEIGHT);
-    let m = pred.predict_cached(&s.rgb, cache, &id)?;
+    with_predictions(&full, pred, Some(cache))
+}
+
+/// A sample (its predicted fields ignored) at [`PREDICT_HEIGHT`] with its predicted
+/// semantics and coarse masks, through the cache folder when one is given.
+pub fn with_predictions(
+    s: &EffectsSample,
+    pred: &MaskPredictor,
+    cache: Option<&Path>,
+) -> Result<EffectsSample> {
+    let (h, w) = (s.rgb.height, s.rgb.width);
+    let blank = EffectsSample {
+        semantic: Grid::new(h, w, 0),
+        coarse_spec: Grid::new(h, w, false),
+        coarse_sun: Grid::new(h, w, false),
+        ..s.clone()
+    };
+    let mut s = resize_sample(&blank, PREDICT_HEIGHT);
+    let m = match cache {
+        Some(c) => pred.predict_cached(&s.rgb, c, &s.id)?,
+        None => pred.predict(&s.rgb)?,
+    };
     s.semantic = m.semantic;
     s.coarse_spec = m.coarse_spec;
     s.coarse_sun = m.coarse_sun;

@@ -27,7 +27,7 @@ use crate::discriminator::{balanced_weights, weighted_bce_with_logits, LocalDisc
 use crate::effects::{effects_input, EffectsNet};
 use crate::effects_data::{resize_sample, EffectsSample};
 use crate::error::{LearnError, Result};
-use crate::plot::{plot_curves, smooth};
+use crate::plot::{plot_curves_labelled, smooth};
 use crate::trainer::{step_rng, TrainRun};
 use candle_core::{Device, Tensor};
 use pano_core::semantic::{DOOR, FLOOR, WALL};
@@ -666,7 +666,13 @@ pub fn write_effects_plots(csv: &Path, loss_png: &Path, gan_png: &Path) -> Resul
     };
     let g = col("loss");
     let gs = smooth(&g, 25);
-    let img = plot_curves(&[(&g, [0.7, 0.7, 0.7]), (&gs, [0.1, 0.2, 0.8])], 640, 360);
+    let img = plot_curves_labelled(
+        &[(&g, [0.7, 0.7, 0.7]), (&gs, [0.1, 0.2, 0.8])],
+        640,
+        360,
+        "step",
+        "generator loss (log scale; grey raw, blue 25-step mean)",
+    );
     pano_core::io::write_png8(loss_png, &img)?;
     let series: Vec<(Vec<(f64, f64)>, [f32; 3])> = [
         ("d_spec", [0.85, 0.1, 0.1]),
@@ -682,7 +688,14 @@ pub fn write_effects_plots(csv: &Path, loss_png: &Path, gan_png: &Path) -> Resul
     .collect();
     if !series.is_empty() {
         let curves: Vec<_> = series.iter().map(|(v, c)| (&v[..], *c)).collect();
-        pano_core::io::write_png8(gan_png, &plot_curves(&curves, 640, 360))?;
+        let img = plot_curves_labelled(
+            &curves,
+            640,
+            360,
+            "step",
+            "BCE (log): D spec/sun/overlap red/orange/purple, adv blue/cyan/green",
+        );
+        pano_core::io::write_png8(gan_png, &img)?;
     }
     Ok(())
 }

@@ -35,7 +35,8 @@ impl Default for BenchOptions {
 
 /// The networks the project uses, the reference U-Net first, then the
 /// segmentation and HDR networks of pano-learn (16-32-64-96 with a 96 bottleneck, group
-/// norm with 4 groups, LeakyReLU; `pano_learn::net::NetSpec`).
+/// norm with 4 groups, LeakyReLU; `pano_learn::net::NetSpec`) and the lighting-effects
+/// network (16-32-64, bottleneck 64, `pano_learn::effects`).
 pub fn project_networks() -> Vec<(String, UNetConfig)> {
     let learn = |in_c, out_c| UNetConfig {
         channels: vec![16, 32, 64, 96],
@@ -50,6 +51,16 @@ pub fn project_networks() -> Vec<(String, UNetConfig)> {
         ),
         ("learn-segmentation-4to7".to_string(), learn(4, 7)),
         ("learn-hdr-3to3".to_string(), learn(3, 3)),
+        (
+            // pano_learn::effects: RGB + elevation -> spec RGB + sunlight RGB (sigmoid).
+            "learn-effects-4to6".to_string(),
+            UNetConfig {
+                channels: vec![16, 32, 64],
+                bottleneck: 64,
+                out_act: crate::ops::Activation::Sigmoid,
+                ..learn(4, 6)
+            },
+        ),
     ]
 }
 
