@@ -7,6 +7,10 @@
 # the one stage that provides them, and `inputs: { port: stage }` says which where several
 # could. The synthetic source's ground truth has its own ports (`gt.semantic`,
 # `gt.sunlight`), which only evaluation kinds may read: nothing here can run on it.
+#
+# Everything is predicted from the panorama alone: semantics, HDR, the lighting effects
+# (stage `effects`: spec.png, sunlight.png) and the sun direction, found by the fine search
+# on the PREDICTED sunlight (stage `sun`).
 name: decompose
 source:
   synth: { count: 8, seed: 1 }
@@ -23,6 +27,11 @@ stages:
     kind: layout              # semantic <- semantic
   - id: masks
     kind: coarse_masks        # image <- input, semantic <- semantic
+  - id: effects
+    kind: effects             # image <- input; provides spec, sunlight
+    params: { height: 128 }
+  - id: sun
+    kind: sun_direction       # semantic <- semantic, sunlight <- effects, sun_coarse <- masks
   - id: preview
     kind: preview
     params: { width: 512, semantic_overlay: 0.35 }

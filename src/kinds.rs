@@ -12,6 +12,7 @@ pub fn register_all(r: &mut Registry) -> Result<(), RegisterError> {
     r.register(pano_learn::kinds::HdrKind)?;
     r.register(pano_learn::kinds::SemanticKind)?;
     r.register(pano_learn::kinds::LayoutKind)?;
+    r.register(pano_learn::kinds::EffectsKind)?;
     r.register(pano_lighting::kinds::CoarseMasksKind)?;
     r.register(pano_lighting::kinds::SunDirectionKind)?;
     Ok(())

@@ -38,6 +38,9 @@ const FILES: &[&str] = &[
     "layout.json",
     "coarse_spec.png",
     "coarse_sun.png",
+    "spec.png",
+    "sunlight.png",
+    "sun.json",
     "preview.jpg",
 ];
 
@@ -89,6 +92,24 @@ fn check_item(dir: &Path) {
             }
         }
     }
+    for c in ["spec.png", "sunlight.png"] {
+        let img = io::read_image(&dir.join(c), &ReadOptions::default()).expect("component");
+        assert_eq!((img.image.height, img.image.width), (256, 512), "{c}");
+        assert!(
+            img.image.data.iter().all(|v| (0.0..=1.0).contains(v)),
+            "{c}"
+        );
+    }
+    let sun: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("sun.json")).expect("sun.json"))
+            .expect("sun.json is JSON");
+    assert!(sun["present"].is_boolean(), "{sun}");
+    let el = sun["elevation_deg"].as_f64().expect("elevation");
+    let az = sun["azimuth_deg"].as_f64().expect("azimuth");
+    assert!(
+        (0.0..=90.0).contains(&el) && (-180.0..=180.0).contains(&az),
+        "{sun}"
+    );
     let spec = io::read_gray8(&dir.join("coarse_spec.png")).expect("spec");
     assert!(
         spec.data

@@ -2,8 +2,10 @@
 //! - `coarse_masks`: the coarse specular mask and the coarse sun search with its sunlight
 //!   mask, from ports `image` and `semantic` (`coarse_spec.png`, `coarse_sun.png`; ports
 //!   `coarse_spec`, `coarse_sun`, `sun_coarse`);
-//! - `sun_direction`: the fine sun search against a `sunlight` image on floor and walls,
-//!   seeded by the optional coarse candidates (`sun.json`; port `sun`).
+//! - `sun_direction`: the fine sun search (1°, floor and walls) against a `sunlight` image
+//!   (the `effects` stage's prediction in the main pipeline, never ground truth), seeded by
+//!   the optional coarse candidates, deciding whether direct sunlight is present (`sun.json`;
+//!   port `sun`).
 
 use crate::{
     coarse_spec_mask, encode_mask_png, CoarseParams, FineParams, SpecMaskParams, SunCandidate,
@@ -159,7 +161,7 @@ impl Kind for SunDirectionKind {
         "sun_direction"
     }
     fn version(&self) -> u32 {
-        2
+        3
     }
     fn description(&self) -> &'static str {
         "fine (1 deg) sun direction search against a sunlight image, floor and walls (sun.json)"

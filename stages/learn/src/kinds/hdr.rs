@@ -57,7 +57,8 @@ impl Kind for HdrKind {
         sha256_file(&p.model).map(Some).map_err(failed)
     }
     fn instantiate(&self, p: &HdrParams) -> Result<Box<dyn Stage>, StageError> {
-        let net = Net::load(&p.model).map_err(failed)?
+        let net = Net::load(&p.model)
+            .map_err(failed)?
             .with_precision(p.precision);
         Ok(Box::new(HdrStage {
             est: HdrEstimator::new(net).map_err(failed)?,

@@ -1,9 +1,12 @@
-//! The stage kinds of pano-learn's networks and geometry: `hdr`, `semantic`, `layout`.
+//! The stage kinds of pano-learn's networks and geometry: `hdr`, `semantic`, `layout`,
+//! `effects`.
 
+pub mod effects;
 pub mod hdr;
 pub mod layout;
 pub mod semantic;
 
+pub use effects::EffectsKind;
 pub use hdr::HdrKind;
 pub use layout::LayoutKind;
 pub use semantic::SemanticKind;

@@ -75,7 +75,8 @@ impl Kind for SemanticKind {
         sha256_file(&p.model).map(Some).map_err(failed)
     }
     fn instantiate(&self, p: &SemanticParams) -> Result<Box<dyn Stage>, StageError> {
-        let net = Net::load(&p.model).map_err(failed)?
+        let net = Net::load(&p.model)
+            .map_err(failed)?
             .with_precision(p.precision);
         let seg = Segmenter::new(net).map_err(failed)?;
         Ok(Box::new(SemanticStage { seg, p: p.clone() }))
