@@ -1,7 +1,7 @@
 //! The committed networks at bf16 against fp32 on held-out synthetic rooms (seed 9001,
 //! 256x512): the student's labels agree on at least 99.5% of the pixels (before and after
-//! the post-processing), and the HDR network's log residue stays within 0.05 of fp32 at
-//! every pixel (its HDR image within 5% relative). Skipped where the CPU has no bf16 path.
+//! the post-processing), and the HDR network's log residue stays within 0.03 of fp32 at
+//! every pixel (its HDR image within 3% relative). Skipped where the CPU has no bf16 path.
 
 use pano_learn::hdr::HdrEstimator;
 use pano_learn::net::Net;
@@ -78,7 +78,7 @@ fn committed_models_agree_under_bf16() {
             l32.data != l16.data || e32.data != e16.data,
             "bf16 ran as fp32"
         );
-        assert!(max_log < 0.05, "{}: log residue {max_log}", sc.id);
-        assert!(max_rel < 0.05, "{}: hdr {max_rel}", sc.id);
+        assert!(max_log < 0.03, "{}: log residue {max_log}", sc.id);
+        assert!(max_rel < 0.03, "{}: hdr {max_rel}", sc.id);
     }
 }

@@ -11,7 +11,14 @@
 //!   configurable [`layers::UNet`], with parameters from a `VarBuilder`.
 //! - [`optim::Adam`] (fused, in place) and [`loss`] (L1, MSE).
 //! - [`kernels`]: the slice-level kernels (AVX-512 / AVX2 / portable GEMM micro-kernels
-//!   picked at run time, convolution drivers, scratch buffers).
+//!   picked at run time, convolution drivers, the bf16 AMX / AVX512-BF16 GEMM block and
+//!   mixed-precision convolution drivers, scratch buffers).
+//! - [`precision`]: fp32 or mixed bf16 convolutions. Every network built on these layers
+//!   gets it without code of its own: `precision::scoped(Precision::Bf16, || net.forward(&x))`
+//!   (or `precision::set_default` for the whole process) runs every convolution of that
+//!   forward pass, and later its backward, with bf16 inputs and weights and fp32
+//!   accumulation, on AMX tiles where the CPU has them, else AVX512-BF16, else fp32.
+//!   Tensors, master weights, the other ops and [`optim::Adam`] stay fp32.
 //! - [`bench`]: the forward / training-step benchmark (`panodecomp bench nets`).
 //!
 //! Tensors are `(batch, height, width, channels)` (NHWC, like `pano_core::Image`'s

@@ -99,7 +99,11 @@ mod x86 {
                             let pair = (pa.add(i * b.lda + 2 * p) as *const i32).read_unaligned();
                             let av: __m512bh = std::mem::transmute(_mm512_set1_epi32(pair));
                             for (j, v) in row.iter_mut().enumerate() {
-                                *v = _mm512_dpbf16_ps(*v, av, std::mem::transmute(bv[j]));
+                                *v = _mm512_dpbf16_ps(
+                                    *v,
+                                    av,
+                                    std::mem::transmute::<__m512i, __m512bh>(bv[j]),
+                                );
                             }
                         }
                     }
@@ -150,7 +154,7 @@ unsafe fn convert512(src: &[f32], dst: &mut [u16]) {
         let v = _mm512_cvtneps_pbh(_mm512_loadu_ps(src.as_ptr().add(i)));
         _mm256_storeu_si256(
             dst.as_mut_ptr().add(i) as *mut __m256i,
-            std::mem::transmute(v),
+            std::mem::transmute::<__m256bh, __m256i>(v),
         );
         i += 16;
     }
@@ -160,7 +164,7 @@ unsafe fn convert512(src: &[f32], dst: &mut [u16]) {
         _mm256_mask_storeu_epi16(
             dst.as_mut_ptr().add(i) as *mut i16,
             m,
-            std::mem::transmute(v),
+            std::mem::transmute::<__m256bh, __m256i>(v),
         );
     }
 }
