@@ -77,6 +77,9 @@ pub struct TrainEffectsArgs {
     /// Base channels of the discriminators.
     #[arg(long, default_value_t = 16)]
     d_channels: usize,
+    /// Supervised L1: extra weight where a ground-truth component is visible (0 = plain).
+    #[arg(long, default_value_t = 0.0)]
+    effect_weight: f32,
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Continue from the checkpoint in --out.
@@ -179,6 +182,7 @@ pub fn train(a: TrainEffectsArgs) -> anyhow::Result<ExitCode> {
         height: a.height,
         d_channels: a.d_channels,
         d_lr: a.d_lr,
+        effect_weight: a.effect_weight,
         ..EffectsTrainParams::paper(variant)
     };
     let g = EffectsNet::fresh(a.channels.clone(), a.bottleneck, a.seed)?;
@@ -302,12 +306,13 @@ pub struct EvalEffectsArgs {
 }
 
 /// The rows of Table 1: (row label, model file stem or None for the coarse masks).
-const ROWS: [(&str, Option<&str>); 7] = [
+const ROWS: [(&str, Option<&str>); 8] = [
     ("coarse masks", None),
     ("no GAN (masks as labels)", Some("effects_no_gan")),
     ("GAN, no overlap D", Some("effects_no_overlap")),
     ("full GAN (paper)", Some("effects_full")),
     ("supervised", Some("effects_supervised")),
+    ("supervised, effect-weighted", Some("effects_supervised_w")),
     ("hybrid", Some("effects_hybrid")),
     ("shipped (effects)", Some("effects")),
 ];
@@ -319,6 +324,7 @@ fn paper(row: usize) -> Option<(f64, f64)> {
         Some((8.7, 19.9)),
         Some((34.6, 30.0)),
         Some((38.9, 47.2)),
+        None,
         None,
         None,
         None,

@@ -17,6 +17,10 @@ const KEYS: [&str; 4] = [
     "train_step_ms_256x512_b1",
 ];
 
+/// The lighting-effects network of `pano_nn::bench::project_networks` and its report key.
+const EFFECTS_NET: &str = "learn-effects-4to6";
+const EFFECTS_KEY: &str = "effects_forward_ms_256x512_b1";
+
 /// Freed tensors are large; without this mimalloc returns their pages to the OS within
 /// 10 ms and every training step page-faults and zeroes ~0.6 GB anew (10% of its time).
 const PURGE_ENV: &str = "MIMALLOC_PURGE_DELAY";
@@ -32,6 +36,10 @@ pub struct NetsBenchArgs {
     /// Only the U-Net, without the batch-4 forward pass.
     #[arg(long)]
     quick: bool,
+    /// Only the networks with this name (e.g. learn-effects-4to6), without the batch-4
+    /// forward pass.
+    #[arg(long)]
+    only: Option<String>,
     /// Also run the PyTorch reference script and report the ratios pano-nn / PyTorch.
     #[arg(long)]
     torch: bool,
@@ -70,6 +78,13 @@ pub fn bench(args: NetsBenchArgs) -> anyhow::Result<ExitCode> {
         opts.nets.truncate(1);
         opts.batch4 = false;
     }
+    if let Some(name) = &args.only {
+        opts.nets.retain(|(n, _)| n == name);
+        opts.batch4 = false;
+        if opts.nets.is_empty() {
+            bail!("no network named {name:?} (see `panodecomp bench nets`)");
+        }
+    }
     let mut ours: Vec<BenchReport> = Vec::new();
     let mut torch: Vec<Value> = Vec::new();
     for round in 0..args.rounds {
@@ -94,6 +109,12 @@ pub fn bench(args: NetsBenchArgs) -> anyhow::Result<ExitCode> {
     for key in KEYS {
         report[key] = median_of(&ours_json, key);
     }
+    // The lighting-effects network's forward pass (target: 250 ms at 256x512, 2 threads).
+    report[EFFECTS_KEY] = last
+        .networks
+        .iter()
+        .find(|n| n.name == EFFECTS_NET)
+        .map_or(Value::Null, |n| json!(n.forward_ms_256x512_b1));
     report["rounds"] = json!(args.rounds);
     report["allocator"] = json!(format!("mimalloc, {PURGE_ENV}=-1"));
     if args.torch {

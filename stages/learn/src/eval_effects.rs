@@ -13,8 +13,8 @@ use pano_core::{semantic, Grid};
 use serde::Serialize;
 
 /// Binarisation thresholds (component luminance, sRGB scale 0..1).
-pub const THRESHOLDS: [f32; 12] = [
-    0.005, 0.01, 0.02, 0.03, 0.05, 0.075, 0.1, 0.15, 0.2, 0.3, 0.4, 0.5,
+pub const THRESHOLDS: [f32; 15] = [
+    0.001, 0.002, 0.003, 0.005, 0.01, 0.02, 0.03, 0.05, 0.075, 0.1, 0.15, 0.2, 0.3, 0.4, 0.5,
 ];
 
 /// One scene's score maps and ground truth.

@@ -29,7 +29,7 @@ use crate::effects_data::{resize_sample, EffectsSample};
 use crate::error::{LearnError, Result};
 use crate::plot::{plot_curves_labelled, smooth};
 use crate::trainer::{step_rng, TrainRun};
-use candle_core::{Device, Tensor};
+use candle_core::{DType, Device, Tensor};
 use pano_core::semantic::{DOOR, FLOOR, WALL};
 use pano_core::{Grid, Image};
 use pano_nn::optim::Adam;
@@ -106,6 +106,11 @@ pub struct EffectsTrainParams {
     pub d_channels: usize,
     /// Learning rate of the discriminators (Adam, constant).
     pub d_lr: f64,
+    /// Supervised L1: extra weight of the pixels where a ground-truth component is
+    /// visible (largest channel above 4/255). The components are sparse, and an
+    /// unweighted L1 is ruled by the empty background, which pulls faint effects to 0.
+    #[serde(default)]
+    pub effect_weight: f32,
 }
 
 impl EffectsTrainParams {
@@ -119,6 +124,7 @@ impl EffectsTrainParams {
             lambda_sun: [5.0, 1.0, 1.0],
             d_channels: 16,
             d_lr: 2e-4,
+            effect_weight: 0.0,
         }
     }
 }
@@ -271,6 +277,18 @@ fn scalar(t: &Tensor) -> Result<f64> {
     Ok(t.to_scalar::<f32>()? as f64)
 }
 
+/// The variables of a `VarMap` sorted by name: a fixed order (a `VarMap` is a hash map),
+/// so that an optimiser's checkpointed state maps back onto the same variables.
+fn sorted_vars(vm: &candle_nn::VarMap) -> Result<Vec<candle_core::Var>> {
+    let data = vm
+        .data()
+        .lock()
+        .map_err(|_| LearnError::Model("poisoned VarMap".into()))?;
+    let mut named: Vec<(&String, &candle_core::Var)> = data.iter().collect();
+    named.sort_by(|a, b| a.0.cmp(b.0));
+    Ok(named.into_iter().map(|(_, v)| v.clone()).collect())
+}
+
 /// The generator, the discriminators and their optimisers.
 pub struct EffectsTrainer {
     pub g: EffectsNet,
@@ -302,12 +320,12 @@ impl EffectsTrainer {
         let ds = (0..params.variant.discriminators())
             .map(|k| LocalDiscriminator::new(3, params.d_channels, seed ^ (0xD15C + k as u64)))
             .collect::<Result<Vec<_>>>()?;
-        let opt_g = Adam::new(g.net.vm.all_vars(), lr)?;
+        let opt_g = Adam::new(sorted_vars(&g.net.vm)?, lr)?;
         let opt_d = ds
             .iter()
             .map(|d| {
                 Adam::with_params(
-                    d.vm.all_vars(),
+                    sorted_vars(&d.vm)?,
                     pano_nn::optim::AdamParams {
                         lr: params.d_lr,
                         beta1: 0.5,
@@ -315,8 +333,9 @@ impl EffectsTrainer {
                         eps: 1e-8,
                     },
                 )
+                .map_err(LearnError::from)
             })
-            .collect::<pano_nn::Result<Vec<_>>>()?;
+            .collect::<Result<Vec<_>>>()?;
         Ok(EffectsTrainer {
             g,
             ds,
@@ -451,7 +470,19 @@ impl EffectsTrainer {
             LearnError::Data("supervised loss on a sample without ground truth".into())
         })?;
         let (s, u) = self.g.forward(&b.x)?;
-        let loss = (pano_nn::loss::l1(&s, gs)? + pano_nn::loss::l1(&u, gl)?)?;
+        let loss = if self.params.effect_weight > 0.0 {
+            let ew = self.params.effect_weight;
+            let weighted = |pred: &Tensor, gt: &Tensor| -> Result<Tensor> {
+                let visible = gt.max_keepdim(3)?.gt(4.0 / 255.0)?.to_dtype(DType::F32)?;
+                let w = ((visible * ew as f64)? + 1.0)?;
+                let per = (pred - gt)?.abs()?.broadcast_mul(&w)?;
+                let ws = 3.0 * w.sum_all()?.to_scalar::<f32>()? as f64;
+                Ok((per.sum_all()? / ws)?)
+            };
+            (weighted(&s, gs)? + weighted(&u, gl)?)?
+        } else {
+            (pano_nn::loss::l1(&s, gs)? + pano_nn::loss::l1(&u, gl)?)?
+        };
         l.supervised += scalar(&loss)?;
         Ok(loss)
     }
