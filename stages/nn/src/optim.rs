@@ -30,6 +30,9 @@ impl Default for AdamParams {
     }
 }
 
+/// One variable's first and second moment estimates, as [`Adam::state`] lends them.
+pub type Moments<'a> = (&'a [f32], &'a [f32]);
+
 /// The Adam optimiser over a set of variables.
 pub struct Adam {
     vars: Vec<(Var, Vec<f32>, Vec<f32>)>,
@@ -147,7 +150,7 @@ impl Adam {
 
     /// The optimiser's state: the step count and each variable's first and second moment
     /// estimates, in the order of the variables given to [`Adam::new`] (for checkpoints).
-    pub fn state(&self) -> (u64, Vec<(&[f32], &[f32])>) {
+    pub fn state(&self) -> (u64, Vec<Moments<'_>>) {
         let v = self
             .vars
             .iter()
