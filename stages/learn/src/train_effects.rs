@@ -705,7 +705,9 @@ pub fn write_effects_plots(csv: &Path, loss_png: &Path, gan_png: &Path) -> Resul
         "generator loss (log scale; grey raw, blue 25-step mean)",
     );
     pano_core::io::write_png8(loss_png, &img)?;
-    let series: Vec<(Vec<(f64, f64)>, [f32; 3])> = [
+    /// A smoothed series and its colour.
+    type Series = (Vec<(f64, f64)>, [f32; 3]);
+    let series: Vec<Series> = [
         ("d_spec", [0.85, 0.1, 0.1]),
         ("d_sun", [0.95, 0.55, 0.0]),
         ("d_overlap", [0.5, 0.1, 0.6]),
