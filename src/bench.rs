@@ -60,7 +60,9 @@ impl Stage for TrivialStage {
     }
 }
 
-fn trivial_registry() -> Registry {
+/// The registry of the benchmark's trivial kinds (`bench_ingest`, `bench_step`); also
+/// served by `panodecomp worker --bench-kinds` for `bench --nats`.
+pub fn trivial_registry() -> Registry {
     let mut r = Registry::empty();
     r.register(Arc::new(Trivial {
         ingest: true,
@@ -84,7 +86,8 @@ fn stage(id: &str, kind: &str, inputs: &[&str], workers: usize) -> StageSpec {
     }
 }
 
-fn trivial_pipeline(manifest: &Path, out: &Path) -> Pipeline {
+/// The benchmark's pipeline: ingest and three trivial stages over a manifest of ids.
+pub fn trivial_pipeline(manifest: &Path, out: &Path) -> Pipeline {
     Pipeline {
         name: "bench".into(),
         source: SourceSpec::Manifest(manifest.to_path_buf()),
@@ -108,7 +111,8 @@ fn trivial_pipeline(manifest: &Path, out: &Path) -> Pipeline {
     }
 }
 
-fn write_manifest(path: &Path, n: u64) -> std::io::Result<()> {
+/// Writes a manifest of `n` ids.
+pub fn write_manifest(path: &Path, n: u64) -> std::io::Result<()> {
     let mut f = std::io::BufWriter::new(std::fs::File::create(path)?);
     for k in 0..n {
         writeln!(f, "item-{k:08}")?;

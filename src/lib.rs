@@ -10,11 +10,13 @@
 //! - [`job`]: job identity and records, running a job in-process;
 //! - [`confine`]: the data-root policy of pool jobs;
 //! - [`pool`]: the long-running worker pool and its HTTP API;
+//! - [`distributed`]: the same pipelines on NATS JetStream, workers on many machines;
 //! - [`bench`]: the engine benchmark.
 
 pub mod artifacts;
 pub mod bench;
 pub mod confine;
+pub mod distributed;
 pub mod job;
 pub mod kinds;
 pub mod pipeline;

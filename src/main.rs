@@ -42,6 +42,10 @@ enum Command {
     Serve(commands::pool::ServeArgs),
     /// Submit a pipeline to a running pool.
     Submit(commands::pool::SubmitArgs),
+    /// Cancel a job of a running pool (HTTP pool, or --nats).
+    Cancel(commands::nats::CancelArgs),
+    /// One worker process of a NATS pool (start any number, on any machine).
+    Worker(commands::nats::WorkerArgs),
     /// Render synthetic empty rooms with ground truth.
     Synth(commands::synth::SynthArgs),
     /// Evaluate coarse masks and sun direction on held-out synthetic scenes.
@@ -90,6 +94,8 @@ fn main() -> ExitCode {
         Command::Cache(args) => commands::run::cache(args),
         Command::Serve(args) => commands::pool::serve(args),
         Command::Submit(args) => commands::pool::submit(args),
+        Command::Cancel(args) => commands::nats::cancel_command(args),
+        Command::Worker(args) => commands::nats::worker(args),
         Command::Synth(args) => commands::synth::run(args),
         Command::EvalLighting(args) => commands::lighting::eval(args),
         Command::Train(a) => commands::train::train(a),

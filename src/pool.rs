@@ -380,7 +380,9 @@ impl Pool {
     }
 }
 
-fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
+/// Compares secrets (bearer tokens) in time independent of where they differ; also used
+/// by the NATS pool's API (`crate::distributed::http`).
+pub fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
     if a.len() != b.len() {
         return false;
     }

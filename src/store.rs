@@ -211,6 +211,37 @@ fn decode_record(b: &[u8]) -> Option<Vec<RecordEntry>> {
     Some(out)
 }
 
+/// One stage's artifacts as a self-contained record (every entry inline, with its BLAKE3
+/// hash), for backends that keep artifacts outside sled (`crate::distributed`'s shared
+/// folder). [`decode_artifacts`] verifies every entry.
+pub fn encode_artifacts(a: &Artifacts) -> Vec<u8> {
+    let entries: Vec<RecordEntry> = a
+        .entries
+        .iter()
+        .map(|(name, bytes)| RecordEntry {
+            name: name.clone(),
+            hash: *blake3::hash(bytes).as_bytes(),
+            len: bytes.len() as u64,
+            inline: Some(bytes.clone()),
+        })
+        .collect();
+    encode_record(&entries)
+}
+
+/// Decodes a record of [`encode_artifacts`]; `None` when it is truncated, corrupt, or any
+/// entry's length or hash does not match.
+pub fn decode_artifacts(b: &[u8]) -> Option<Artifacts> {
+    let mut a = Artifacts::new();
+    for e in decode_record(b)? {
+        let bytes = e.inline?;
+        if bytes.len() as u64 != e.len || blake3::hash(&bytes).as_bytes() != &e.hash {
+            return None;
+        }
+        a.insert(e.name, bytes);
+    }
+    Some(a)
+}
+
 /// Statistics of `cache stats`.
 #[derive(Debug, Default, Serialize)]
 pub struct CacheStats {

@@ -16,9 +16,30 @@ pub struct EngineBenchArgs {
     /// One JSON object instead of a table.
     #[arg(long)]
     pub json: bool,
+    /// Benchmark the NATS backend instead (starts its own nats-server, pool and workers).
+    #[arg(long)]
+    pub nats: bool,
+    /// With --nats: worker process counts.
+    #[arg(long, value_delimiter = ',', default_value = "1,2,4,8")]
+    pub nats_workers: Vec<usize>,
+    /// With --nats: items through the trivial pipeline per worker count.
+    #[arg(long, default_value_t = 2000)]
+    pub nats_items: u64,
+    /// With --nats: synthetic scenes through the main pipeline per worker count (0 skips).
+    #[arg(long, default_value_t = 8)]
+    pub nats_real_items: u64,
+    /// With --nats: the main pipeline.
+    #[arg(long, default_value = "pipelines/decompose.yaml")]
+    pub nats_pipeline: std::path::PathBuf,
+    /// With --nats: items of the memory run with 2 workers (0 skips it).
+    #[arg(long, default_value_t = 0)]
+    pub nats_memory_items: u64,
 }
 
 pub fn run(args: EngineBenchArgs) -> anyhow::Result<ExitCode> {
+    if args.nats {
+        return nats(&args);
+    }
     let scratch = std::env::temp_dir().join(format!("panodecomp-bench-{}", std::process::id()));
     let report =
         panodecomp::bench::run_bench(&scratch, args.items, args.memory_items, args.real_items)
@@ -54,6 +75,53 @@ pub fn run(args: EngineBenchArgs) -> anyhow::Result<ExitCode> {
             "real: {} with {} worker(s) per stage: {} items in {:.2}s = {:.3} items/s",
             r.pipeline, r.workers, r.items, r.seconds, r.items_per_s
         );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `bench --nats`: the scaling table of the NATS backend.
+fn nats(args: &EngineBenchArgs) -> anyhow::Result<ExitCode> {
+    use panodecomp::distributed::bench::{run_nats_bench, NatsBenchOptions};
+    let scratch =
+        std::env::temp_dir().join(format!("panodecomp-bench-nats-{}", std::process::id()));
+    let o = NatsBenchOptions {
+        bin: std::env::current_exe()?,
+        scratch: scratch.clone(),
+        items: args.nats_items,
+        real_items: args.nats_real_items,
+        real_pipeline: args.nats_pipeline.clone(),
+        workers: args.nats_workers.clone(),
+        memory_items: args.nats_memory_items,
+    };
+    let report = run_nats_bench(&o).map_err(|e| anyhow::anyhow!("{e}"));
+    let _ = std::fs::remove_dir_all(&scratch);
+    let report = report?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+        return Ok(ExitCode::SUCCESS);
+    }
+    println!(
+        "NATS backend benchmark ({} cores); in-process engine on the same trivial pipeline: {:.0} items/s, {:.4} ms/item/stage",
+        std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
+        report.in_process_items_per_s,
+        report.in_process_ms_per_item_per_stage
+    );
+    println!("| case | worker processes | items | stages | s | items/s | ms/item/stage |");
+    println!("|---|---|---|---|---|---|---|");
+    for r in &report.rows {
+        println!(
+            "| {} | {} | {} | {} | {:.2} | {:.2} | {:.3} |",
+            r.case, r.workers, r.items, r.stages, r.seconds, r.items_per_s, r.ms_per_item_per_stage
+        );
+    }
+    if let Some(m) = &report.memory {
+        println!("memory over {} items ({:.0} s), RSS MiB at 10% / max / growth:", m.items, m.seconds);
+        for p in &m.processes {
+            println!(
+                "  {:<12} {:>7.1} {:>7.1} {:>6.1}",
+                p.process, p.warm_mib, p.max_mib, p.growth_after_warmup_mib
+            );
+        }
     }
     Ok(ExitCode::SUCCESS)
 }

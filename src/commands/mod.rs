@@ -2,6 +2,7 @@
 
 pub mod bench;
 pub mod lighting;
+pub mod nats;
 pub mod nets;
 pub mod pool;
 pub mod progress_display;

@@ -27,6 +27,11 @@ pub struct ServeArgs {
     /// Worker slots shared by all jobs (default: the number of cores).
     #[arg(long)]
     pub workers: Option<usize>,
+    /// With --nats: items of one job in flight at most (fed but not ended).
+    #[arg(long, default_value_t = 4096)]
+    pub max_in_flight: u64,
+    #[command(flatten)]
+    pub nats: super::nats::NatsConn,
 }
 
 #[derive(clap::Args)]
@@ -39,6 +44,15 @@ pub struct SubmitArgs {
     pub input: Option<PathBuf>,
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// With --nats: the shared artifact folder every worker mounts (default: beside the
+    /// output folder, `OUT.artifacts`).
+    #[arg(long)]
+    pub artifacts: Option<PathBuf>,
+    /// With --nats: wait for the job's end and exit with its code (0 done, 3 failures).
+    #[arg(long)]
+    pub wait: bool,
+    #[command(flatten)]
+    pub nats: super::nats::NatsConn,
 }
 
 #[derive(serde::Serialize, serde::Deserialize)]
@@ -68,6 +82,25 @@ fn canonical_dirs(
 }
 
 pub fn serve(args: ServeArgs) -> anyhow::Result<ExitCode> {
+    if args.nats.nats.is_some() {
+        std::fs::create_dir_all(&args.state)
+            .with_context(|| format!("creating state {}", args.state.display()))?;
+        let roots = canonical_dirs(&args.roots, Some(Path::new(".")), "data root")?;
+        let models_default = Path::new("models");
+        let read_roots = canonical_dirs(
+            &args.models,
+            models_default.is_dir().then_some(models_default),
+            "models folder",
+        )?;
+        return super::nats::serve(
+            &args.nats,
+            args.max_in_flight,
+            &args.state,
+            &args.addr,
+            roots,
+            read_roots,
+        );
+    }
     let store = Store::open(&args.state)
         .with_context(|| format!("opening state {}", args.state.display()))?;
     let roots = canonical_dirs(&args.roots, Some(Path::new(".")), "data root")?;
@@ -159,6 +192,16 @@ fn call(
 }
 
 pub fn submit(args: SubmitArgs) -> anyhow::Result<ExitCode> {
+    if args.nats.nats.is_some() {
+        return super::nats::submit(
+            &args.nats,
+            &args.pipeline,
+            args.input.as_ref(),
+            args.out.as_ref(),
+            args.artifacts.as_ref(),
+            args.wait,
+        );
+    }
     let (base, token) = connection(&args.state)?;
     let yaml = std::fs::read_to_string(&args.pipeline)
         .with_context(|| format!("reading {}", args.pipeline.display()))?;
@@ -227,4 +270,21 @@ pub fn remote_status(state: &Path, job: Option<&str>, json: bool) -> anyhow::Res
         }
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// `cancel JOB`: cancels a job of the running pool.
+pub fn remote_cancel(state: &Path, job: &str) -> anyhow::Result<ExitCode> {
+    let (base, token) = connection(state)?;
+    let (code, v) = call(ureq::post(&format!("{base}/jobs/{job}/cancel")), &token, None)?;
+    match code {
+        200 | 202 | 204 => {
+            eprintln!("job {job} cancelled");
+            Ok(ExitCode::SUCCESS)
+        }
+        404 => {
+            eprintln!("no job {job}");
+            Ok(ExitCode::from(2))
+        }
+        _ => bail!("pool answered {code}: {v}"),
+    }
 }

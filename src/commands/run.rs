@@ -49,6 +49,8 @@ pub struct StatusArgs {
     /// Ask a running pool instead of opening the state folder.
     #[arg(long)]
     pub server: bool,
+    #[command(flatten)]
+    pub nats: crate::commands::nats::NatsConn,
 }
 
 #[derive(clap::Args)]
@@ -182,6 +184,9 @@ fn install_ctrlc(stop: Arc<AtomicBool>) {
 }
 
 pub fn status(args: StatusArgs) -> anyhow::Result<ExitCode> {
+    if args.nats.nats.is_some() {
+        return crate::commands::nats::status(&args.nats, args.job.as_deref(), args.json);
+    }
     if args.server {
         return crate::commands::pool::remote_status(&args.state, args.job.as_deref(), args.json);
     }

@@ -173,7 +173,8 @@ struct Engine {
 }
 
 /// The hash identifying one stage configuration (kind, version, canonical params, model).
-fn stage_salt(kind: &dyn StageKind, params: &serde_json::Value) -> Result<[u8; 32], StageError> {
+/// Public so that other backends (`crate::distributed`) compute the same cache keys.
+pub fn stage_salt(kind: &dyn StageKind, params: &serde_json::Value) -> Result<[u8; 32], StageError> {
     let mut h = blake3::Hasher::new();
     h.update(b"panodecomp-stage-v1\0");
     h.update(kind.name().as_bytes());
@@ -188,7 +189,8 @@ fn stage_salt(kind: &dyn StageKind, params: &serde_json::Value) -> Result<[u8; 3
 
 /// BLAKE3 of an item's input content (the file's bytes, or its synthetic/manifest id),
 /// and the file's bytes, which the ingest stage then decodes without reading them again.
-fn root_hash(item: &Item) -> ([u8; 32], Option<Vec<u8>>) {
+/// Public so that other backends (`crate::distributed`) compute the same cache keys.
+pub fn root_hash(item: &Item) -> ([u8; 32], Option<Vec<u8>>) {
     let mut h = blake3::Hasher::new();
     let mut content = None;
     match &item.locator {
@@ -218,7 +220,22 @@ fn root_hash(item: &Item) -> ([u8; 32], Option<Vec<u8>>) {
     (*h.finalize().as_bytes(), content)
 }
 
-fn panic_message(p: &(dyn std::any::Any + Send)) -> String {
+/// The cache key of a stage's artifact: its salt ([`stage_salt`]) and the keys of its
+/// inputs in pipeline order, or the item's root hash for a stage without inputs (ingest).
+pub fn stage_key(salt: &[u8; 32], root: &[u8; 32], input_keys: &[[u8; 32]]) -> [u8; 32] {
+    let mut h = blake3::Hasher::new();
+    h.update(salt);
+    if input_keys.is_empty() {
+        h.update(root);
+    }
+    for k in input_keys {
+        h.update(k);
+    }
+    *h.finalize().as_bytes()
+}
+
+/// Public so that other backends (`crate::distributed`) report panics alike.
+pub fn panic_message(p: &(dyn std::any::Any + Send)) -> String {
     if let Some(s) = p.downcast_ref::<&str>() {
         s.to_string()
     } else if let Some(s) = p.downcast_ref::<String>() {
@@ -503,19 +520,15 @@ impl Engine {
                 g.ledger = ledger;
             }
             let prev = g.ledger.stages.get(&st.id).cloned();
-            let mut h = blake3::Hasher::new();
-            h.update(&st.salt);
-            if st.inputs.is_empty() {
-                h.update(&root);
-            }
+            let mut keys = Vec::new();
             let mut upstream = Vec::new();
             for &i in &st.inputs {
                 if let (Some(k), Some(a)) = (g.keys[i], g.results[i].clone()) {
-                    h.update(&k);
+                    keys.push(k);
                     upstream.push((self.stages[i].id.clone(), a));
                 }
             }
-            (*h.finalize().as_bytes(), upstream, root, prev)
+            (stage_key(&st.salt, &root, &keys), upstream, root, prev)
         };
         let key_hex = hex(&key);
         let attempts_before = prev.as_ref().map(|p| p.attempts).unwrap_or(0);
@@ -839,40 +852,53 @@ impl Engine {
     /// Writes the item's output files atomically into `out/<item id>/`.
     fn sink(&self, ctx: &ItemCtx) -> Result<(), RunError> {
         let g = ctx.state.lock().unwrap_or_else(|p| p.into_inner());
-        let dir = self.out_dir.join(&ctx.item.id);
-        let mut wrote_any = false;
-        remove_partials(&dir);
-        let mut written: HashMap<&str, &str> = HashMap::new();
-        for (si, st) in self.stages.iter().enumerate() {
-            if !st.write_outputs {
-                continue;
-            }
-            let Some(a) = &g.results[si] else { continue };
-            for (name, _) in a.outputs() {
-                if let Some(other) = written.insert(name.as_str(), st.id.as_str()) {
-                    return Err(RunError::Collision {
-                        file: name.clone(),
-                        a: other.to_string(),
-                        b: st.id.clone(),
-                    });
-                }
-            }
-        }
-        for (si, st) in self.stages.iter().enumerate() {
-            if !st.write_outputs {
-                continue;
-            }
-            let Some(a) = &g.results[si] else { continue };
-            for (name, bytes) in a.outputs() {
-                write_atomic(&dir.join(name), bytes)?;
-                wrote_any = true;
-            }
-        }
-        if wrote_any {
-            sync_dir(&dir);
-        }
-        Ok(())
+        let stages: Vec<(&str, Option<&Artifacts>)> = self
+            .stages
+            .iter()
+            .enumerate()
+            .filter(|(_, st)| st.write_outputs)
+            .map(|(si, st)| (st.id.as_str(), g.results[si].as_deref()))
+            .collect();
+        write_item_outputs(&self.out_dir, &ctx.item.id, &stages)
     }
+}
+
+/// The sink: writes the output files of an item's finished stages (`(stage id, its
+/// artifacts if finished)`, in pipeline order, only the stages `sink.stages` selects)
+/// atomically into `out_dir/<item id>/`, after checking that no two stages write the same
+/// file. Public so that other backends (`crate::distributed`) write outputs alike.
+pub fn write_item_outputs(
+    out_dir: &Path,
+    item_id: &str,
+    stages: &[(&str, Option<&Artifacts>)],
+) -> Result<(), RunError> {
+    let dir = out_dir.join(item_id);
+    let mut wrote_any = false;
+    remove_partials(&dir);
+    let mut written: HashMap<&str, &str> = HashMap::new();
+    for (id, a) in stages {
+        let Some(a) = a else { continue };
+        for (name, _) in a.outputs() {
+            if let Some(other) = written.insert(name.as_str(), id) {
+                return Err(RunError::Collision {
+                    file: name.clone(),
+                    a: other.to_string(),
+                    b: id.to_string(),
+                });
+            }
+        }
+    }
+    for (_, a) in stages {
+        let Some(a) = a else { continue };
+        for (name, bytes) in a.outputs() {
+            write_atomic(&dir.join(name), bytes)?;
+            wrote_any = true;
+        }
+    }
+    if wrote_any {
+        sync_dir(&dir);
+    }
+    Ok(())
 }
 
 /// Marks the temporary files of [`write_atomic`] (`.NAME.partial-PID`).

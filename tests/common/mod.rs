@@ -2,6 +2,8 @@
 //! pano-core, and the path of the built binary.
 #![allow(dead_code)]
 
+pub mod nats;
+
 use pano_core::{io, Image};
 use std::path::{Path, PathBuf};
 

@@ -1,0 +1,507 @@
+//! The pool of a NATS deployment (`panodecomp serve --nats`): it feeds each job's source
+//! into the work stream, counts the items' end events into the job records, and
+//! dead-letters messages the server gave up on (max-deliver advisories). Workers do the
+//! computing; the pool holds no item state, so it can restart at any time: a feed resumes
+//! from its checkpoint, and uncounted events are counted once (by stream sequence).
+//!
+//! Submitting, status and cancel ([`submit_job`], [`job_status`], [`cancel_job`]) talk to
+//! NATS directly, so they work from any machine that can reach it.
+
+use super::ledger::DistLedger;
+use super::wire::{DistJob, Event, EventKind, WorkMsg};
+use super::{op, NatsError, PoolHandles};
+use crate::job::{JobRecord, JobState};
+use crate::pipeline::{Pipeline, INPUT_STAGE};
+use crate::registry::Item;
+use crate::runtime::SOURCE_STAGE;
+use crate::store::{now_ms, DeadLetter};
+use async_nats::jetstream::consumer;
+use futures::StreamExt;
+use std::collections::{BTreeMap, HashSet};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+/// How the pool runs.
+#[derive(Clone)]
+pub struct CoordinatorOptions {
+    /// Items of one job between the feed and their end, at most (bounds the work stream).
+    pub max_in_flight: u64,
+    pub stop: Arc<AtomicBool>,
+}
+
+/// Feed checkpoints: every this many items, or this often.
+const CHECKPOINT_ITEMS: u64 = 512;
+const CHECKPOINT_EVERY: Duration = Duration::from_millis(250);
+
+/// Runs the pool until `opts.stop` is set.
+pub async fn run_coordinator(pool: PoolHandles, opts: CoordinatorOptions) -> Result<(), NatsError> {
+    let events = tokio::spawn(count_events(pool.clone(), opts.stop.clone()));
+    let advisories = tokio::spawn(watch_max_deliveries(pool.clone(), opts.stop.clone()));
+    let feeding: Arc<Mutex<HashSet<String>>> = Arc::default();
+    while !opts.stop.load(Ordering::Relaxed) {
+        match pool.jobs().await {
+            Ok(jobs) => {
+                for j in jobs {
+                    let id = j.record.id.clone();
+                    let wants_feed = matches!(j.record.state, JobState::Queued | JobState::Running)
+                        && !j.source_done;
+                    let mut g = feeding.lock().unwrap_or_else(|p| p.into_inner());
+                    if wants_feed && g.insert(id.clone()) {
+                        let (pool, opts, feeding) = (pool.clone(), opts.clone(), feeding.clone());
+                        tokio::spawn(async move {
+                            if let Err(e) = feed(&pool, &id, &opts).await {
+                                tracing::warn!(job = %id, error = %e, "feed interrupted; resuming");
+                            }
+                            feeding.lock().unwrap_or_else(|p| p.into_inner()).remove(&id);
+                        });
+                    }
+                }
+            }
+            Err(e) => tracing::warn!(error = %e, "listing jobs"),
+        }
+        tokio::time::sleep(Duration::from_millis(250)).await;
+    }
+    events.abort();
+    advisories.abort();
+    Ok(())
+}
+
+/// Feeds a job's source from its checkpoint, bounded by `max_in_flight`.
+async fn feed(pool: &PoolHandles, id: &str, opts: &CoordinatorOptions) -> Result<(), NatsError> {
+    let Some(job) = pool
+        .update_job(id, |j| {
+            let mut j = j?;
+            if j.record.state == JobState::Queued {
+                j.record.state = JobState::Running;
+                j.record.updated_ms = now_ms();
+                Some(j)
+            } else {
+                None
+            }
+        })
+        .await?
+    else {
+        return Ok(());
+    };
+    if job.record.state != JobState::Running || job.source_done {
+        return Ok(());
+    }
+    let (epoch, start) = (job.epoch, job.fed);
+    let pipeline = job.record.pipeline.clone();
+    // The source is a blocking iterator: read it on a thread, a bounded channel apart.
+    let (tx, mut rx) = tokio::sync::mpsc::channel::<Result<Item, (String, String)>>(256);
+    let reader = {
+        let pipeline = pipeline.clone();
+        tokio::task::spawn_blocking(move || {
+            let iter = match crate::source::open(&pipeline.source, &pipeline.input_roots) {
+                Ok(i) => i,
+                Err(e) => {
+                    let _ = tx.blocking_send(Err((String::new(), e.to_string())));
+                    return;
+                }
+            };
+            for it in iter.skip(start as usize) {
+                let v = it.map_err(|e| (e.entry().to_string(), e.to_string()));
+                if tx.blocking_send(v).is_err() {
+                    return;
+                }
+            }
+        })
+    };
+    let mut fed = start;
+    let mut settled = job.settled;
+    let mut last_ckpt = (fed, std::time::Instant::now());
+    let mut refused_new = 0u64;
+    while let Some(next) = rx.recv().await {
+        if opts.stop.load(Ordering::Relaxed) {
+            break;
+        }
+        // Back-pressure: wait while too many items of this job are in flight.
+        while fed.saturating_sub(settled) >= opts.max_in_flight {
+            tokio::time::sleep(Duration::from_millis(20)).await;
+            let Some(j) = pool.job(id).await? else {
+                return Ok(());
+            };
+            if j.record.state != JobState::Running || j.epoch != epoch {
+                return Ok(());
+            }
+            settled = j.settled;
+        }
+        match next {
+            Ok(item) => {
+                pool.publish_work(&WorkMsg {
+                    job: id.to_string(),
+                    epoch,
+                    stage: INPUT_STAGE.into(),
+                    item,
+                    root: None,
+                    inputs: Vec::new(),
+                })
+                .await?;
+            }
+            Err((entry, error)) if entry.is_empty() => {
+                // The source itself cannot be read: the job ends in error.
+                pool.update_job(id, |j| {
+                    let mut j = j?;
+                    j.record.state = JobState::Error;
+                    j.record.error = Some(error.clone());
+                    j.record.updated_ms = now_ms();
+                    Some(j)
+                })
+                .await?;
+                return Ok(());
+            }
+            Err((entry, error)) => {
+                // A refused entry: a failed item of stage `source`, never sent to a worker.
+                tracing::warn!(job = %id, %error, "source entry refused");
+                let key = super::item_key(id, &entry);
+                let d = DeadLetter {
+                    item: entry.clone(),
+                    stage: SOURCE_STAGE.into(),
+                    error,
+                    attempts: 1,
+                    at_ms: now_ms(),
+                };
+                let bytes = serde_json::to_vec(&d).map_err(op("encoding a dead letter"))?;
+                if pool.dead.create(&key, bytes.into()).await.is_ok() {
+                    refused_new += 1;
+                }
+                fed += 1;
+                let n = std::mem::take(&mut refused_new);
+                pool.update_job(id, |j| {
+                    let mut j = j?;
+                    j.failed += n;
+                    j.settled += 1;
+                    j.fed = j.fed.max(fed);
+                    Some(j)
+                })
+                .await?;
+                continue;
+            }
+        }
+        fed += 1;
+        if fed - last_ckpt.0 >= CHECKPOINT_ITEMS || last_ckpt.1.elapsed() >= CHECKPOINT_EVERY {
+            let j = checkpoint(pool, id, epoch, fed, false).await?;
+            match j {
+                Some(j) if j.record.state == JobState::Running => settled = j.settled,
+                _ => return Ok(()),
+            }
+            last_ckpt = (fed, std::time::Instant::now());
+        }
+    }
+    let _ = reader.await;
+    if !opts.stop.load(Ordering::Relaxed) {
+        checkpoint(pool, id, epoch, fed, true).await?;
+    }
+    Ok(())
+}
+
+async fn checkpoint(
+    pool: &PoolHandles,
+    id: &str,
+    epoch: u64,
+    fed: u64,
+    source_done: bool,
+) -> Result<Option<DistJob>, NatsError> {
+    pool.update_job(id, |j| {
+        let mut j = j?;
+        if j.epoch != epoch || j.record.state != JobState::Running {
+            return None;
+        }
+        j.fed = j.fed.max(fed);
+        j.source_done |= source_done;
+        j.settle_state();
+        Some(j)
+    })
+    .await
+}
+
+/// Counts end events into job records: each event once (by its stream sequence), the
+/// totals only for events that changed an item's final record.
+async fn count_events(pool: PoolHandles, stop: Arc<AtomicBool>) {
+    while !stop.load(Ordering::Relaxed) {
+        if let Err(e) = count_events_once(&pool, &stop).await {
+            tracing::warn!(error = %e, "counting events; retrying");
+            tokio::time::sleep(Duration::from_millis(500)).await;
+        }
+    }
+}
+
+async fn count_events_once(pool: &PoolHandles, stop: &AtomicBool) -> Result<(), NatsError> {
+    let name = pool.layout.events_consumer();
+    let c = pool
+        .events
+        .get_or_create_consumer(
+            &name,
+            consumer::pull::Config {
+                durable_name: Some(name.clone()),
+                ack_policy: consumer::AckPolicy::Explicit,
+                ack_wait: Duration::from_secs(30),
+                max_ack_pending: 20_000,
+                ..Default::default()
+            },
+        )
+        .await
+        .map_err(op("creating the events consumer"))?;
+    while !stop.load(Ordering::Relaxed) {
+        let mut batch = c
+            .fetch()
+            .max_messages(2048)
+            .expires(Duration::from_millis(500))
+            .messages()
+            .await
+            .map_err(op("fetching events"))?;
+        let mut msgs = Vec::new();
+        while let Some(m) = batch.next().await {
+            match m {
+                Ok(m) => msgs.push(m),
+                Err(e) => {
+                    tracing::debug!(error = %e, "events fetch");
+                    break;
+                }
+            }
+        }
+        if msgs.is_empty() {
+            tokio::time::sleep(Duration::from_millis(20)).await;
+            continue;
+        }
+        let mut by_job: BTreeMap<String, Vec<(u64, Event)>> = BTreeMap::new();
+        for m in &msgs {
+            let seq = m.info().map(|i| i.stream_sequence).unwrap_or(0);
+            match serde_json::from_slice::<Event>(&m.payload) {
+                Ok(e) => by_job.entry(e.job.clone()).or_default().push((seq, e)),
+                Err(e) => tracing::warn!(error = %e, "unreadable event"),
+            }
+        }
+        for (job, evs) in by_job {
+            pool.update_job(&job, |j| {
+                let mut j = j?;
+                let mut max_seq = j.applied_seq;
+                for (seq, e) in &evs {
+                    if *seq <= j.applied_seq {
+                        continue;
+                    }
+                    max_seq = max_seq.max(*seq);
+                    apply_event(&mut j, e);
+                }
+                j.applied_seq = max_seq;
+                j.settle_state();
+                Some(j)
+            })
+            .await?;
+        }
+        for m in &msgs {
+            m.ack().await.map_err(op("acking events"))?;
+        }
+    }
+    Ok(())
+}
+
+fn apply_event(j: &mut DistJob, e: &Event) {
+    if e.epoch == j.epoch {
+        j.settled += 1;
+        if e.kind == EventKind::Skipped {
+            j.skipped += 1;
+        }
+    }
+    if !e.changed {
+        return;
+    }
+    match e.kind {
+        EventKind::Done => {
+            if e.prev != Some(true) {
+                j.done += 1;
+            }
+            if e.prev == Some(false) {
+                j.failed = j.failed.saturating_sub(1);
+            }
+        }
+        EventKind::Failed => {
+            if e.prev != Some(false) {
+                j.failed += 1;
+            }
+            if e.prev == Some(true) {
+                j.done = j.done.saturating_sub(1);
+            }
+        }
+        EventKind::Skipped => {}
+    }
+}
+
+/// Dead-letters the work messages the server stopped delivering (max-deliver reached
+/// while no worker could dead-letter them: each delivery's worker died).
+async fn watch_max_deliveries(pool: PoolHandles, stop: Arc<AtomicBool>) {
+    while !stop.load(Ordering::Relaxed) {
+        let client = pool.js.client();
+        let mut sub = match client.subscribe(pool.layout.max_deliveries_advisory()).await {
+            Ok(s) => s,
+            Err(e) => {
+                tracing::warn!(error = %e, "subscribing to max-deliver advisories");
+                tokio::time::sleep(Duration::from_secs(1)).await;
+                continue;
+            }
+        };
+        while let Some(msg) = sub.next().await {
+            let v: serde_json::Value = serde_json::from_slice(&msg.payload).unwrap_or_default();
+            let Some(seq) = v["stream_seq"].as_u64() else {
+                continue;
+            };
+            let deliveries = v["deliveries"].as_u64().unwrap_or(0) as u32;
+            if let Err(e) = dead_letter_seq(&pool, seq, deliveries).await {
+                tracing::warn!(error = %e, seq, "dead-lettering a message past max-deliver");
+            }
+        }
+    }
+}
+
+async fn dead_letter_seq(pool: &PoolHandles, seq: u64, deliveries: u32) -> Result<(), NatsError> {
+    let raw = pool
+        .work
+        .get_raw_message(seq)
+        .await
+        .map_err(op("reading a message past max-deliver"))?;
+    if let Ok(m) = serde_json::from_slice::<WorkMsg>(&raw.payload) {
+        let ledger: DistLedger = pool.item_ledger(&m.job, &m.item.id).await?;
+        let error = ledger
+            .ledger
+            .stages
+            .get(&m.stage)
+            .and_then(|e| e.error.clone())
+            .unwrap_or_else(|| {
+                format!("its worker was lost (killed or crashed) during each of {deliveries} deliveries, without reporting an error")
+            });
+        pool.dead_letter(&m, deliveries, error).await?;
+    }
+    pool.work
+        .delete_message(seq)
+        .await
+        .map_err(op("removing a message past max-deliver"))?;
+    Ok(())
+}
+
+/// Submits a job: a new job, or a finished one fed again (items recorded done are skipped).
+/// Returns the job id and whether it was already running.
+pub async fn submit_job(
+    pool: &PoolHandles,
+    pipeline: Pipeline,
+    yaml: String,
+    artifacts: PathBuf,
+) -> Result<(String, bool), NatsError> {
+    let record = JobRecord::new(pipeline, yaml);
+    let id = record.id.clone();
+    for s in &record.pipeline.stages {
+        pool.stage_consumer(&s.id).await?;
+    }
+    let mut already = false;
+    pool.update_job(&id, |old| match old {
+        Some(j) if !j.finished() => {
+            already = true;
+            None
+        }
+        Some(mut j) => {
+            already = false;
+            j.epoch += 1;
+            j.fed = 0;
+            j.settled = 0;
+            j.skipped = 0;
+            j.source_done = false;
+            j.record.state = JobState::Queued;
+            j.record.error = None;
+            j.record.updated_ms = now_ms();
+            j.artifacts = artifacts.clone();
+            Some(j)
+        }
+        None => {
+            already = false;
+            Some(DistJob {
+                record: record.clone(),
+                artifacts: artifacts.clone(),
+                epoch: 1,
+                fed: 0,
+                source_done: false,
+                settled: 0,
+                done: 0,
+                failed: 0,
+                skipped: 0,
+                applied_seq: 0,
+            })
+        }
+    })
+    .await?;
+    Ok((id, already))
+}
+
+/// A job's status: its record, the work waiting per stage, and its dead letters.
+#[derive(Debug, serde::Serialize)]
+pub struct JobStatus {
+    pub id: String,
+    pub state: JobState,
+    pub epoch: u64,
+    pub fed: u64,
+    pub source_done: bool,
+    pub settled: u64,
+    pub done: u64,
+    pub failed: u64,
+    pub skipped: u64,
+    /// Messages waiting (or in progress) per stage.
+    pub pending: BTreeMap<String, u64>,
+    pub dead_letters: Vec<DeadLetter>,
+    pub error: Option<String>,
+}
+
+pub async fn job_status(pool: &PoolHandles, id: &str) -> Result<Option<JobStatus>, NatsError> {
+    let Some(j) = pool.job(id).await? else {
+        return Ok(None);
+    };
+    let mut pending = BTreeMap::new();
+    let info = pool
+        .work
+        .info_with_subjects(format!("{}.work.*.{id}", pool.layout.pool))
+        .await;
+    if let Ok(mut subjects) = info {
+        while let Some(Ok((subject, n))) = subjects.next().await {
+            let stage = subject.split('.').nth(2).unwrap_or("?").to_string();
+            *pending.entry(stage).or_insert(0) += n as u64;
+        }
+    }
+    Ok(Some(JobStatus {
+        id: j.record.id.clone(),
+        state: j.record.state,
+        epoch: j.epoch,
+        fed: j.fed,
+        source_done: j.source_done,
+        settled: j.settled,
+        done: j.done,
+        failed: j.failed,
+        skipped: j.skipped,
+        pending,
+        dead_letters: pool.dead_letters(id).await?,
+        error: j.record.error.clone(),
+    }))
+}
+
+/// Cancels a job: its feed stops, its waiting work is purged, workers drop what they hold.
+pub async fn cancel_job(pool: &PoolHandles, id: &str) -> Result<bool, NatsError> {
+    let mut found = false;
+    pool.update_job(id, |j| {
+        let mut j = j?;
+        found = true;
+        if j.finished() {
+            return None;
+        }
+        j.record.state = JobState::Cancelled;
+        j.record.updated_ms = now_ms();
+        Some(j)
+    })
+    .await?;
+    if found {
+        pool.work
+            .purge()
+            .filter(format!("{}.work.*.{id}", pool.layout.pool))
+            .await
+            .map_err(op("purging a cancelled job's work"))?;
+    }
+    Ok(found)
+}

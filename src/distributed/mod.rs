@@ -1,0 +1,347 @@
+//! The distributed backend: the same pipelines on NATS JetStream, with workers on any
+//! number of machines.
+//!
+//! Layout of one pool (`--pool NAME`, default `panodecomp`; every name below starts with
+//! it, so two pools on one NATS never see each other's jobs):
+//! - stream `NAME_work` (work-queue retention, file storage), subjects
+//!   `NAME.work.STAGE.JOB`: one message per item and stage to compute. One durable pull
+//!   consumer per stage id, `stage_STAGE`, filtering `NAME.work.STAGE.*`, with explicit
+//!   acks, an ack wait that workers extend with in-progress heartbeats while a stage
+//!   computes, and a max-deliver limit;
+//! - stream `NAME_events` (limits retention), subjects `NAME.events.JOB`: one event per
+//!   item when it ends (done, failed, skipped), de-duplicated by message id; the pool counts
+//!   them into the job record;
+//! - KV bucket `NAME_jobs`: job records ([`wire::DistJob`]);
+//! - KV bucket `NAME_ledger`: the ledger, one key per job and item
+//!   ([`crate::store::ItemLedger`], updated with compare-and-set);
+//! - KV bucket `NAME_dead`: the dead-letter list, one key per job and item.
+//!
+//! Artifacts go to a **shared folder** ([`shared::SharedArtifacts`]), not to the JetStream
+//! object store: a job's inputs and its outputs already live on a folder every worker
+//! reads and writes (the ingest stage reads `--input`, the sink writes `--out`), so the
+//! artifacts add no new requirement there, while in the object store every artifact byte
+//! (1.5 MB per panorama and stage for the main pipeline's raw images) would pass through
+//! the NATS servers, which would then carry 1,000 workers' data traffic on top of their
+//! control traffic (see `deploy/SCALING.md`). NATS carries only small messages (a few
+//! hundred bytes per item and stage). Each worker also keeps its own sled cache
+//! ([`crate::store::Store`]) as a local cache in front of the shared folder.
+//!
+//! Cache keys and outputs are those of `panodecomp run`: the worker calls the engine's
+//! [`crate::runtime::stage_salt`], [`crate::runtime::root_hash`],
+//! [`crate::runtime::stage_key`] and [`crate::runtime::write_item_outputs`].
+
+pub mod bench;
+pub mod coordinator;
+pub mod http;
+pub mod ledger;
+pub mod server;
+pub mod shared;
+pub mod wire;
+pub mod worker;
+
+use async_nats::jetstream::{self, consumer, kv, stream};
+use std::path::Path;
+use std::time::Duration;
+
+/// Why talking to NATS failed.
+#[derive(Debug, thiserror::Error)]
+pub enum NatsError {
+    #[error("credentials file {path}: {reason}")]
+    Credentials { path: String, reason: String },
+    #[error("connecting to {url}: {reason}")]
+    Connect { url: String, reason: String },
+    #[error("{what}: {reason}")]
+    Op { what: String, reason: String },
+    #[error("{0}")]
+    Invalid(String),
+}
+
+impl NatsError {
+    /// Wraps any NATS error with what was being done.
+    pub fn op(what: impl Into<String>) -> impl FnOnce(String) -> NatsError {
+        let what = what.into();
+        move |reason| NatsError::Op { what, reason }
+    }
+}
+
+/// Shorthand: maps a displayable error into [`NatsError::Op`].
+pub(crate) fn op<E: std::fmt::Display>(what: &str) -> impl FnOnce(E) -> NatsError + '_ {
+    move |e| NatsError::Op {
+        what: what.to_string(),
+        reason: e.to_string(),
+    }
+}
+
+/// How a client proves who it is, read from a credentials file.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Credentials {
+    /// `user:password` on the file's first line.
+    UserPassword { user: String, password: String },
+    /// An nkey user seed (`SU...`) on the file's first line.
+    NKey { seed: String },
+}
+
+impl Credentials {
+    /// Reads a credentials file: its first line is `user:password`, or an nkey user seed.
+    pub fn from_file(path: &Path) -> Result<Credentials, NatsError> {
+        let bad = |reason: &str| NatsError::Credentials {
+            path: path.display().to_string(),
+            reason: reason.into(),
+        };
+        let text = std::fs::read_to_string(path).map_err(|e| bad(&e.to_string()))?;
+        let line = text.lines().next().unwrap_or("").trim();
+        if line.starts_with("SU") && !line.contains(':') {
+            return Ok(Credentials::NKey { seed: line.into() });
+        }
+        match line.split_once(':') {
+            Some((u, p)) if !u.is_empty() && !p.is_empty() => Ok(Credentials::UserPassword {
+                user: u.into(),
+                password: p.into(),
+            }),
+            _ => Err(bad(
+                "the first line must be `user:password` or an nkey user seed (SU...)",
+            )),
+        }
+    }
+}
+
+/// Connects to NATS (reconnecting for ever after a first successful connection).
+pub async fn connect(
+    url: &str,
+    creds: Option<&Credentials>,
+    name: &str,
+) -> Result<async_nats::Client, NatsError> {
+    let mut opts = async_nats::ConnectOptions::new()
+        .name(name)
+        .connection_timeout(Duration::from_secs(5))
+        .max_reconnects(None);
+    match creds {
+        Some(Credentials::UserPassword { user, password }) => {
+            opts = opts.user_and_password(user.clone(), password.clone())
+        }
+        Some(Credentials::NKey { seed }) => opts = opts.nkey(seed.clone()),
+        None => {}
+    }
+    opts.connect(url).await.map_err(|e| NatsError::Connect {
+        url: url.into(),
+        reason: e.to_string(),
+    })
+}
+
+/// The names of one pool's streams, consumers and buckets.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Layout {
+    pub pool: String,
+}
+
+impl Layout {
+    /// A pool's layout; its name must be letters, digits, `_` or `-`.
+    pub fn new(pool: &str) -> Result<Layout, NatsError> {
+        if pool.is_empty()
+            || !pool
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+        {
+            return Err(NatsError::Invalid(format!(
+                "pool name `{pool}` must be letters, digits, `_` or `-`"
+            )));
+        }
+        Ok(Layout { pool: pool.into() })
+    }
+    pub fn work_stream(&self) -> String {
+        format!("{}_work", self.pool)
+    }
+    pub fn events_stream(&self) -> String {
+        format!("{}_events", self.pool)
+    }
+    pub fn jobs_bucket(&self) -> String {
+        format!("{}_jobs", self.pool)
+    }
+    pub fn ledger_bucket(&self) -> String {
+        format!("{}_ledger", self.pool)
+    }
+    pub fn dead_bucket(&self) -> String {
+        format!("{}_dead", self.pool)
+    }
+    /// The subject of work for `stage` of `job`.
+    pub fn work_subject(&self, stage: &str, job: &str) -> String {
+        format!("{}.work.{stage}.{job}", self.pool)
+    }
+    /// The durable consumer of a stage.
+    pub fn consumer(&self, stage: &str) -> String {
+        format!("stage_{stage}")
+    }
+    pub fn events_subject(&self, job: &str) -> String {
+        format!("{}.events.{job}", self.pool)
+    }
+    /// The durable consumer through which the pool counts events.
+    pub fn events_consumer(&self) -> String {
+        "pool".into()
+    }
+    /// The server's advisory when a work message reached max-deliver.
+    pub fn max_deliveries_advisory(&self) -> String {
+        format!(
+            "$JS.EVENT.ADVISORY.CONSUMER.MAX_DELIVERIES.{}.*",
+            self.work_stream()
+        )
+    }
+}
+
+/// Delivery settings of the stage consumers, fixed when a consumer is first created.
+#[derive(Clone, Debug)]
+pub struct Delivery {
+    /// How long a delivered message may go without an ack or heartbeat before it is
+    /// redelivered.
+    pub ack_wait: Duration,
+    /// Deliveries of one message at most (the server's limit; workers dead-letter an item
+    /// at its pipeline's `retry.max_attempts` when that is lower).
+    pub max_deliver: i64,
+}
+
+impl Default for Delivery {
+    fn default() -> Self {
+        Delivery {
+            ack_wait: Duration::from_secs(30),
+            max_deliver: 5,
+        }
+    }
+}
+
+/// Handles to one pool's streams and buckets (created when missing).
+#[derive(Clone)]
+pub struct PoolHandles {
+    pub layout: Layout,
+    pub js: jetstream::Context,
+    pub work: stream::Stream,
+    pub events: stream::Stream,
+    pub jobs: kv::Store,
+    pub ledger: kv::Store,
+    pub dead: kv::Store,
+    pub delivery: Delivery,
+}
+
+/// The de-duplication window of both streams: a redelivered message republishes what its
+/// first delivery may already have published, within one ack wait of it.
+const DUPLICATE_WINDOW: Duration = Duration::from_secs(600);
+
+impl PoolHandles {
+    /// Opens (creating when missing) the streams and buckets of a pool.
+    pub async fn open(
+        client: async_nats::Client,
+        layout: Layout,
+        delivery: Delivery,
+    ) -> Result<PoolHandles, NatsError> {
+        let js = jetstream::new(client);
+        let work = js
+            .get_or_create_stream(stream::Config {
+                name: layout.work_stream(),
+                subjects: vec![format!("{}.work.>", layout.pool)],
+                retention: stream::RetentionPolicy::WorkQueue,
+                storage: stream::StorageType::File,
+                duplicate_window: DUPLICATE_WINDOW,
+                ..Default::default()
+            })
+            .await
+            .map_err(op("creating the work stream"))?;
+        let events = js
+            .get_or_create_stream(stream::Config {
+                name: layout.events_stream(),
+                subjects: vec![format!("{}.events.>", layout.pool)],
+                retention: stream::RetentionPolicy::WorkQueue,
+                storage: stream::StorageType::File,
+                duplicate_window: DUPLICATE_WINDOW,
+                ..Default::default()
+            })
+            .await
+            .map_err(op("creating the events stream"))?;
+        let bucket = |name: String, history: i64| kv::Config {
+            bucket: name,
+            history,
+            storage: stream::StorageType::File,
+            ..Default::default()
+        };
+        let jobs = open_kv(&js, bucket(layout.jobs_bucket(), 1)).await?;
+        let ledger = open_kv(&js, bucket(layout.ledger_bucket(), 1)).await?;
+        let dead = open_kv(&js, bucket(layout.dead_bucket(), 1)).await?;
+        Ok(PoolHandles {
+            layout,
+            js,
+            work,
+            events,
+            jobs,
+            ledger,
+            dead,
+            delivery,
+        })
+    }
+
+    /// The durable consumer of a stage (created when missing).
+    pub async fn stage_consumer(
+        &self,
+        stage: &str,
+    ) -> Result<consumer::Consumer<consumer::pull::Config>, NatsError> {
+        let name = self.layout.consumer(stage);
+        self.work
+            .get_or_create_consumer(
+                &name,
+                consumer::pull::Config {
+                    durable_name: Some(name.clone()),
+                    filter_subject: format!("{}.work.{stage}.*", self.layout.pool),
+                    ack_policy: consumer::AckPolicy::Explicit,
+                    ack_wait: self.delivery.ack_wait,
+                    max_deliver: self.delivery.max_deliver,
+                    max_ack_pending: 10_000,
+                    ..Default::default()
+                },
+            )
+            .await
+            .map_err(op("creating a stage consumer"))
+    }
+
+    /// The stage ids that have a consumer on this pool.
+    pub async fn stage_ids(&self) -> Result<Vec<String>, NatsError> {
+        use futures::TryStreamExt;
+        let names: Vec<String> = self
+            .work
+            .consumer_names()
+            .try_collect()
+            .await
+            .map_err(op("listing stage consumers"))?;
+        let mut ids: Vec<String> = names
+            .into_iter()
+            .filter_map(|n| n.strip_prefix("stage_").map(str::to_string))
+            .collect();
+        ids.sort();
+        Ok(ids)
+    }
+}
+
+async fn open_kv(js: &jetstream::Context, cfg: kv::Config) -> Result<kv::Store, NatsError> {
+    match js.get_key_value(cfg.bucket.clone()).await {
+        Ok(s) => Ok(s),
+        Err(_) => match js.create_key_value(cfg.clone()).await {
+            Ok(s) => Ok(s),
+            // Another process created it meanwhile.
+            Err(e) => js.get_key_value(cfg.bucket.clone()).await.map_err(|_| {
+                NatsError::Op {
+                    what: format!("creating KV bucket {}", cfg.bucket),
+                    reason: e.to_string(),
+                }
+            }),
+        },
+    }
+}
+
+/// The KV key of an item of a job: `JOB.ID` when the id is letters, digits, `_` and `-`,
+/// else `JOB.=HEX` (KV keys allow few characters; `=` cannot start a plain id).
+pub fn item_key(job: &str, item: &str) -> String {
+    if !item.is_empty()
+        && item
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+    {
+        format!("{job}.{item}")
+    } else {
+        format!("{job}.={}", crate::store::hex(item.as_bytes()))
+    }
+}

@@ -1,0 +1,233 @@
+//! The NATS backend against a real nats-server the tests start themselves: credentials,
+//! outputs byte-identical to `run`, kill -9 of a worker mid-job, a nats-server restart
+//! mid-job, a poison item that kills its workers, and two pools on one server.
+
+mod common;
+
+use common::nats::{available, run_in_process, Cluster};
+use common::{tmpdir, tree, write_panoramas};
+use std::path::Path;
+use std::time::Duration;
+
+const LONG: Duration = Duration::from_secs(240);
+
+/// A pipeline of real stages (decode, two previews) over `input`, retrying twice.
+fn pipeline(path: &Path, input: &Path, out: &Path) {
+    let yaml = format!(
+        "name: nats-it\nsource:\n  dir: {}\n  size: 128x256\nretry: {{ max_attempts: 2, backoff_ms: 10 }}\nstages:\n  - id: preview\n    kind: preview\n    params: {{ width: 96 }}\n  - id: overlay\n    kind: preview\n    params: {{ width: 64, semantic_overlay: 0.5, file: overlay.jpg }}\n    inputs: [input, preview]\nsink:\n  dir: {}\n",
+        input.display(),
+        out.display()
+    );
+    std::fs::write(path, yaml).expect("pipeline");
+}
+
+fn count(s: &serde_json::Value, k: &str) -> u64 {
+    s[k].as_u64().unwrap_or(u64::MAX)
+}
+
+#[test]
+fn clients_without_credentials_are_refused() {
+    if !available() {
+        return;
+    }
+    let dir = tmpdir("nats-creds");
+    let c = Cluster::start(&dir);
+    let rt = tokio::runtime::Runtime::new().expect("rt");
+    use panodecomp::distributed::{connect, Credentials};
+    let none = rt.block_on(connect(&c.server.url(), None, "t"));
+    assert!(none.is_err(), "a client without credentials must be refused");
+    let wrong = Credentials::UserPassword {
+        user: "panodecomp".into(),
+        password: "wrong".into(),
+    };
+    assert!(rt
+        .block_on(connect(&c.server.url(), Some(&wrong), "t"))
+        .is_err());
+    let good = Credentials::from_file(&c.server.creds).expect("creds file");
+    assert!(rt
+        .block_on(connect(&c.server.url(), Some(&good), "t"))
+        .is_ok());
+    // The CLI refuses the same way.
+    let o = std::process::Command::new(common::bin())
+        .args(["status", "--nats", &c.server.url()])
+        .output()
+        .expect("status");
+    assert!(!o.status.success());
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("uthoriz"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+#[test]
+fn kill_9_of_a_worker_mid_job_loses_nothing_and_matches_run() {
+    if !available() {
+        return;
+    }
+    let dir = tmpdir("nats-kill");
+    let input = dir.join("in");
+    write_panoramas(&input, 48, 128);
+    let yaml = dir.join("p.yaml");
+    pipeline(&yaml, &input, &dir.join("unused"));
+    run_in_process(&yaml, &input, &dir.join("out-run"), &dir.join("state-run"));
+
+    let mut c = Cluster::start(&dir);
+    c.pool("pk");
+    let w1 = c.worker("pk", "w1", &[]);
+    c.worker("pk", "w2", &[]);
+    let out = dir.join("out-nats");
+    let job = c.submit("pk", &yaml, &input, &out);
+    let s = c.wait_for("pk", &job, LONG, |s| count(s, "done") >= 4);
+    assert_eq!(s["state"], "running", "the kill must come mid-job: {s:#}");
+    c.kill(w1);
+    c.worker("pk", "w3", &[]);
+    let s = c.wait_end("pk", &job, LONG);
+    assert_eq!(s["state"], "done", "{s:#}\n{}", c.logs());
+    assert_eq!(count(&s, "done"), 48, "each item counted once: {s:#}");
+    assert_eq!(count(&s, "failed"), 0);
+    assert_eq!(count(&s, "settled"), 48);
+    assert_eq!(count(&s, "fed"), 48);
+    let (a, b) = (tree(&dir.join("out-run")), tree(&out));
+    assert_eq!(a.len(), 48 * 3, "decode has no files; two previews and rgb per item");
+    assert!(a == b, "NATS outputs differ from `run`");
+
+    // Submitting the finished job again touches nothing: every item is skipped.
+    let again = c.submit("pk", &yaml, &input, &out);
+    assert_eq!(again, job, "the same pipeline is the same job");
+    let s = c.wait_end("pk", &job, LONG);
+    assert_eq!(count(&s, "skipped"), 48, "{s:#}");
+    assert_eq!(count(&s, "done"), 48, "{s:#}");
+}
+
+#[test]
+fn restarting_nats_server_mid_job_finishes_the_job() {
+    if !available() {
+        return;
+    }
+    let dir = tmpdir("nats-restart");
+    let input = dir.join("in");
+    write_panoramas(&input, 40, 128);
+    let yaml = dir.join("p.yaml");
+    pipeline(&yaml, &input, &dir.join("unused"));
+    run_in_process(&yaml, &input, &dir.join("out-run"), &dir.join("state-run"));
+
+    let mut c = Cluster::start(&dir);
+    c.pool("pr");
+    c.worker("pr", "w1", &[]);
+    c.worker("pr", "w2", &[]);
+    let out = dir.join("out-nats");
+    let job = c.submit("pr", &yaml, &input, &out);
+    let s = c.wait_for("pr", &job, LONG, |s| count(s, "done") >= 3);
+    assert_eq!(s["state"], "running", "the restart must come mid-job: {s:#}");
+    c.server.kill();
+    std::thread::sleep(Duration::from_millis(1500));
+    c.server.restart().expect("restart nats-server");
+    let s = c.wait_end("pr", &job, LONG);
+    assert_eq!(s["state"], "done", "{s:#}\n{}", c.logs());
+    assert_eq!(count(&s, "done"), 40, "{s:#}");
+    assert!(tree(&dir.join("out-run")) == tree(&out), "outputs differ from `run`");
+}
+
+#[test]
+fn a_poison_item_that_kills_its_workers_is_dead_lettered_and_the_rest_finishes() {
+    if !available() {
+        return;
+    }
+    let dir = tmpdir("nats-poison");
+    let input = dir.join("in");
+    write_panoramas(&input, 12, 128);
+    let yaml = dir.join("p.yaml");
+    pipeline(&yaml, &input, &dir.join("unused"));
+    run_in_process(&yaml, &input, &dir.join("out-run"), &dir.join("state-run"));
+
+    let mut c = Cluster::start(&dir);
+    c.pool("pp");
+    let poison = [("PANODECOMP_FAULT_ABORT_ITEM", "pano_005")];
+    let mut workers = vec![c.worker("pp", "w0", &poison), c.worker("pp", "w1", &poison)];
+    let out = dir.join("out-nats");
+    let job = c.submit("pp", &yaml, &input, &out);
+    // Supervise like systemd would: a worker that died is replaced.
+    let mut deaths = 0;
+    let t0 = std::time::Instant::now();
+    let s = loop {
+        for w in workers.iter_mut() {
+            if !c.alive(*w) {
+                deaths += 1;
+                *w = c.worker("pp", &format!("w{}", 2 + deaths), &poison);
+            }
+        }
+        let s = c.status("pp", &job);
+        if !matches!(s["state"].as_str(), Some("queued" | "running")) {
+            break s;
+        }
+        assert!(t0.elapsed() < LONG, "timed out: {s:#}\n{}", c.logs());
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    assert_eq!(s["state"], "done_with_failures", "{s:#}");
+    assert_eq!(count(&s, "done"), 11, "{s:#}");
+    assert_eq!(count(&s, "failed"), 1, "{s:#}");
+    // The pipeline allows 2 attempts: two workers died on it, the third delivery was
+    // dead-lettered without running it.
+    assert_eq!(deaths, 2, "{s:#}");
+    let dead = s["dead_letters"].as_array().expect("dead letters");
+    assert_eq!(dead.len(), 1);
+    assert_eq!(dead[0]["item"], "pano_005");
+    assert_eq!(dead[0]["stage"], "input");
+    let err = dead[0]["error"].as_str().unwrap_or("");
+    assert!(err.contains("lost") && err.contains("2 attempt"), "{err}");
+    // Every other item's outputs are those of `run`.
+    let expected: Vec<_> = tree(&dir.join("out-run"))
+        .into_iter()
+        .filter(|(p, _)| !p.starts_with("pano_005"))
+        .collect();
+    assert!(expected == tree(&out), "outputs differ from `run`");
+}
+
+#[test]
+fn two_pools_on_one_server_do_not_mix_their_jobs() {
+    if !available() {
+        return;
+    }
+    let dir = tmpdir("nats-two-pools");
+    let (in_a, in_b) = (dir.join("in-a"), dir.join("in-b"));
+    write_panoramas(&in_a, 6, 128);
+    write_panoramas(&in_b, 5, 128);
+    let (ya, yb) = (dir.join("a.yaml"), dir.join("b.yaml"));
+    pipeline(&ya, &in_a, &dir.join("unused"));
+    pipeline(&yb, &in_b, &dir.join("unused"));
+
+    let mut c = Cluster::start(&dir);
+    c.pool("alpha");
+    c.pool("beta");
+    c.worker("alpha", "a1", &[]);
+    let (out_a, out_b) = (dir.join("out-a"), dir.join("out-b"));
+    let job_a = c.submit("alpha", &ya, &in_a, &out_a);
+    let job_b = c.submit("beta", &yb, &in_b, &out_b);
+    let s = c.wait_end("alpha", &job_a, LONG);
+    assert_eq!(s["state"], "done");
+    assert_eq!(count(&s, "done"), 6);
+    // Pool beta has no worker: its job waits, untouched, and alpha never heard of it.
+    let sb = c.status("beta", &job_b);
+    assert_eq!(count(&sb, "done"), 0, "{sb:#}");
+    assert_eq!(sb["pending"]["input"], 5, "{sb:#}");
+    assert!(!out_b.exists());
+    let o = c.client("alpha", &["status", &job_b, "--json"]);
+    assert_eq!(o.status.code(), Some(2), "pool alpha must not know beta's job");
+    // Beta's worker finishes beta's job alone.
+    c.worker("beta", "b1", &[]);
+    let sb = c.wait_end("beta", &job_b, LONG);
+    assert_eq!(sb["state"], "done");
+    assert_eq!(count(&sb, "done"), 5);
+    assert_eq!(tree(&out_a).len(), 6 * 3);
+    assert_eq!(tree(&out_b).len(), 5 * 3);
+    // Cancel, on a pool without workers: the job stops and its waiting work is purged.
+    c.pool("gamma");
+    let job_c = c.submit("gamma", &ya, &in_a, &dir.join("out-c"));
+    c.wait_for("gamma", &job_c, LONG, |s| s["pending"]["input"] == 6);
+    let o = c.client("gamma", &["cancel", &job_c]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s = c.status("gamma", &job_c);
+    assert_eq!(s["state"], "cancelled");
+    assert!(s["pending"].as_object().is_none_or(|p| p.is_empty()), "{s:#}");
+}
