@@ -316,20 +316,42 @@ impl PoolHandles {
     }
 }
 
+/// Opens a KV bucket, creating its stream when missing. The stream is created here with
+/// the settings of async-nats' own `create_key_value` (`KV_` stream, `$KV.` subjects,
+/// history as messages per subject, rollups, direct gets, discard new) because that
+/// function first asks for the account's info, whose reply from a 2.9 server (Debian's
+/// nats-server) this client cannot parse.
 async fn open_kv(js: &jetstream::Context, cfg: kv::Config) -> Result<kv::Store, NatsError> {
-    match js.get_key_value(cfg.bucket.clone()).await {
-        Ok(s) => Ok(s),
-        Err(_) => match js.create_key_value(cfg.clone()).await {
-            Ok(s) => Ok(s),
-            // Another process created it meanwhile.
-            Err(e) => js.get_key_value(cfg.bucket.clone()).await.map_err(|_| {
-                NatsError::Op {
-                    what: format!("creating KV bucket {}", cfg.bucket),
-                    reason: e.to_string(),
-                }
-            }),
-        },
+    if let Ok(s) = js.get_key_value(cfg.bucket.clone()).await {
+        return Ok(s);
     }
+    let stream = stream::Config {
+        name: format!("KV_{}", cfg.bucket),
+        description: Some(cfg.description.clone()),
+        subjects: vec![format!("$KV.{}.>", cfg.bucket)],
+        max_messages_per_subject: cfg.history.max(1),
+        max_bytes: cfg.max_bytes,
+        max_age: cfg.max_age,
+        max_message_size: cfg.max_value_size,
+        storage: cfg.storage,
+        allow_rollup: true,
+        deny_delete: true,
+        deny_purge: false,
+        allow_direct: true,
+        num_replicas: cfg.num_replicas.max(1),
+        discard: stream::DiscardPolicy::New,
+        ..Default::default()
+    };
+    if let Err(e) = js.get_or_create_stream(stream).await {
+        // Another process may have created it meanwhile; the get below decides.
+        tracing::debug!(error = %e, bucket = %cfg.bucket, "creating a KV stream");
+    }
+    js.get_key_value(cfg.bucket.clone())
+        .await
+        .map_err(|e| NatsError::Op {
+            what: format!("opening KV bucket {}", cfg.bucket),
+            reason: e.to_string(),
+        })
 }
 
 /// The KV key of an item of a job: `JOB.ID` when the id is letters, digits, `_` and `-`,
