@@ -35,7 +35,10 @@ fn the_shipped_nats_server_configs_are_valid() {
     let dir = tmpdir("nats-deploy");
     // The machine config and its users file, side by side as in /etc/nats.
     let conf = std::fs::read_to_string(root.join("deploy/nats/nats-server.conf")).expect("conf");
-    let conf = conf.replace("/var/lib/nats/jetstream", &dir.join("js").display().to_string());
+    let conf = conf.replace(
+        "/var/lib/nats/jetstream",
+        &dir.join("js").display().to_string(),
+    );
     std::fs::write(dir.join("nats-server.conf"), &conf).expect("w");
     std::fs::copy(
         root.join("deploy/nats/panodecomp-users.conf.example"),
@@ -45,7 +48,11 @@ fn the_shipped_nats_server_configs_are_valid() {
     let (ok, text) = check(&dir.join("nats-server.conf"), &[]);
     assert!(ok, "deploy/nats/nats-server.conf: {text}");
     // A broken config is caught (the check can fail).
-    std::fs::write(dir.join("broken.conf"), format!("{conf}\njetstream {{ store_dir: \n")).expect("w");
+    std::fs::write(
+        dir.join("broken.conf"),
+        format!("{conf}\njetstream {{ store_dir: \n"),
+    )
+    .expect("w");
     assert!(!check(&dir.join("broken.conf"), &[]).0);
 
     // The config in the Kubernetes ConfigMap (`nats-server.conf: |` block).
@@ -57,7 +64,9 @@ fn the_shipped_nats_server_configs_are_valid() {
         .take_while(|l| l.starts_with("    ") || l.trim().is_empty())
         .map(|l| l.get(4..).unwrap_or(""))
         .collect();
-    let text = block.join("\n").replace("/data/jetstream", &dir.join("js2").display().to_string());
+    let text = block
+        .join("\n")
+        .replace("/data/jetstream", &dir.join("js2").display().to_string());
     std::fs::write(dir.join("k8s.conf"), text).expect("w");
     let (ok, text) = check(
         &dir.join("k8s.conf"),

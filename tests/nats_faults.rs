@@ -35,7 +35,10 @@ fn clients_without_credentials_are_refused() {
     let rt = tokio::runtime::Runtime::new().expect("rt");
     use panodecomp::distributed::{connect, Credentials};
     let none = rt.block_on(connect(&c.server.url(), None, "t"));
-    assert!(none.is_err(), "a client without credentials must be refused");
+    assert!(
+        none.is_err(),
+        "a client without credentials must be refused"
+    );
     let wrong = Credentials::UserPassword {
         user: "panodecomp".into(),
         password: "wrong".into(),
@@ -89,7 +92,11 @@ fn kill_9_of_a_worker_mid_job_loses_nothing_and_matches_run() {
     assert_eq!(count(&s, "settled"), 48);
     assert_eq!(count(&s, "fed"), 48);
     let (a, b) = (tree(&dir.join("out-run")), tree(&out));
-    assert_eq!(a.len(), 48 * 3, "decode has no files; two previews and rgb per item");
+    assert_eq!(
+        a.len(),
+        48 * 3,
+        "decode has no files; two previews and rgb per item"
+    );
     assert!(a == b, "NATS outputs differ from `run`");
 
     // Submitting the finished job again touches nothing: every item is skipped.
@@ -119,14 +126,20 @@ fn restarting_nats_server_mid_job_finishes_the_job() {
     let out = dir.join("out-nats");
     let job = c.submit("pr", &yaml, &input, &out);
     let s = c.wait_for("pr", &job, LONG, |s| count(s, "done") >= 3);
-    assert_eq!(s["state"], "running", "the restart must come mid-job: {s:#}");
+    assert_eq!(
+        s["state"], "running",
+        "the restart must come mid-job: {s:#}"
+    );
     c.server.kill();
     std::thread::sleep(Duration::from_millis(1500));
     c.server.restart().expect("restart nats-server");
     let s = c.wait_end("pr", &job, LONG);
     assert_eq!(s["state"], "done", "{s:#}\n{}", c.logs());
     assert_eq!(count(&s, "done"), 40, "{s:#}");
-    assert!(tree(&dir.join("out-run")) == tree(&out), "outputs differ from `run`");
+    assert!(
+        tree(&dir.join("out-run")) == tree(&out),
+        "outputs differ from `run`"
+    );
 }
 
 #[test]
@@ -144,7 +157,7 @@ fn a_poison_item_that_kills_its_workers_is_dead_lettered_and_the_rest_finishes()
     let mut c = Cluster::start(&dir);
     c.pool("pp");
     let poison = [("PANODECOMP_FAULT_ABORT_ITEM", "pano_005")];
-    let mut workers = vec![c.worker("pp", "w0", &poison), c.worker("pp", "w1", &poison)];
+    let mut workers = [c.worker("pp", "w0", &poison), c.worker("pp", "w1", &poison)];
     let out = dir.join("out-nats");
     let job = c.submit("pp", &yaml, &input, &out);
     // Supervise like systemd would: a worker that died is replaced.
@@ -213,7 +226,11 @@ fn two_pools_on_one_server_do_not_mix_their_jobs() {
     assert_eq!(sb["pending"]["input"], 5, "{sb:#}");
     assert!(!out_b.exists());
     let o = c.client("alpha", &["status", &job_b, "--json"]);
-    assert_eq!(o.status.code(), Some(2), "pool alpha must not know beta's job");
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "pool alpha must not know beta's job"
+    );
     // Beta's worker finishes beta's job alone.
     c.worker("beta", "b1", &[]);
     let sb = c.wait_end("beta", &job_b, LONG);
@@ -229,5 +246,8 @@ fn two_pools_on_one_server_do_not_mix_their_jobs() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let s = c.status("gamma", &job_c);
     assert_eq!(s["state"], "cancelled");
-    assert!(s["pending"].as_object().is_none_or(|p| p.is_empty()), "{s:#}");
+    assert!(
+        s["pending"].as_object().is_none_or(|p| p.is_empty()),
+        "{s:#}"
+    );
 }

@@ -115,7 +115,10 @@ fn nats(args: &EngineBenchArgs) -> anyhow::Result<ExitCode> {
         );
     }
     if let Some(m) = &report.memory {
-        println!("memory over {} items ({:.0} s), RSS MiB at 10% / max / growth:", m.items, m.seconds);
+        println!(
+            "memory over {} items ({:.0} s), RSS MiB at 10% / max / growth:",
+            m.items, m.seconds
+        );
         for p in &m.processes {
             println!(
                 "  {:<12} {:>7.1} {:>7.1} {:>6.1}",

@@ -154,7 +154,9 @@ pub fn serve(
         let local = listener.local_addr()?;
         std::fs::write(
             state.join(panodecomp::pool::SERVER_FILE),
-            serde_json::to_vec(&serde_json::json!({"addr": local.to_string(), "pid": std::process::id()}))?,
+            serde_json::to_vec(
+                &serde_json::json!({"addr": local.to_string(), "pid": std::process::id()}),
+            )?,
         )?;
         eprintln!(
             "panodecomp pool `{}` on {url}; HTTP API on http://{local}, token in {}",
@@ -280,7 +282,12 @@ pub fn status(conn: &NatsConn, job: Option<&str>, json: bool) -> anyhow::Result<
         let pool = conn.open(&url, "panodecomp-status").await?;
         let ids: Vec<String> = match job {
             Some(j) => vec![j.to_string()],
-            None => pool.jobs().await?.into_iter().map(|j| j.record.id).collect(),
+            None => pool
+                .jobs()
+                .await?
+                .into_iter()
+                .map(|j| j.record.id)
+                .collect(),
         };
         let mut all = Vec::new();
         for id in &ids {

@@ -275,7 +275,11 @@ pub fn remote_status(state: &Path, job: Option<&str>, json: bool) -> anyhow::Res
 /// `cancel JOB`: cancels a job of the running pool.
 pub fn remote_cancel(state: &Path, job: &str) -> anyhow::Result<ExitCode> {
     let (base, token) = connection(state)?;
-    let (code, v) = call(ureq::post(&format!("{base}/jobs/{job}/cancel")), &token, None)?;
+    let (code, v) = call(
+        ureq::post(&format!("{base}/jobs/{job}/cancel")),
+        &token,
+        None,
+    )?;
     match code {
         200 | 202 | 204 => {
             eprintln!("job {job} cancelled");

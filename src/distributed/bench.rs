@@ -136,7 +136,9 @@ fn run_case(
             dir.join(format!("cache-{k}")).display().to_string(),
         ]);
         let log = dir.join(format!("worker-{k}.log"));
-        procs.0.push((format!("worker-{k}"), spawn(&o.bin, &args, &log)?));
+        procs
+            .0
+            .push((format!("worker-{k}"), spawn(&o.bin, &args, &log)?));
     }
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(1)
@@ -239,8 +241,8 @@ pub fn run_nats_bench(o: &NatsBenchOptions) -> Result<NatsBenchReport, BoxError>
     }
     if o.real_items > 0 {
         let registry = crate::registry::Registry::standard();
-        let (mut p, _) = Pipeline::load(&o.real_pipeline, &registry)
-            .map_err(|e| format!("{}", e))?;
+        let (mut p, _) =
+            Pipeline::load(&o.real_pipeline, &registry).map_err(|e| format!("{}", e))?;
         p.source = SourceSpec::Synth(SynthSource {
             count: o.real_items,
             seed: 7,

@@ -54,7 +54,10 @@ pub async fn run_coordinator(pool: PoolHandles, opts: CoordinatorOptions) -> Res
                             if let Err(e) = feed(&pool, &id, &opts).await {
                                 tracing::warn!(job = %id, error = %e, "feed interrupted; resuming");
                             }
-                            feeding.lock().unwrap_or_else(|p| p.into_inner()).remove(&id);
+                            feeding
+                                .lock()
+                                .unwrap_or_else(|p| p.into_inner())
+                                .remove(&id);
                         });
                     }
                 }
@@ -335,7 +338,10 @@ fn apply_event(j: &mut DistJob, e: &Event) {
 async fn watch_max_deliveries(pool: PoolHandles, stop: Arc<AtomicBool>) {
     while !stop.load(Ordering::Relaxed) {
         let client = pool.js.client();
-        let mut sub = match client.subscribe(pool.layout.max_deliveries_advisory()).await {
+        let mut sub = match client
+            .subscribe(pool.layout.max_deliveries_advisory())
+            .await
+        {
             Ok(s) => s,
             Err(e) => {
                 tracing::warn!(error = %e, "subscribing to max-deliver advisories");

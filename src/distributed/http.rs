@@ -124,7 +124,10 @@ pub fn router(api: Arc<Api>) -> Router {
         .route("/jobs", post(submit_h).get(list_h))
         .route("/jobs/{id}", get(get_h))
         .route("/jobs/{id}/cancel", post(cancel_h))
-        .route_layer(axum::middleware::from_fn_with_state(api.clone(), require_token));
+        .route_layer(axum::middleware::from_fn_with_state(
+            api.clone(),
+            require_token,
+        ));
     Router::new()
         .route("/healthz", get(|| async { "ok\n" }))
         .merge(routes)

@@ -42,7 +42,11 @@ pub async fn get_json<T: DeserializeOwned>(
 /// Updates a JSON value with compare-and-set: `f` gets the current value (or `None`) and
 /// returns the new one, or `None` to leave it; retried on conflicts. Returns the value
 /// stored (or left).
-pub async fn update_json<T, F>(store: &kv::Store, key: &str, mut f: F) -> Result<Option<T>, NatsError>
+pub async fn update_json<T, F>(
+    store: &kv::Store,
+    key: &str,
+    mut f: F,
+) -> Result<Option<T>, NatsError>
 where
     T: Serialize + DeserializeOwned + Clone,
     F: FnMut(Option<T>) -> Option<T>,
@@ -64,7 +68,10 @@ where
         let res = if rev == 0 {
             store.create(key, bytes).await.map_err(|e| e.to_string())
         } else {
-            store.update(key, bytes, rev).await.map_err(|e| e.to_string())
+            store
+                .update(key, bytes, rev)
+                .await
+                .map_err(|e| e.to_string())
         };
         match res {
             Ok(_) => return Ok(Some(new)),
@@ -114,7 +121,12 @@ impl PoolHandles {
     }
 
     /// Updates an item's ledger with compare-and-set and returns it as stored.
-    pub async fn update_ledger<F>(&self, job: &str, item: &str, mut f: F) -> Result<DistLedger, NatsError>
+    pub async fn update_ledger<F>(
+        &self,
+        job: &str,
+        item: &str,
+        mut f: F,
+    ) -> Result<DistLedger, NatsError>
     where
         F: FnMut(&mut DistLedger) -> bool,
     {
@@ -128,7 +140,12 @@ impl PoolHandles {
 
     /// Starts an item's feed `epoch` at its ingest: stage entries of older feeds are
     /// dropped (their keys may belong to other content), its final record is kept.
-    pub async fn start_feed(&self, job: &str, item: &str, epoch: u64) -> Result<DistLedger, NatsError> {
+    pub async fn start_feed(
+        &self,
+        job: &str,
+        item: &str,
+        epoch: u64,
+    ) -> Result<DistLedger, NatsError> {
         self.update_ledger(job, item, |l| {
             if l.epoch >= epoch {
                 return false;

@@ -98,7 +98,10 @@ impl LocalServer {
         }
         Err(std::io::Error::new(
             std::io::ErrorKind::TimedOut,
-            format!("nats-server did not listen on port {} within 20 s", self.port),
+            format!(
+                "nats-server did not listen on port {} within 20 s",
+                self.port
+            ),
         ))
     }
 
@@ -121,7 +124,11 @@ impl Drop for LocalServer {
 pub fn rss_mib_of(pid: u32) -> f64 {
     std::fs::read_to_string(format!("/proc/{pid}/statm"))
         .ok()
-        .and_then(|s| s.split_whitespace().nth(1).and_then(|v| v.parse::<f64>().ok()))
+        .and_then(|s| {
+            s.split_whitespace()
+                .nth(1)
+                .and_then(|v| v.parse::<f64>().ok())
+        })
         .map(|pages| pages * 4096.0 / 1048576.0)
         .unwrap_or(0.0)
 }

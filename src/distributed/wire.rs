@@ -103,8 +103,7 @@ impl DistJob {
 
     /// Marks the job finished when its feed has ended and every fed item settled.
     pub fn settle_state(&mut self) {
-        if self.record.state == JobState::Running && self.source_done && self.settled >= self.fed
-        {
+        if self.record.state == JobState::Running && self.source_done && self.settled >= self.fed {
             self.record.state = if self.failed > 0 {
                 JobState::DoneWithFailures
             } else {

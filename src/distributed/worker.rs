@@ -129,7 +129,9 @@ pub fn run_worker(
         consumers: Mutex::new((Vec::new(), Instant::now() - CONSUMER_REFRESH * 2)),
         fixed_stages: opts.stages,
         counters: Counters::default(),
-        abort_item: std::env::var(FAULT_ABORT_ENV).ok().filter(|s| !s.is_empty()),
+        abort_item: std::env::var(FAULT_ABORT_ENV)
+            .ok()
+            .filter(|s| !s.is_empty()),
     });
     if let Some(stages) = &shared.fixed_stages {
         let mut list = Vec::new();
@@ -281,7 +283,10 @@ impl Shared {
         let mut list = Vec::new();
         for id in ids {
             let consumer = self.rt.block_on(self.pool.stage_consumer(&id))?;
-            list.push(ConsumerRef { stage: id, consumer });
+            list.push(ConsumerRef {
+                stage: id,
+                consumer,
+            });
         }
         order_consumers(&mut list);
         *lock(&self.consumers) = (list.clone(), Instant::now());
@@ -314,7 +319,12 @@ impl Shared {
     }
 
     /// An artifact from the local cache or the shared folder.
-    fn artifact(&self, shared: &SharedArtifacts, root: &[u8; 32], key: &[u8; 32]) -> Option<Artifacts> {
+    fn artifact(
+        &self,
+        shared: &SharedArtifacts,
+        root: &[u8; 32],
+        key: &[u8; 32],
+    ) -> Option<Artifacts> {
         if let Ok(Some(a)) = self.store.get_artifacts(root, key) {
             return Some(a);
         }
@@ -357,14 +367,19 @@ impl Shared {
                 .and_then(|e| parse_key(&e.cache_key))
                 .map(|k| {
                     self.artifact(shared, root, &k).ok_or_else(|| {
-                        format!("the artifact of stage `{}` is missing from the shared folder", st.id)
+                        format!(
+                            "the artifact of stage `{}` is missing from the shared folder",
+                            st.id
+                        )
                     })
                 })
                 .transpose()?;
             arts.push((st.id.clone(), a));
         }
-        let view: Vec<(&str, Option<&Artifacts>)> =
-            arts.iter().map(|(id, a)| (id.as_str(), a.as_ref())).collect();
+        let view: Vec<(&str, Option<&Artifacts>)> = arts
+            .iter()
+            .map(|(id, a)| (id.as_str(), a.as_ref()))
+            .collect();
         write_item_outputs(&p.sink.dir, item, &view).map_err(|e| e.to_string())
     }
 
@@ -380,12 +395,15 @@ impl Shared {
         tracing::warn!(item = %m.item.id, stage = %m.stage, %error, "item failed");
         let shared = SharedArtifacts::new(&job.artifacts);
         if let Some(root) = m.root.as_deref().and_then(parse_key) {
-            let ledger = self.rt.block_on(self.pool.item_ledger(&m.job, &m.item.id))?;
+            let ledger = self
+                .rt
+                .block_on(self.pool.item_ledger(&m.job, &m.item.id))?;
             if let Err(e) = self.sink(job, &shared, &root, &m.item.id, &ledger) {
                 tracing::warn!(error = %e, "writing the finished stages of a failed item");
             }
         }
-        self.rt.block_on(self.pool.dead_letter(m, attempts, error))?;
+        self.rt
+            .block_on(self.pool.dead_letter(m, attempts, error))?;
         self.counters.failed.fetch_add(1, Ordering::Relaxed);
         self.ack(msg)
     }
@@ -420,7 +438,9 @@ impl Shared {
             .min((self.pool.delivery.max_deliver - 1).max(1) as u32)
             .max(1);
         if delivered > max_attempts {
-            let ledger = self.rt.block_on(self.pool.item_ledger(&m.job, &m.item.id))?;
+            let ledger = self
+                .rt
+                .block_on(self.pool.item_ledger(&m.job, &m.item.id))?;
             let error = ledger
                 .ledger
                 .stages
@@ -511,7 +531,15 @@ impl Shared {
                                 "the artifact of upstream stage `{id}` is missing from the shared folder {}",
                                 shared.dir().display()
                             ));
-                            return self.retry_or_fail(&msg, &job, &m, delivered, max_attempts, e, &key);
+                            return self.retry_or_fail(
+                                &msg,
+                                &job,
+                                &m,
+                                delivered,
+                                max_attempts,
+                                e,
+                                &key,
+                            );
                         }
                     }
                 }

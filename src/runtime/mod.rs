@@ -174,7 +174,10 @@ struct Engine {
 
 /// The hash identifying one stage configuration (kind, version, canonical params, model).
 /// Public so that other backends (`crate::distributed`) compute the same cache keys.
-pub fn stage_salt(kind: &dyn StageKind, params: &serde_json::Value) -> Result<[u8; 32], StageError> {
+pub fn stage_salt(
+    kind: &dyn StageKind,
+    params: &serde_json::Value,
+) -> Result<[u8; 32], StageError> {
     let mut h = blake3::Hasher::new();
     h.update(b"panodecomp-stage-v1\0");
     h.update(kind.name().as_bytes());
