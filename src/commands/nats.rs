@@ -6,7 +6,6 @@ use panodecomp::distributed::coordinator::{self, CoordinatorOptions, JobStatus};
 use panodecomp::distributed::worker::{self, WorkerOptions};
 use panodecomp::distributed::{connect, Credentials, Delivery, Layout, PoolHandles};
 use panodecomp::job::JobState;
-use panodecomp::registry::Registry;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -95,13 +94,9 @@ pub fn worker(args: WorkerArgs) -> anyhow::Result<ExitCode> {
     };
     let rt = runtime()?;
     let pool = rt.block_on(args.conn.open(&url, "panodecomp-worker"))?;
-    let mut registry = Registry::standard();
+    let mut registry = panodecomp::registry::standard();
     if args.bench_kinds {
-        for name in ["bench_ingest", "bench_step"] {
-            if let Some(k) = panodecomp::bench::trivial_registry().get(name) {
-                registry.register(k);
-            }
-        }
+        panodecomp::bench::register_trivial(&mut registry)?;
     }
     eprintln!(
         "panodecomp worker on {url} (pool {}), {} slot(s), stages: {}",
@@ -168,7 +163,7 @@ pub fn serve(
             token,
             roots,
             read_roots,
-            registry: Registry::standard(),
+            registry: panodecomp::registry::standard(),
         });
         let http = tokio::spawn(async move {
             axum::serve(listener, panodecomp::distributed::http::router(api)).await

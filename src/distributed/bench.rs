@@ -223,7 +223,13 @@ pub fn run_nats_bench(o: &NatsBenchOptions) -> Result<NatsBenchReport, BoxError>
     std::fs::create_dir_all(&o.scratch)?;
     let manifest = o.scratch.join("trivial.txt");
     crate::bench::write_manifest(&manifest, o.items)?;
-    let inproc = crate::bench::run_bench(&o.scratch.join("in-process"), o.items, 0, 0)?;
+    let inproc = crate::bench::run_bench(
+        &o.scratch.join("in-process"),
+        o.items,
+        0,
+        0,
+        &o.real_pipeline,
+    )?;
     let mut rows = Vec::new();
     for &w in &o.workers {
         let p = crate::bench::trivial_pipeline(&manifest, &o.scratch.join(format!("out-t{w}")));
@@ -240,7 +246,7 @@ pub fn run_nats_bench(o: &NatsBenchOptions) -> Result<NatsBenchReport, BoxError>
         });
     }
     if o.real_items > 0 {
-        let registry = crate::registry::Registry::standard();
+        let registry = crate::registry::standard();
         let (mut p, _) =
             Pipeline::load(&o.real_pipeline, &registry).map_err(|e| format!("{}", e))?;
         p.source = SourceSpec::Synth(SynthSource {

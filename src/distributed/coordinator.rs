@@ -45,6 +45,13 @@ pub async fn run_coordinator(pool: PoolHandles, opts: CoordinatorOptions) -> Res
             Ok(jobs) => {
                 for j in jobs {
                     let id = j.record.id.clone();
+                    if j.finished() {
+                        // The workers' staging folders (empty unless a worker died mid-write).
+                        let staging = crate::runtime::staging_dir(&j.record.pipeline.sink.dir, &id);
+                        if staging.exists() {
+                            let _ = std::fs::remove_dir_all(&staging);
+                        }
+                    }
                     let wants_feed = matches!(j.record.state, JobState::Queued | JobState::Running)
                         && !j.source_done;
                     let mut g = feeding.lock().unwrap_or_else(|p| p.into_inner());

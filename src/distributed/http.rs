@@ -68,7 +68,9 @@ async fn submit_h(State(api): State<Shared>, Json(req): Json<SubmitRequest>) -> 
         }
     };
     if let Some(i) = &req.input {
-        p.set_input_dir(abs(i));
+        if let Err(e) = p.set_input_dir(abs(i), &api.registry) {
+            return err(StatusCode::UNPROCESSABLE_ENTITY, e);
+        }
     }
     if let Some(o) = &req.out {
         p.sink.dir = abs(o);

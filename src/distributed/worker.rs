@@ -29,8 +29,10 @@ use super::{NatsError, PoolHandles};
 use crate::artifacts::Artifacts;
 use crate::job::JobState;
 use crate::pipeline::Pipeline;
-use crate::registry::{Registry, Stage, StageError, StageInput, StageKind};
-use crate::runtime::{panic_message, root_hash, stage_key, stage_salt, write_item_outputs};
+use crate::registry::{Registry, Stage, StageError, StageInput, StageKind, Wired};
+use crate::runtime::{
+    panic_message, root_hash, stage_key, stage_salt, staging_dir, write_item_outputs,
+};
 use crate::store::{hex, now_ms, ItemRecord, LedgerEntry, StageState, Store};
 use async_nats::jetstream::{self, consumer, AckKind};
 use futures::StreamExt;
@@ -78,6 +80,8 @@ struct Counters {
 /// One stage of one job, prepared once per slot.
 struct Prepared {
     kind: Arc<dyn StageKind>,
+    /// Wired ports `(port, providing stage, its artifact)`, sorted as the engine sorts them.
+    bindings: Vec<(String, String, String)>,
     params: serde_json::Value,
     salt: [u8; 32],
     threads: usize,
@@ -96,6 +100,8 @@ struct Shared {
     fixed_stages: Option<Vec<String>>,
     counters: Counters,
     abort_item: Option<String>,
+    /// This process's staging folder name (unique across machines).
+    tmp_name: String,
 }
 
 #[derive(Clone)]
@@ -132,6 +138,7 @@ pub fn run_worker(
         abort_item: std::env::var(FAULT_ABORT_ENV)
             .ok()
             .filter(|s| !s.is_empty()),
+        tmp_name: format!("worker-{:016x}", rand::random::<u64>()),
     });
     if let Some(stages) = &shared.fixed_stages {
         let mut list = Vec::new();
@@ -380,7 +387,10 @@ impl Shared {
             .iter()
             .map(|(id, a)| (id.as_str(), a.as_ref()))
             .collect();
-        write_item_outputs(&p.sink.dir, item, &view).map_err(|e| e.to_string())
+        // Each worker process stages its writes in its own folder inside the job's staging
+        // folder (many machines write at once); the pool removes it when the job ends.
+        let tmp = staging_dir(&p.sink.dir, &job.record.id).join(&self.tmp_name);
+        write_item_outputs(&p.sink.dir, item, &view, &tmp).map_err(|e| e.to_string())
     }
 
     /// Dead-letters the item of `m` (writing its finished stages' files first) and acks.
@@ -508,25 +518,50 @@ impl Shared {
         let Some(prep) = prepared.get_mut(&pkey) else {
             return Ok(());
         };
-        let mut input_keys = Vec::new();
-        for h in &m.inputs {
+        // The keys of the input stages (in the order of `inputs`), then of the wired ports.
+        let mut input_keys: HashMap<&str, [u8; 32]> = HashMap::new();
+        for (id, h) in spec.inputs.iter().zip(&m.inputs) {
             match parse_key(h) {
-                Some(k) => input_keys.push(k),
+                Some(k) => input_keys.insert(id.as_str(), k),
                 None => return self.drop_msg(&msg, "bad input key"),
+            };
+        }
+        let mut bound = Vec::new();
+        for (port, stage, artifact) in &prep.bindings {
+            match input_keys.get(stage.as_str()) {
+                Some(k) => bound.push((port.as_str(), *k, artifact.as_str())),
+                None => return self.drop_msg(&msg, "a wired input's key is missing"),
             }
         }
-        let key = stage_key(&prep.salt, &root, &input_keys);
+        let key = stage_key(&prep.salt, &root, !spec.inputs.is_empty(), &bound);
         let t0 = Instant::now();
         let mut was_cached = true;
         let artifacts = match self.artifact(&shared, &root, &key) {
             Some(a) => a,
             None => {
                 was_cached = false;
+                let mut fetched: HashMap<&str, Arc<Artifacts>> = HashMap::new();
                 let mut upstream = Vec::new();
-                for (id, k) in spec.inputs.iter().zip(&input_keys) {
-                    match self.artifact(&shared, &root, k) {
-                        Some(a) => upstream.push((id.clone(), Arc::new(a))),
+                for (port, stage, artifact) in &prep.bindings {
+                    let a = match fetched.get(stage.as_str()) {
+                        Some(a) => Some(a.clone()),
+                        None => input_keys
+                            .get(stage.as_str())
+                            .and_then(|k| self.artifact(&shared, &root, k))
+                            .map(Arc::new),
+                    };
+                    match a {
+                        Some(a) => {
+                            fetched.insert(stage.as_str(), a.clone());
+                            upstream.push(Wired {
+                                port: port.clone(),
+                                from_stage: stage.clone(),
+                                artifacts: a,
+                                artifact: artifact.clone(),
+                            });
+                        }
                         None => {
+                            let id = stage;
                             let e = StageError::Transient(format!(
                                 "the artifact of upstream stage `{id}` is missing from the shared folder {}",
                                 shared.dir().display()
@@ -648,10 +683,23 @@ impl Shared {
             .registry
             .get(&spec.kind)
             .ok_or_else(|| format!("this worker has no stage kind `{}`", spec.kind))?;
-        let params = kind.check_params(&spec.params)?;
+        let params = kind.canonical_params(&spec.params)?;
         let salt = stage_salt(kind.as_ref(), &params).map_err(|e| e.to_string())?;
+        let mut bindings: Vec<(String, String, String)> = spec
+            .bindings
+            .iter()
+            .map(|b| {
+                (
+                    b.port.clone(),
+                    b.stage.clone(),
+                    pano_contract::port::artifact_name(&b.output),
+                )
+            })
+            .collect();
+        bindings.sort();
         Ok(Prepared {
             kind,
+            bindings,
             params,
             salt,
             threads: spec.threads.max(1),
@@ -707,7 +755,7 @@ fn compute(
     prep: &mut Prepared,
     m: &WorkMsg,
     content: Option<&[u8]>,
-    upstream: &[(String, Arc<Artifacts>)],
+    upstream: &[Wired],
 ) -> Result<Artifacts, StageError> {
     if prep.instance.is_none() {
         prep.instance = Some(prep.kind.instantiate(&prep.params)?);
@@ -721,7 +769,7 @@ fn compute(
     let input = StageInput {
         item: &m.item,
         content,
-        upstream,
+        ports: upstream,
     };
     let pool = prep.pool.as_ref();
     let Some(inst) = prep.instance.as_mut() else {
