@@ -78,8 +78,16 @@ impl Stage for TrivialStage {
     }
 }
 
-fn trivial_registry() -> Result<Registry, RegisterError> {
+/// The registry of the benchmark's trivial kinds (`bench_ingest`, `bench_step`); also
+/// served by `panodecomp worker --bench-kinds` for `bench --nats`.
+pub fn trivial_registry() -> Result<Registry, RegisterError> {
     let mut r = Registry::empty();
+    register_trivial(&mut r)?;
+    Ok(r)
+}
+
+/// Adds the benchmark's trivial kinds to a registry.
+pub fn register_trivial(r: &mut Registry) -> Result<(), RegisterError> {
     r.register(Trivial {
         ingest: true,
         name: "bench_ingest",
@@ -87,8 +95,7 @@ fn trivial_registry() -> Result<Registry, RegisterError> {
     r.register(Trivial {
         ingest: false,
         name: "bench_step",
-    })?;
-    Ok(r)
+    })
 }
 
 fn stage(id: &str, kind: &str, input: Option<&str>, workers: usize) -> StageSpec {
@@ -110,7 +117,8 @@ fn stage(id: &str, kind: &str, input: Option<&str>, workers: usize) -> StageSpec
     }
 }
 
-fn trivial_pipeline(manifest: &Path, out: &Path) -> Pipeline {
+/// The benchmark's pipeline: ingest and three trivial stages over a manifest of ids.
+pub fn trivial_pipeline(manifest: &Path, out: &Path) -> Pipeline {
     Pipeline {
         name: "bench".into(),
         source: SourceSpec::Manifest(manifest.to_path_buf()),
@@ -134,7 +142,8 @@ fn trivial_pipeline(manifest: &Path, out: &Path) -> Pipeline {
     }
 }
 
-fn write_manifest(path: &Path, n: u64) -> std::io::Result<()> {
+/// Writes a manifest of `n` ids.
+pub fn write_manifest(path: &Path, n: u64) -> std::io::Result<()> {
     let mut f = std::io::BufWriter::new(std::fs::File::create(path)?);
     for k in 0..n {
         writeln!(f, "item-{k:08}")?;

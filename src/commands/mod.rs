@@ -3,6 +3,7 @@
 pub mod bench;
 pub mod effects;
 pub mod lighting;
+pub mod nats;
 pub mod nets;
 pub mod pool;
 pub mod progress_display;

@@ -183,7 +183,11 @@ struct Engine {
 }
 
 /// The hash identifying one stage configuration (kind, version, canonical params, model).
-fn stage_salt(kind: &dyn StageKind, params: &serde_json::Value) -> Result<[u8; 32], StageError> {
+/// Public so that other backends (`crate::distributed`) compute the same cache keys.
+pub fn stage_salt(
+    kind: &dyn StageKind,
+    params: &serde_json::Value,
+) -> Result<[u8; 32], StageError> {
     let mut h = blake3::Hasher::new();
     h.update(b"panodecomp-stage-v2\0");
     h.update(kind.name().as_bytes());
@@ -198,7 +202,8 @@ fn stage_salt(kind: &dyn StageKind, params: &serde_json::Value) -> Result<[u8; 3
 
 /// BLAKE3 of an item's input content (the file's bytes, or its synthetic/manifest id),
 /// and the file's bytes, which the ingest stage then decodes without reading them again.
-fn root_hash(item: &Item) -> ([u8; 32], Option<Vec<u8>>) {
+/// Public so that other backends (`crate::distributed`) compute the same cache keys.
+pub fn root_hash(item: &Item) -> ([u8; 32], Option<Vec<u8>>) {
     let mut h = blake3::Hasher::new();
     let mut content = None;
     match &item.locator {
@@ -228,7 +233,37 @@ fn root_hash(item: &Item) -> ([u8; 32], Option<Vec<u8>>) {
     (*h.finalize().as_bytes(), content)
 }
 
-fn panic_message(p: &(dyn std::any::Any + Send)) -> String {
+/// The cache key of a stage's artifact: its salt ([`stage_salt`]), the item's root hash
+/// for a stage without inputs (ingest) or without wired ports, and for each wired port
+/// (sorted by port) its name, the provider's key and the provider's output artifact.
+/// Public so that other backends (`crate::distributed`) compute the same cache keys.
+pub fn stage_key(
+    salt: &[u8; 32],
+    root: &[u8; 32],
+    has_inputs: bool,
+    bound: &[(&str, [u8; 32], &str)],
+) -> [u8; 32] {
+    let mut h = blake3::Hasher::new();
+    h.update(salt);
+    if !has_inputs {
+        h.update(root);
+    }
+    for (port, k, artifact) in bound {
+        h.update(port.as_bytes());
+        h.update(b"\0");
+        h.update(k);
+        h.update(artifact.as_bytes());
+        h.update(b"\0");
+    }
+    if bound.is_empty() && has_inputs {
+        // A stage reading no port still depends on the item.
+        h.update(root);
+    }
+    *h.finalize().as_bytes()
+}
+
+/// Public so that other backends (`crate::distributed`) report panics alike.
+pub fn panic_message(p: &(dyn std::any::Any + Send)) -> String {
     if let Some(s) = p.downcast_ref::<&str>() {
         s.to_string()
     } else if let Some(s) = p.downcast_ref::<String>() {
@@ -552,19 +587,11 @@ impl Engine {
                 g.ledger = ledger;
             }
             let prev = g.ledger.stages.get(&st.id).cloned();
-            let mut h = blake3::Hasher::new();
-            h.update(&st.salt);
-            if st.inputs.is_empty() {
-                h.update(&root);
-            }
+            let mut bound = Vec::new();
             let mut upstream = Vec::new();
             for (port, i, artifact) in &st.bindings {
                 if let (Some(k), Some(a)) = (g.keys[*i], g.results[*i].clone()) {
-                    h.update(port.as_bytes());
-                    h.update(b"\0");
-                    h.update(&k);
-                    h.update(artifact.as_bytes());
-                    h.update(b"\0");
+                    bound.push((port.as_str(), k, artifact.as_str()));
                     upstream.push(Wired {
                         port: port.clone(),
                         from_stage: self.stages[*i].id.clone(),
@@ -573,11 +600,8 @@ impl Engine {
                     });
                 }
             }
-            if st.bindings.is_empty() && !st.inputs.is_empty() {
-                // A stage reading no port still depends on the item.
-                h.update(&root);
-            }
-            (*h.finalize().as_bytes(), upstream, root, prev)
+            let key = stage_key(&st.salt, &root, !st.inputs.is_empty(), &bound);
+            (key, upstream, root, prev)
         };
         let key_hex = hex(&key);
         let attempts_before = prev.as_ref().map(|p| p.attempts).unwrap_or(0);
@@ -907,39 +931,54 @@ impl Engine {
     /// Writes the item's output files atomically into `out/<item id>/`.
     fn sink(&self, ctx: &ItemCtx) -> Result<(), RunError> {
         let g = ctx.state.lock().unwrap_or_else(|p| p.into_inner());
-        let dir = self.out_dir.join(&ctx.item.id);
-        let mut wrote_any = false;
-        let mut written: HashMap<&str, &str> = HashMap::new();
-        for (si, st) in self.stages.iter().enumerate() {
-            if !st.write_outputs {
-                continue;
-            }
-            let Some(a) = &g.results[si] else { continue };
-            for (name, _) in a.outputs() {
-                if let Some(other) = written.insert(name.as_str(), st.id.as_str()) {
-                    return Err(RunError::Collision {
-                        file: name.clone(),
-                        a: other.to_string(),
-                        b: st.id.clone(),
-                    });
-                }
-            }
-        }
-        for (si, st) in self.stages.iter().enumerate() {
-            if !st.write_outputs {
-                continue;
-            }
-            let Some(a) = &g.results[si] else { continue };
-            for (name, bytes) in a.outputs() {
-                write_atomic(&dir.join(name), bytes, &self.tmp_dir)?;
-                wrote_any = true;
-            }
-        }
-        if wrote_any {
-            sync_dir(&dir);
-        }
-        Ok(())
+        let stages: Vec<(&str, Option<&Artifacts>)> = self
+            .stages
+            .iter()
+            .enumerate()
+            .filter(|(_, st)| st.write_outputs)
+            .map(|(si, st)| (st.id.as_str(), g.results[si].as_deref()))
+            .collect();
+        write_item_outputs(&self.out_dir, &ctx.item.id, &stages, &self.tmp_dir)
     }
+}
+
+/// The sink: writes the output files of an item's finished stages (`(stage id, its
+/// artifacts if finished)`, in pipeline order, only the stages `sink.stages` selects)
+/// atomically into `out_dir/<item id>/` via `tmp_dir`, after checking that no two stages
+/// write the same file. Public so that other backends (`crate::distributed`) write
+/// outputs alike.
+pub fn write_item_outputs(
+    out_dir: &Path,
+    item_id: &str,
+    stages: &[(&str, Option<&Artifacts>)],
+    tmp_dir: &Path,
+) -> Result<(), RunError> {
+    let dir = out_dir.join(item_id);
+    let mut wrote_any = false;
+    let mut written: HashMap<&str, &str> = HashMap::new();
+    for (id, a) in stages {
+        let Some(a) = a else { continue };
+        for (name, _) in a.outputs() {
+            if let Some(other) = written.insert(name.as_str(), id) {
+                return Err(RunError::Collision {
+                    file: name.clone(),
+                    a: other.to_string(),
+                    b: id.to_string(),
+                });
+            }
+        }
+    }
+    for (_, a) in stages {
+        let Some(a) = a else { continue };
+        for (name, bytes) in a.outputs() {
+            write_atomic(&dir.join(name), bytes, tmp_dir)?;
+            wrote_any = true;
+        }
+    }
+    if wrote_any {
+        sync_dir(&dir);
+    }
+    Ok(())
 }
 
 /// The folder, inside the sink's folder, where one job writes its files before renaming
