@@ -9,7 +9,8 @@
 //! - [`semantic`]: the class ids and their colours;
 //! - [`color`]: sRGB transfer functions and tone-mapping;
 //! - [`io`]: validated reading of JPEG/PNG/EXR/HDR panoramas and writing of PNG/EXR;
-//! - [`resize`]: area resampling to the working size.
+//! - [`resize`]: area resampling to the working size;
+//! - [`upsample`]: wrap-aware bilinear / bicubic upsampling and guided (joint) upsampling.
 
 pub mod color;
 pub mod error;
@@ -22,6 +23,7 @@ pub mod perspective;
 pub mod resize;
 pub mod room;
 pub mod semantic;
+pub mod upsample;
 
 pub use error::ImageError;
 pub use image::{Grid, Image};

@@ -6,17 +6,28 @@
 //!   perspective crops, student on panoramas), the 14-view voting baseline, and the
 //!   [`postprocess`] rules.
 //! - [`hdr`]: HDR estimation, a U-Net predicting the log-space HDR-LDR residue.
+//! - [`diffuse`], [`ambient`]: specular removal and sunlight removal (semantic-aware
+//!   inpainting) from the predicted lighting effects ([`train_removal`] trains them,
+//!   [`eval_removal`] scores them), [`hires`]: guided upsampling of the components to the
+//!   original resolution; [`components`] holds the additive component algebra and
+//!   [`image_metrics`] PSNR / SSIM.
 //! - [`layout`]: room geometry from a semantic map (floor/ceiling-wall boundaries, wall
 //!   points at camera height 1, an optional Manhattan fit) as a `layout.json` `Layout`.
 //! - [`trainer`]: the seeded, resumable training loop with CSV/PNG loss curves;
 //!   [`net`]: networks with their weights (safetensors + JSON spec); [`eval`]: the
 //!   held-out evaluation; [`manifest`]: `models/manifest.json`.
 
+pub mod ambient;
 pub mod augment;
+pub mod components;
 pub mod data;
+pub mod diffuse;
 pub mod error;
 pub mod eval;
+pub mod eval_removal;
 pub mod hdr;
+pub mod hires;
+pub mod image_metrics;
 pub mod layout;
 pub mod loss;
 pub mod manifest;
@@ -25,6 +36,7 @@ pub mod net;
 pub mod plot;
 pub mod postprocess;
 pub mod segment;
+pub mod train_removal;
 pub mod train_semantic;
 pub mod trainer;
 pub mod views;

@@ -252,6 +252,33 @@ impl UNet {
     }
 }
 
+impl UNet {
+    /// The encoder's feature maps: each level's output before pooling, shallowest first
+    /// (for perceptual losses computed with a frozen network: `track = false` detaches the
+    /// parameters, the gradient still flows to `x`).
+    pub fn encoder_features(&self, x: &Tensor, track: bool) -> Result<Vec<Tensor>> {
+        let (_, h, w, c) = x.dims4()?;
+        let m = self.cfg.size_multiple();
+        if c != self.cfg.in_channels || h == 0 || !h.is_multiple_of(m) || !w.is_multiple_of(m) {
+            return Err(NnError::Shape(format!(
+                "U-Net input {:?}: expected (n, h, w, {}) with h, w multiples of {m}",
+                x.dims(),
+                self.cfg.in_channels
+            )));
+        }
+        let mut feats = Vec::with_capacity(self.enc.len());
+        let mut cur = x.clone();
+        for (k, [a, b]) in self.enc.iter().enumerate() {
+            let f = b.forward_t(&a.forward_t(&cur, track)?, track)?;
+            if k + 1 < self.enc.len() {
+                cur = max_pool2d(&f, 2, 2)?;
+            }
+            feats.push(f);
+        }
+        Ok(feats)
+    }
+}
+
 impl candle_core::Module for UNet {
     fn forward(&self, xs: &Tensor) -> candle_core::Result<Tensor> {
         Ok(UNet::forward(self, xs)?)

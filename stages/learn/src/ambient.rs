@@ -1,0 +1,114 @@
+//! Sunlight removal by semantic-aware inpainting (paper section 6, where SESAME fills the
+//! sunlit region; SESAME is not available here, so this is the project's own stand-in): a
+//! U-Net conditioned on the diffuse image, the naive estimate `I_diff - I_sunl`, the
+//! sunlit-region mask and the one-hot semantic map (14 channels) re-paints the sunlit
+//! region. Outside the region the ambient image is the naive one (there is no direct sun
+//! to remove there); inside it is `naive + net(x)`, so the network can both inpaint (where
+//! the sunlit pixels are saturated and the naive estimate is useless) and keep the naive
+//! shading-ratio-like estimate where it is right. At inference the result is clamped to
+//! `[0, I_diff]`.
+
+use crate::components::{
+    component_mask, mask_dilation, mask_image, one_hot_image, stack_tensor, subtract,
+    tensor_image,
+};
+use crate::error::{LearnError, Result};
+use crate::net::{Net, NetSpec};
+use candle_core::Tensor;
+use pano_core::semantic::NUM_CLASSES;
+use pano_core::{Grid, Image};
+
+/// Input channels: diffuse - 0.5, naive ambient - 0.5, mask, one-hot semantics.
+pub const INPUTS: usize = 3 + 3 + 1 + NUM_CLASSES;
+
+/// A pixel is sunlit when the predicted sunlight's largest channel reaches this
+/// (sRGB units, 4 codes of 255); the region is then dilated by [`mask_dilation`].
+pub const SUN_THRESHOLD: f32 = 4.0 / 255.0;
+
+impl NetSpec {
+    /// The ambient (inpainting) network.
+    pub fn ambient(channels: Vec<usize>, bottleneck: usize) -> NetSpec {
+        let mut s = NetSpec::hdr(channels, bottleneck);
+        s.unet.in_channels = INPUTS;
+        s
+    }
+}
+
+/// The region the ambient network re-paints: the sunlit pixels of a sunlight image.
+pub fn sunlit_region(sunlight: &Image) -> Grid<bool> {
+    component_mask(sunlight, SUN_THRESHOLD, mask_dilation(sunlight.height))
+}
+
+/// The network input `(1, h, w, 14)` and the region mask.
+pub fn ambient_input(
+    diffuse: &Image,
+    sunlight: &Image,
+    semantic: &Grid<u8>,
+) -> Result<(Tensor, Grid<bool>)> {
+    if (semantic.height, semantic.width) != (diffuse.height, diffuse.width) {
+        return Err(LearnError::Data(format!(
+            "semantic map {}x{} for an image of {}x{}",
+            semantic.height, semantic.width, diffuse.height, diffuse.width
+        )));
+    }
+    let naive = subtract(diffuse, sunlight);
+    let region = sunlit_region(sunlight);
+    let x = stack_tensor(&[
+        (diffuse, -0.5),
+        (&naive, -0.5),
+        (&mask_image(&region), 0.0),
+        (&one_hot_image(semantic), 0.0),
+    ])?;
+    Ok((x, region))
+}
+
+/// The ambient image of a `(n, h, w, 14)` input with autograd: `naive + mask * net(x)`.
+pub fn ambient_forward(net: &Net, x: &Tensor) -> Result<Tensor> {
+    let naive = x.narrow(3, 3, 3)?.affine(1.0, 0.5)?;
+    let mask = x.narrow(3, 6, 1)?;
+    Ok((naive + net.forward(x)?.broadcast_mul(&mask)?)?)
+}
+
+/// The ambient network ready for inference.
+pub struct AmbientNet {
+    pub net: Net,
+}
+
+impl AmbientNet {
+    /// Wraps a loaded network, refusing one that is not an ambient network.
+    pub fn new(net: Net) -> Result<AmbientNet> {
+        let u = &net.spec.unet;
+        if u.in_channels != INPUTS || u.out_channels != 3 || net.spec.elevation_input {
+            return Err(LearnError::Model(format!(
+                "not an ambient network ({INPUTS} -> 3 channels)"
+            )));
+        }
+        Ok(AmbientNet { net })
+    }
+
+    /// The ambient image (in `[0, I_diff]`) of a diffuse image given the predicted
+    /// sunlight and semantics, with the region it re-painted.
+    pub fn remove(
+        &self,
+        diffuse: &Image,
+        sunlight: &Image,
+        semantic: &Grid<u8>,
+    ) -> Result<(Image, Grid<bool>)> {
+        self.net.check_size(diffuse.height, diffuse.width)?;
+        let (x, region) = ambient_input(diffuse, sunlight, semantic)?;
+        let mut out = subtract(diffuse, sunlight);
+        if region.count() == 0 {
+            return Ok((out, region));
+        }
+        let delta = tensor_image(&self.net.infer(&x)?)?;
+        for (k, &inside) in region.data.iter().enumerate() {
+            if inside {
+                for c in 0..3 {
+                    let i = 3 * k + c;
+                    out.data[i] = (out.data[i] + delta.data[i]).clamp(0.0, diffuse.data[i]);
+                }
+            }
+        }
+        Ok((out, region))
+    }
+}
