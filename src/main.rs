@@ -48,8 +48,9 @@ enum Command {
     EvalLighting(commands::lighting::EvalArgs),
     /// Train the learned stages (semantic teacher/student, HDR) on synthetic scenes.
     Train(commands::train::TrainArgs),
-    /// Evaluate the learned stages on the held-out synthetic split (IoU, HDR log-RMSE).
-    Eval(commands::train::EvalArgs),
+    /// Evaluate the learned stages on the held-out synthetic split (IoU, HDR log-RMSE;
+    /// `eval diffuse|ambient|hires` for the removal stages).
+    Eval(EvalArgs),
     /// Benchmarks (synthetic rendering, ...).
     Bench(BenchArgs),
 }
@@ -60,6 +61,15 @@ struct BenchArgs {
     what: Option<BenchWhat>,
     #[command(flatten)]
     engine: commands::bench::EngineBenchArgs,
+}
+
+#[derive(clap::Args)]
+#[command(args_conflicts_with_subcommands = true)]
+struct EvalArgs {
+    #[command(subcommand)]
+    what: Option<commands::removal_eval::RemovalEvalWhat>,
+    #[command(flatten)]
+    learned: commands::train::EvalArgs,
 }
 
 #[derive(Subcommand)]
@@ -93,7 +103,10 @@ fn main() -> ExitCode {
         Command::Synth(args) => commands::synth::run(args),
         Command::EvalLighting(args) => commands::lighting::eval(args),
         Command::Train(a) => commands::train::train(a),
-        Command::Eval(a) => commands::train::eval(a),
+        Command::Eval(a) => match a.what {
+            None => commands::train::eval(a.learned),
+            Some(w) => commands::removal_eval::eval(w),
+        },
         Command::Bench(b) => match b.what {
             None => commands::bench::run(b.engine),
             Some(BenchWhat::Synth(args)) => commands::synth::bench(args),

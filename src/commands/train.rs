@@ -34,6 +34,10 @@ enum TrainWhat {
     Semantic(SemanticArgs),
     /// HDR estimation (log-space residue U-Net).
     Hdr(HdrArgs),
+    /// Specular removal (diffuse U-Net): the paper's objective, supervised or hybrid.
+    Diffuse(super::train_removal::DiffuseArgs),
+    /// Sunlight removal (semantic-aware inpainting U-Net).
+    Ambient(super::train_removal::AmbientArgs),
 }
 
 #[derive(clap::Args, Clone)]
@@ -113,7 +117,7 @@ struct HdrArgs {
     saturated_weight: f32,
 }
 
-fn command_line() -> String {
+pub(crate) fn command_line() -> String {
     std::env::args().collect::<Vec<_>>().join(" ")
 }
 
@@ -146,7 +150,7 @@ fn load_training(c: &CommonArgs, with_hdr: bool) -> anyhow::Result<Vec<Scene>> {
     Ok(scenes)
 }
 
-fn printer(name: &'static str) -> impl FnMut(&Progress) {
+pub(crate) fn printer(name: &'static str) -> impl FnMut(&Progress) {
     move |p: &Progress| {
         if p.step.is_multiple_of(10) || p.step == p.steps {
             eprintln!(
@@ -222,6 +226,8 @@ pub fn train(args: TrainArgs) -> anyhow::Result<ExitCode> {
     match args.what {
         TrainWhat::Semantic(a) => train_semantic(a),
         TrainWhat::Hdr(a) => train_hdr(a),
+        TrainWhat::Diffuse(a) => super::train_removal::train_diffuse(a),
+        TrainWhat::Ambient(a) => super::train_removal::train_ambient(a),
     }
 }
 
@@ -325,9 +331,10 @@ fn train_hdr(a: HdrArgs) -> anyhow::Result<ExitCode> {
 
 #[derive(clap::Args)]
 pub struct EvalArgs {
-    /// Held-out scene folders (`panodecomp synth --seed 9001 --size 256x512`).
+    /// Held-out scene folders (`panodecomp synth --seed 9001 --size 256x512`); required
+    /// (optional in the parser only so that `eval diffuse ...` parses without it).
     #[arg(long)]
-    data: PathBuf,
+    data: Option<PathBuf>,
     #[arg(long, default_value_t = 10_000)]
     limit: usize,
     /// Folder of the weights (semantic_student, semantic_teacher, hdr .safetensors).
@@ -357,8 +364,11 @@ fn optional_net(p: PathBuf) -> anyhow::Result<Option<Net>> {
 
 /// `panodecomp eval`.
 pub fn eval(a: EvalArgs) -> anyhow::Result<ExitCode> {
-    let scenes = load_scenes(&a.data, a.limit, true)
-        .with_context(|| format!("loading held-out scenes from {}", a.data.display()))?;
+    let Some(data) = a.data.clone() else {
+        bail!("eval needs --data (the held-out scene folders)");
+    };
+    let scenes = load_scenes(&data, a.limit, true)
+        .with_context(|| format!("loading held-out scenes from {}", data.display()))?;
     let m = EvalModels {
         student: optional_net(a.models.join("semantic_student.safetensors"))?
             .map(Segmenter::new)
@@ -376,7 +386,7 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<ExitCode> {
         r.scenes,
         r.size.0,
         r.size.1,
-        a.data.display(),
+        data.display(),
         r.seconds
     );
     let mut head = format!("{:<22}", "IoU %");
@@ -426,7 +436,7 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<ExitCode> {
         let eval_of = |rep: &Option<pano_learn::metrics::IouReport>| {
             rep.as_ref().map(serde_json::to_value).transpose()
         };
-        let split = json!({"data": a.data.display().to_string(), "scenes": r.scenes, "size": format!("{}x{}", r.size.0, r.size.1)});
+        let split = json!({"data": data.display().to_string(), "scenes": r.scenes, "size": format!("{}x{}", r.size.0, r.size.1)});
         if r.student.is_some() {
             let mut f = Map::new();
             f.insert("eval".into(), json!({"split": split, "student": eval_of(&r.student)?, "student_post": eval_of(&r.student_post)?,

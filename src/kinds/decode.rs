@@ -1,7 +1,10 @@
 //! `decode`: the ingest stage of file sources. Reads a JPEG/PNG/EXR/HDR panorama, validates
 //! it (pano-core's typed errors become bad-input failures naming the file), tone-maps float
 //! HDR input to an LDR photo (automatic exposure, sRGB), and area-resizes it, in linear light,
-//! to the working size. Outputs `@image` (sRGB floats) and `rgb.png`.
+//! to the working size. Outputs `@image` (sRGB floats) and `rgb.png`; when the input is
+//! larger than the working size, also the original (area-resized down to at most
+//! 1024x2048) as the internal `@image_full` for the `hires` stage (never written by the
+//! sink: internal artifacts are not files).
 
 use crate::artifacts::{encode_image, Artifacts};
 use crate::registry::{typed_params, Locator, Stage, StageError, StageInput, StageKind};
@@ -29,7 +32,7 @@ impl StageKind for DecodeKind {
         "decode"
     }
     fn version(&self) -> u32 {
-        1
+        2
     }
     fn description(&self) -> &'static str {
         "read, validate, tone-map (HDR) and area-resize a panorama file to the working size"
@@ -92,11 +95,19 @@ impl Stage for Decode {
             }
             Encoding::Srgb8 | Encoding::Srgb16 => decoded.image.map(color::srgb_to_linear),
         };
+        let to_srgb =
+            |img: &pano_core::Image| img.map(|v| color::quantize8(color::linear_to_srgb(v)));
         let small = resize::resize_area(&linear, self.height, self.width);
-        let srgb = small.map(|v| color::quantize8(color::linear_to_srgb(v)));
+        let srgb = to_srgb(&small);
         let png = io::encode_png8(&srgb).map_err(|e| StageError::Failed(e.to_string()))?;
-        Ok(Artifacts::new()
+        let mut a = Artifacts::new()
             .with("@image", encode_image(&srgb))
-            .with("rgb.png", png))
+            .with("rgb.png", png);
+        if linear.height > self.height {
+            let h = pano_learn::hires::hires_height(linear.height);
+            let full = resize::resize_area(&linear, h, 2 * h);
+            a.insert("@image_full", encode_image(&to_srgb(&full)));
+        }
+        Ok(a)
     }
 }

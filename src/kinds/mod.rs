@@ -1,8 +1,11 @@
 //! The stage kinds of the project: adapters from the vision crates in `stages/` to the
 //! engine's [`crate::registry::Stage`] contract. Each module registers one kind.
 
+pub mod ambient;
 pub mod decode;
+pub mod diffuse;
 pub mod hdr;
+pub mod hires;
 pub mod layout;
 pub mod lighting;
 pub mod preview;
@@ -22,4 +25,7 @@ pub fn register_all(r: &mut Registry) {
     r.register(Arc::new(semantic::SemanticKind));
     r.register(Arc::new(hdr::HdrKind));
     r.register(Arc::new(layout::LayoutKind));
+    r.register(Arc::new(diffuse::DiffuseKind));
+    r.register(Arc::new(ambient::AmbientKind));
+    r.register(Arc::new(hires::HiresKind));
 }
