@@ -39,27 +39,47 @@ pub fn sunlit_region(sunlight: &Image) -> Grid<bool> {
     component_mask(sunlight, SUN_THRESHOLD, mask_dilation(sunlight.height))
 }
 
-/// The network input `(1, h, w, 14)` and the region mask.
+/// The network input `(1, h, w, 14)` and the region mask (the sunlit region of the
+/// sunlight image).
 pub fn ambient_input(
     diffuse: &Image,
     sunlight: &Image,
     semantic: &Grid<u8>,
 ) -> Result<(Tensor, Grid<bool>)> {
-    if (semantic.height, semantic.width) != (diffuse.height, diffuse.width) {
+    let region = sunlit_region(sunlight);
+    let x = ambient_input_in(diffuse, sunlight, semantic, &region)?;
+    Ok((x, region))
+}
+
+/// The network input `(1, h, w, 14)` for a given region (training widens the predicted
+/// region by the ground-truth one, so that the network also learns to remove sunlight the
+/// effects network missed).
+pub fn ambient_input_in(
+    diffuse: &Image,
+    sunlight: &Image,
+    semantic: &Grid<u8>,
+    region: &Grid<bool>,
+) -> Result<Tensor> {
+    if (semantic.height, semantic.width) != (diffuse.height, diffuse.width)
+        || (region.height, region.width) != (diffuse.height, diffuse.width)
+    {
         return Err(LearnError::Data(format!(
-            "semantic map {}x{} for an image of {}x{}",
-            semantic.height, semantic.width, diffuse.height, diffuse.width
+            "semantic map {}x{} / region {}x{} for an image of {}x{}",
+            semantic.height,
+            semantic.width,
+            region.height,
+            region.width,
+            diffuse.height,
+            diffuse.width
         )));
     }
     let naive = subtract(diffuse, sunlight);
-    let region = sunlit_region(sunlight);
-    let x = stack_tensor(&[
+    stack_tensor(&[
         (diffuse, -0.5),
         (&naive, -0.5),
-        (&mask_image(&region), 0.0),
+        (&mask_image(region), 0.0),
         (&one_hot_image(semantic), 0.0),
-    ])?;
-    Ok((x, region))
+    ])
 }
 
 /// The ambient image of a `(n, h, w, 14)` input with autograd: `naive + mask * net(x)`.

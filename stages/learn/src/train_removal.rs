@@ -24,10 +24,11 @@
 //! paper's objective on panoramas used without their ground truth: the real HDRs).
 //!
 //! **Ambient** ([`ambient_loss`]): L1 to the ground-truth ambient inside the re-painted
-//! region, plus the same L1 on the image gradients (sharp class boundaries, continued
-//! floor texture).
+//! region (in training: the predicted sunlit region widened by the ground-truth one, see
+//! [`training_region`]), plus the same L1 on the image gradients (sharp class boundaries,
+//! continued floor texture).
 
-use crate::ambient::{ambient_forward, ambient_input, sunlit_region};
+use crate::ambient::{ambient_forward, ambient_input_in, sunlit_region};
 use crate::augment::{roll_flip_grid, roll_flip_image};
 use crate::components::{component_mask, mask_dilation, mask_image, stack_tensor, Components};
 use crate::data::pano_elevation;
@@ -472,9 +473,22 @@ pub fn training_diffuse(s: &RemovalSample) -> Image {
     crate::components::subtract(&s.rgb, &s.spec)
 }
 
+/// The region the ambient network is trained to re-paint: the predicted sunlit region and
+/// the ground-truth one (sunlight the effects network missed is to be removed too).
+pub fn training_region(s: &RemovalSample) -> Grid<bool> {
+    let mut r = sunlit_region(&s.sunlight);
+    if let Some(g) = &s.gt {
+        let t = sunlit_region(&g.sunlight);
+        for (a, b) in r.data.iter_mut().zip(&t.data) {
+            *a |= *b;
+        }
+    }
+    r
+}
+
 /// Whether a sample can train the ambient network: ground truth and a sunlit region.
 pub fn has_sunlit_region(s: &RemovalSample) -> bool {
-    s.gt.is_some() && sunlit_region(&s.sunlight).count() > 0
+    s.gt.is_some() && training_region(s).count() > 0
 }
 
 /// One ambient-training step's loss: L1 (+ gradient L1) to the ground-truth ambient inside
@@ -499,7 +513,8 @@ pub fn ambient_loss(
             .gt
             .as_ref()
             .ok_or_else(|| LearnError::Data(format!("{} has no ground truth", s.id)))?;
-        let (x, region) = ambient_input(&training_diffuse(&s), &s.sunlight, &s.semantic)?;
+        let region = training_region(&s);
+        let x = ambient_input_in(&training_diffuse(&s), &s.sunlight, &s.semantic, &region)?;
         xs.push(x);
         masks.push(mask_image(&region));
         gts.push(gt.ambient.clone());
