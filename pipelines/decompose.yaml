@@ -3,9 +3,15 @@
 # a directory of real panoramas instead. Model paths are relative to the working directory
 # (run from the repository root).
 #
-# Semantics are predicted (stage `semantic`); `sun_direction` still reads the ground-truth
-# sunlight image `@sunlight` of synthetic scenes until the sunlight detection network exists,
-# so on real inputs that stage fails its items with a clear reason.
+# Everything is predicted from the panorama alone: semantics (stage `semantic`), the
+# lighting effects (stage `effects`), the sun direction, found by the fine search on the
+# PREDICTED sunlight (stage `sun`), the diffuse image (stage `diffuse`: specular removal),
+# the ambient image (stage `ambient`: sunlight removal by semantic-aware inpainting) and
+# the full-resolution components (stage `hires`, under hires/); no stage reads ground truth.
+# The written spec.png and sunlight.png are those of the removal stages (spec = I - diffuse,
+# sunlight = diffuse - ambient, exactly additive in 8 bits), so the sink leaves out the
+# effects stage's own detection images (its predictions still feed `sun`, `diffuse` and
+# `ambient`).
 name: decompose
 source:
   synth: { count: 8, seed: 1 }
@@ -25,12 +31,26 @@ stages:
   - id: masks
     kind: coarse_masks
     inputs: [semantic, input]
+  - id: effects
+    kind: effects
+    params: { height: 128 }
+    inputs: [input]
   - id: sun
     kind: sun_direction
-    inputs: [semantic, input, masks]
+    inputs: [semantic, masks, effects]
+  - id: diffuse
+    kind: diffuse
+    inputs: [input, effects]
+  - id: ambient
+    kind: ambient
+    inputs: [diffuse, effects, semantic]
+  - id: hires
+    kind: hires
+    inputs: [input, diffuse, ambient]
   - id: preview
     kind: preview
     params: { width: 512, semantic_overlay: 0.35 }
     inputs: [semantic, input]
 sink:
   dir: ../out/decompose
+  stages: [input, hdr, semantic, layout, masks, sun, diffuse, ambient, hires, preview]

@@ -11,6 +11,7 @@ use pano_core::{Grid, Image};
 use pano_core::filters::gaussian_blur;
 use pano_learn::components::{load_gt_components, Components};
 use pano_learn::data::{read_srgb, resize_labels, scene_dirs};
+use pano_learn::effects::EffectsNet;
 use pano_learn::net::{sha256_file, Net};
 use pano_learn::postprocess::{postprocess, PostParams};
 use pano_learn::segment::Segmenter;
@@ -20,7 +21,7 @@ use std::path::{Path, PathBuf};
 /// Where the specular and sunlight inputs come from.
 pub enum EffectsSource {
     /// The effects network and its weights' sha256.
-    Net(Net, String),
+    Net(EffectsNet, String),
     /// TRAINING / EVALUATION ONLY, until the effects network exists: the ground-truth
     /// components blurred (sigma 1 px) and re-gained per scene (0.6..1.2 for specular,
     /// 0.7..1.1 for sunlight), so that the removal networks see imperfect inputs. No stage
@@ -31,36 +32,6 @@ pub enum EffectsSource {
 /// The height the pipeline's `effects` stage runs its network at (`decompose.yaml`:
 /// `params: { height: 128 }`): the components are predicted there and area-resized back.
 pub const EFFECTS_HEIGHT: usize = 128;
-
-/// The effects network's specular and sunlight of an sRGB panorama, predicted at `height`
-/// rows and area-resized back, made consistent (`0 <= spec <= I`,
-/// `0 <= sunlight <= I - spec`), as the `effects` stage computes them.
-// TODO(merge effects): replace by `pano_learn::effects::EffectsNet::predict_at`.
-fn effects_at(net: &Net, rgb: &Image, height: usize) -> anyhow::Result<(Image, Image)> {
-    let small = if rgb.height == height {
-        rgb.clone()
-    } else {
-        resize_area(rgb, height, 2 * height)
-    };
-    let x = pano_learn::data::input_tensor(
-        &small,
-        Some(&pano_learn::data::pano_elevation(height, 2 * height)),
-    )?;
-    let y = net.infer(&x)?.flatten_all()?.to_vec1::<f32>()?;
-    let n = height * 2 * height;
-    let (mut spec, mut sun) = (Vec::with_capacity(3 * n), Vec::with_capacity(3 * n));
-    for o in y.chunks_exact(6) {
-        spec.extend_from_slice(&o[..3]);
-        sun.extend_from_slice(&o[3..]);
-    }
-    let up = |v: Vec<f32>| resize_area(&Image::from_vec(height, 2 * height, 3, v), rgb.height, rgb.width);
-    let (mut spec, mut sun) = (up(spec), up(sun));
-    for ((i, s), l) in rgb.data.iter().zip(&mut spec.data).zip(&mut sun.data) {
-        *s = s.clamp(0.0, i.max(0.0));
-        *l = l.clamp(0.0, (i - *s).max(0.0));
-    }
-    Ok((spec, sun))
-}
 
 /// The networks that make the removal stages' inputs.
 pub struct Predictors {
@@ -79,7 +50,7 @@ impl Predictors {
     pub fn load(effects: Option<&Path>, semantic: &Path) -> anyhow::Result<Predictors> {
         let net = |p: &Path| Net::load(p).with_context(|| format!("loading {}", p.display()));
         let effects = match effects {
-            Some(p) => EffectsSource::Net(net(p)?, sha256_file(p)?),
+            Some(p) => EffectsSource::Net(EffectsNet::new(net(p)?)?, sha256_file(p)?),
             None => EffectsSource::DegradedGroundTruth,
         };
         Ok(Predictors {
@@ -107,7 +78,10 @@ impl Predictors {
         gt: Option<&Components>,
     ) -> anyhow::Result<(Image, Image)> {
         match &self.effects {
-            EffectsSource::Net(net, _) => effects_at(net, rgb, EFFECTS_HEIGHT),
+            EffectsSource::Net(net, _) => {
+                let e = net.predict_at(rgb, Some(EFFECTS_HEIGHT))?;
+                Ok((e.spec, e.sunlight))
+            }
             EffectsSource::DegradedGroundTruth => {
                 let g = gt.with_context(|| format!("{id}: the stand-in needs ground truth"))?;
                 let h = id_hash(id);

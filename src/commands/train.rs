@@ -38,6 +38,8 @@ enum TrainWhat {
     Diffuse(super::train_removal::DiffuseArgs),
     /// Sunlight removal (semantic-aware inpainting U-Net).
     Ambient(super::train_removal::AmbientArgs),
+    /// Lighting effects (specular + direct sunlight), the paper's GAN or a variant.
+    Effects(super::effects::TrainEffectsArgs),
 }
 
 #[derive(clap::Args, Clone)]
@@ -228,6 +230,7 @@ pub fn train(args: TrainArgs) -> anyhow::Result<ExitCode> {
         TrainWhat::Hdr(a) => train_hdr(a),
         TrainWhat::Diffuse(a) => super::train_removal::train_diffuse(a),
         TrainWhat::Ambient(a) => super::train_removal::train_ambient(a),
+        TrainWhat::Effects(a) => super::effects::train(a),
     }
 }
 
@@ -330,9 +333,12 @@ fn train_hdr(a: HdrArgs) -> anyhow::Result<ExitCode> {
 }
 
 #[derive(clap::Args)]
+#[command(args_conflicts_with_subcommands = true)]
 pub struct EvalArgs {
+    #[command(subcommand)]
+    what: Option<EvalWhat>,
     /// Held-out scene folders (`panodecomp synth --seed 9001 --size 256x512`); required
-    /// (optional in the parser only so that `eval diffuse ...` parses without it).
+    /// unless a subcommand is given.
     #[arg(long)]
     data: Option<PathBuf>,
     #[arg(long, default_value_t = 10_000)]
@@ -351,6 +357,14 @@ pub struct EvalArgs {
     json: Option<PathBuf>,
 }
 
+#[derive(clap::Subcommand)]
+enum EvalWhat {
+    /// The lighting-effects networks: the paper's Table 1 (floor mIoU of spec / sunlight).
+    Effects(super::effects::EvalEffectsArgs),
+    #[command(flatten)]
+    Removal(super::removal_eval::RemovalEvalWhat),
+}
+
 fn optional_net(p: PathBuf) -> anyhow::Result<Option<Net>> {
     if p.is_file() {
         Ok(Some(
@@ -364,8 +378,13 @@ fn optional_net(p: PathBuf) -> anyhow::Result<Option<Net>> {
 
 /// `panodecomp eval`.
 pub fn eval(a: EvalArgs) -> anyhow::Result<ExitCode> {
+    match a.what {
+        Some(EvalWhat::Effects(e)) => return super::effects::eval(e),
+        Some(EvalWhat::Removal(w)) => return super::removal_eval::eval(w),
+        None => {}
+    }
     let Some(data) = a.data.clone() else {
-        bail!("eval needs --data (the held-out scene folders)");
+        bail!("--data is required (held-out scene folders)");
     };
     let scenes = load_scenes(&data, a.limit, true)
         .with_context(|| format!("loading held-out scenes from {}", data.display()))?;

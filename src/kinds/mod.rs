@@ -4,6 +4,7 @@
 pub mod ambient;
 pub mod decode;
 pub mod diffuse;
+pub mod effects;
 pub mod hdr;
 pub mod hires;
 pub mod layout;
@@ -28,4 +29,5 @@ pub fn register_all(r: &mut Registry) {
     r.register(Arc::new(diffuse::DiffuseKind));
     r.register(Arc::new(ambient::AmbientKind));
     r.register(Arc::new(hires::HiresKind));
+    r.register(Arc::new(effects::EffectsKind));
 }

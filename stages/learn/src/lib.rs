@@ -5,6 +5,9 @@
 //!   paper's perspective-to-panorama transfer ([`train_semantic`]: teacher on
 //!   perspective crops, student on panoramas), the 14-view voting baseline, and the
 //!   [`postprocess`] rules.
+//! - [`effects`]: lighting-effects detection (specular and direct sunlight), trained by
+//!   [`train_effects`] with the paper's local [`discriminator`]s on the predicted coarse
+//!   masks of [`effects_data`].
 //! - [`hdr`]: HDR estimation, a U-Net predicting the log-space HDR-LDR residue.
 //! - [`diffuse`], [`ambient`]: specular removal and sunlight removal (semantic-aware
 //!   inpainting) from the predicted lighting effects ([`train_removal`] trains them,
@@ -22,8 +25,12 @@ pub mod augment;
 pub mod components;
 pub mod data;
 pub mod diffuse;
+pub mod discriminator;
+pub mod effects;
+pub mod effects_data;
 pub mod error;
 pub mod eval;
+pub mod eval_effects;
 pub mod eval_removal;
 pub mod hdr;
 pub mod hires;
@@ -36,6 +43,7 @@ pub mod net;
 pub mod plot;
 pub mod postprocess;
 pub mod segment;
+pub mod train_effects;
 pub mod train_removal;
 pub mod train_semantic;
 pub mod trainer;
