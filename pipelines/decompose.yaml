@@ -43,7 +43,7 @@ stages:
     inputs: [input, effects]
   - id: ambient
     kind: ambient
-    inputs: [diffuse, effects, semantic]
+    inputs: [diffuse, effects, semantic, masks]
   - id: hires
     kind: hires
     inputs: [input, diffuse, ambient]

@@ -233,9 +233,19 @@ fn load_shipped(models: &Path) -> anyhow::Result<(DiffuseNet, AmbientNet)> {
     Ok((d, AmbientNet::new(net)?))
 }
 
+/// The coarse sunlight mask the `coarse_masks` stage makes (predicted semantics, coarse
+/// sun search on the photo), which the pipeline's ambient stage adds to its region.
+pub fn coarse_hint(rgb: &Image, sem: &pano_core::Grid<u8>) -> Option<pano_core::Grid<bool>> {
+    let search = pano_lighting::SunSearch::new(sem).ok()?;
+    let c = search
+        .coarse(rgb, &pano_lighting::CoarseParams::default())
+        .ok()?;
+    Some(search.sunlight_mask(&c, &pano_lighting::SunMaskParams::default()))
+}
+
 fn print_ambient(r: &AmbientRow) {
     println!(
-        "{:<24} {:>14.2} {:>14.2}",
+        "{:<26} {:>14.2} {:>14.2}",
         r.name, r.psnr_sunlit, r.psnr_all
     );
 }
@@ -246,24 +256,28 @@ fn eval_ambient(a: AmbientEvalArgs) -> anyhow::Result<ExitCode> {
     let (dnet, anet) = load_shipped(&c.models)?;
     let mut diffuse = Vec::new();
     let mut naive = Vec::new();
+    let mut net_pred = Vec::new();
     let mut net = Vec::new();
     for s in &samples {
         let d = dnet.remove(&s.rgb, &s.spec)?;
         naive.push(subtract(&d, &s.sunlight));
-        net.push(anet.remove(&d, &s.sunlight, &s.semantic)?.0);
+        net_pred.push(anet.remove(&d, &s.sunlight, &s.semantic, None)?.0);
+        let hint = coarse_hint(&s.rgb, &s.semantic);
+        net.push(anet.remove(&d, &s.sunlight, &s.semantic, hint.as_ref())?.0);
         diffuse.push(d);
     }
     let gts: Vec<&Components> = samples.iter().map(gt).collect::<anyhow::Result<_>>()?;
     let rows = [
         ambient_row("naive I_diff - I_sunl", &naive, &gts),
-        ambient_row("inpainting network", &net, &gts),
+        ambient_row("network, predicted region", &net_pred, &gts),
+        ambient_row("network, + coarse region", &net, &gts),
     ];
     println!(
         "held-out split: {} scenes, {} with a sunlit region; inputs: shipped diffuse, predicted sunlight and semantics",
         samples.len(),
         rows[0].sunlit_scenes
     );
-    println!("{:<24} {:>14} {:>14}", "ambient", "PSNR sunlit", "PSNR image");
+    println!("{:<26} {:>14} {:>14}", "ambient", "PSNR sunlit", "PSNR image");
     rows.iter().for_each(print_ambient);
     if let Some(p) = &a.pictures {
         // The sunniest scenes by ground-truth sunlit area.
@@ -321,7 +335,8 @@ fn eval_hires(a: RemovalEvalCommon) -> anyhow::Result<ExitCode> {
         };
         let (spec, sun, sem) = pred.predict(&id, &rgb, Some(&gt_small))?;
         let diffuse = dnet.remove(&rgb, &spec)?;
-        let (ambient, _) = anet.remove(&diffuse, &sun, &sem)?;
+        let hint = coarse_hint(&rgb, &sem);
+        let (ambient, _) = anet.remove(&diffuse, &sun, &sem, hint.as_ref())?;
         let gt_lo = (gt_small.diffuse.clone(), gt_small.ambient.clone());
         for (src, (dl, al)) in [(0, (&diffuse, &ambient)), (1, (&gt_lo.0, &gt_lo.1))] {
             let t = Instant::now();

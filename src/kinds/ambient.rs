@@ -1,6 +1,7 @@
 //! `ambient`: sunlight removal by the pano-learn semantic-aware inpainting network. Needs
 //! `@diffuse` (the `diffuse` stage), the predicted sunlight `@sunlight_pred` (the `effects`
-//! stage) and `@semantic`; outputs `@ambient` and the 8-bit, exactly additive
+//! stage) and `@semantic` (and, when `coarse_region`, the `coarse_masks` stage's
+//! `coarse_sun.png` widens the re-painted region); outputs `@ambient` and the 8-bit, exactly additive
 //! `ambient.png` and `sunlight.png` (`sunlight = diffuse - ambient`).
 
 use crate::artifacts::{decode_grid_u8, decode_image, encode_image, Artifacts};
@@ -21,6 +22,14 @@ pub struct AmbientParams {
     /// Weights (with their `.json` spec beside them), relative to the working directory.
     #[serde(default = "default_model")]
     pub model: PathBuf,
+    /// Also re-paint the coarse sunlight mask `coarse_sun.png` of the `coarse_masks` stage
+    /// (predicted semantics and coarse sun direction) when an input provides it.
+    #[serde(default = "default_true")]
+    pub coarse_region: bool,
+}
+
+fn default_true() -> bool {
+    true
 }
 
 fn default_model() -> PathBuf {
@@ -55,12 +64,14 @@ impl StageKind for AmbientKind {
         let net = Net::load(&p.model).map_err(failed)?;
         Ok(Box::new(AmbientStage {
             net: AmbientNet::new(net).map_err(failed)?,
+            coarse_region: p.coarse_region,
         }))
     }
 }
 
 struct AmbientStage {
     net: AmbientNet,
+    coarse_region: bool,
 }
 
 impl Stage for AmbientStage {
@@ -82,7 +93,19 @@ impl Stage for AmbientStage {
             .net
             .check_size(dims.0, dims.1)
             .map_err(|e| StageError::BadInput(format!("ambient network: {e}")))?;
-        let (a, _) = self.net.remove(&diffuse, &sun, &sem).map_err(failed)?;
+        let hint = match input.get("coarse_sun.png") {
+            Ok(png) if self.coarse_region => {
+                let d = pano_core::io::decode_image(png, "coarse_sun.png", &Default::default())
+                    .map_err(failed)?;
+                let g = d.image.luminance().map(|&v| (v * 255.0).round() as u8);
+                Some(pano_lighting::mask_from_gray8(&g))
+            }
+            _ => None,
+        };
+        let (a, _) = self
+            .net
+            .remove(&diffuse, &sun, &sem, hint.as_ref())
+            .map_err(failed)?;
         let c = additive_8bit(&diffuse, &diffuse, &a);
         let png = |i| pano_core::io::encode_png8(i).map_err(failed);
         Ok(Artifacts::new()

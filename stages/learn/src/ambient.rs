@@ -107,15 +107,31 @@ impl AmbientNet {
     }
 
     /// The ambient image (in `[0, I_diff]`) of a diffuse image given the predicted
-    /// sunlight and semantics, with the region it re-painted.
+    /// sunlight and semantics, with the region it re-painted: the predicted sunlit region,
+    /// widened by `hint` when given (the coarse sunlight mask of the predicted sun
+    /// direction: where the effects network misses sunlight, the network still removes it
+    /// there, as it learnt to in training on regions widened by the true sunlit pixels).
     pub fn remove(
         &self,
         diffuse: &Image,
         sunlight: &Image,
         semantic: &Grid<u8>,
+        hint: Option<&Grid<bool>>,
     ) -> Result<(Image, Grid<bool>)> {
         self.net.check_size(diffuse.height, diffuse.width)?;
-        let (x, region) = ambient_input(diffuse, sunlight, semantic)?;
+        let mut region = sunlit_region(sunlight);
+        if let Some(h) = hint {
+            if (h.height, h.width) != (region.height, region.width) {
+                return Err(LearnError::Data(format!(
+                    "region hint {}x{} for an image of {}x{}",
+                    h.height, h.width, region.height, region.width
+                )));
+            }
+            for (a, b) in region.data.iter_mut().zip(&h.data) {
+                *a |= *b;
+            }
+        }
+        let x = ambient_input_in(diffuse, sunlight, semantic, &region)?;
         let mut out = subtract(diffuse, sunlight);
         if region.count() == 0 {
             return Ok((out, region));

@@ -64,7 +64,18 @@ fn decompose(m: &Models, rgb: &Image) -> (Image, Image, Image, Image) {
     let (sem, _) = m.student.segment_pano(rgb).expect("semantics");
     let sem = postprocess(&sem, None, &PostParams::default());
     let d = m.diffuse.remove(rgb, &e.spec).expect("diffuse");
-    let (a, _) = m.ambient.remove(&d, &e.sunlight, &sem).expect("ambient");
+    // The coarse sunlight mask of the `coarse_masks` stage widens the region, as in the
+    // pipeline.
+    let hint = pano_lighting::SunSearch::new(&sem).ok().and_then(|search| {
+        let c = search
+            .coarse(rgb, &pano_lighting::CoarseParams::default())
+            .ok()?;
+        Some(search.sunlight_mask(&c, &pano_lighting::SunMaskParams::default()))
+    });
+    let (a, _) = m
+        .ambient
+        .remove(&d, &e.sunlight, &sem, hint.as_ref())
+        .expect("ambient");
     (d, a, e.spec, e.sunlight)
 }
 
