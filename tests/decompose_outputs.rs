@@ -114,11 +114,13 @@ fn check_outputs(out: &Path, expected_items: usize, hires_rows: Option<usize>) {
 fn decompose_writes_the_full_additive_set_on_synthetic_rooms() {
     let t = common::tmpdir("decompose-synth");
     let yaml = std::fs::read_to_string(root().join("pipelines/decompose.yaml")).expect("yaml");
-    assert!(yaml.contains("synth: { count: 8, seed: 1 }"), "default source changed");
-    let p = root().join("pipelines").join(format!(
-        ".decompose-test-{}.yaml",
-        std::process::id()
-    ));
+    assert!(
+        yaml.contains("synth: { count: 8, seed: 1 }"),
+        "default source changed"
+    );
+    let p = root()
+        .join("pipelines")
+        .join(format!(".decompose-test-{}.yaml", std::process::id()));
     std::fs::write(&p, yaml.replace("count: 8", "count: 2")).expect("write yaml");
     run(&p, &[], &t.join("out"), &t.join("state"));
     let _ = std::fs::remove_file(&p);

@@ -5,10 +5,10 @@
 //! scenes' own size (the semantics cached beside each scene, `pred-<model hash>-*.png`).
 
 use anyhow::{bail, Context};
+use pano_core::filters::gaussian_blur;
 use pano_core::io;
 use pano_core::resize::resize_area;
 use pano_core::{Grid, Image};
-use pano_core::filters::gaussian_blur;
 use pano_learn::components::{load_gt_components, Components};
 use pano_learn::data::{read_srgb, resize_labels, scene_dirs};
 use pano_learn::effects::EffectsNet;
@@ -41,8 +41,9 @@ pub struct Predictors {
 }
 
 fn id_hash(id: &str) -> u64 {
-    id.bytes()
-        .fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ b as u64).wrapping_mul(0x100_0000_01b3))
+    id.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+        (h ^ b as u64).wrapping_mul(0x100_0000_01b3)
+    })
 }
 
 impl Predictors {
@@ -177,7 +178,8 @@ pub fn synthetic_samples(
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_default();
         let rgb = read_srgb(&d.join("rgb.png"))?;
-        let gt = load_gt_components(d).with_context(|| format!("ground truth of {}", d.display()))?;
+        let gt =
+            load_gt_components(d).with_context(|| format!("ground truth of {}", d.display()))?;
         if (gt.diffuse.height, gt.diffuse.width) != (rgb.height, rgb.width) {
             bail!("{}: components and rgb.png differ in size", d.display());
         }

@@ -104,7 +104,11 @@ pub fn eval(w: RemovalEvalWhat) -> anyhow::Result<ExitCode> {
 
 fn predictors(a: &RemovalEvalCommon) -> anyhow::Result<Predictors> {
     let effects = a.models.join("effects.safetensors");
-    let effects = if a.standin { None } else { Some(effects.as_path()) };
+    let effects = if a.standin {
+        None
+    } else {
+        Some(effects.as_path())
+    };
     Predictors::load(effects, &a.models.join("semantic_student.safetensors"))
 }
 
@@ -277,17 +281,31 @@ fn eval_ambient(a: AmbientEvalArgs) -> anyhow::Result<ExitCode> {
         samples.len(),
         rows[0].sunlit_scenes
     );
-    println!("{:<26} {:>14} {:>14}", "ambient", "PSNR sunlit", "PSNR image");
+    println!(
+        "{:<26} {:>14} {:>14}",
+        "ambient", "PSNR sunlit", "PSNR image"
+    );
     rows.iter().for_each(print_ambient);
     if let Some(p) = &a.pictures {
         // The sunniest scenes by ground-truth sunlit area.
         let mut order: Vec<usize> = (0..samples.len()).collect();
-        let area = |k: usize| gts[k].sunlight.data.iter().filter(|&&v| v > 4.0 / 255.0).count();
+        let area = |k: usize| {
+            gts[k]
+                .sunlight
+                .data
+                .iter()
+                .filter(|&&v| v > 4.0 / 255.0)
+                .count()
+        };
         order.sort_by_key(|&k| std::cmp::Reverse(area(k)));
         let mut panels = Vec::new();
         let ph = 128;
         for &k in order.iter().take(a.picture_scenes) {
-            panels.push(panel(&diffuse[k], ph, &format!("{} diffuse", samples[k].id)));
+            panels.push(panel(
+                &diffuse[k],
+                ph,
+                &format!("{} diffuse", samples[k].id),
+            ));
             panels.push(panel(&naive[k], ph, "naive diffuse - sunlight"));
             panels.push(panel(&net[k], ph, "inpainting network"));
             panels.push(panel(&gts[k].ambient, ph, "ground truth ambient"));
@@ -323,10 +341,16 @@ fn eval_hires(a: RemovalEvalCommon) -> anyhow::Result<ExitCode> {
         let g = load_gt_components(d)?;
         size = (full.height, full.width);
         if full.height < 256 {
-            bail!("{}: hires evaluation needs scenes above 256x512", d.display());
+            bail!(
+                "{}: hires evaluation needs scenes above 256x512",
+                d.display()
+            );
         }
         let rgb = working_size(&full, 256);
-        let id = d.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        let id = d
+            .file_name()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
         let gt_small = Components {
             diffuse: resize_area(&g.diffuse, 256, 512),
             ambient: resize_area(&g.ambient, 256, 512),
@@ -369,7 +393,10 @@ fn eval_hires(a: RemovalEvalCommon) -> anyhow::Result<ExitCode> {
         "hires", names[0], names[1], names[2], names[3]
     );
     let mut rows = Vec::new();
-    for (src, sname) in [(0, "pipeline components"), (1, "ground-truth components at 256x512")] {
+    for (src, sname) in [
+        (0, "pipeline components"),
+        (1, "ground-truth components at 256x512"),
+    ] {
         for (m, mname) in [(0, "guided"), (1, "bicubic")] {
             let v: Vec<f64> = sums[src][m]
                 .iter()
@@ -421,7 +448,11 @@ fn sheet(a: SheetArgs) -> anyhow::Result<ExitCode> {
         for n in names {
             let img = read_srgb(&d.join(format!("{n}.png")))
                 .with_context(|| format!("{}: {n}.png", d.display()))?;
-            let label = if n == "rgb" { id.clone() } else { n.to_string() };
+            let label = if n == "rgb" {
+                id.clone()
+            } else {
+                n.to_string()
+            };
             panels.push(panel(&img, a.panel_height, &label));
         }
         // A crop of the floor below the centre column at full resolution (hires/) and

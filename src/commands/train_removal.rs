@@ -302,9 +302,12 @@ pub fn train_diffuse(a: DiffuseArgs) -> anyhow::Result<ExitCode> {
     std::fs::write(&terms_csv, &terms_log)?;
     let mut extra = Map::new();
     extra.insert("diffuse_params".into(), serde_json::to_value(&p)?);
-    extra.insert("perceptual_network".into(), json!({
+    extra.insert(
+        "perceptual_network".into(),
+        json!({
         "file": a.teacher.display().to_string(), "sha256": sha256_file(&a.teacher)?,
-        "levels": a.perc_levels, "what": "encoder of the project's semantic teacher (frozen)"}));
+        "levels": a.perc_levels, "what": "encoder of the project's semantic teacher (frozen)"}),
+    );
     extra.insert("real_panoramas".into(), json!(real.len()));
     record(c, &name, &s, &samples, &net, extra)?;
     Ok(ExitCode::SUCCESS)

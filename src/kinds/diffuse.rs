@@ -66,7 +66,9 @@ impl Stage for DiffuseStage {
     fn process(&mut self, input: &StageInput<'_>) -> Result<Artifacts, StageError> {
         let img = decode_image(input.get("@image")?, "@image").map_err(failed)?;
         let spec = decode_image(input.get("@spec_pred")?, "@spec_pred").map_err(failed)?;
-        if img.channels != 3 || (spec.height, spec.width, spec.channels) != (img.height, img.width, 3) {
+        if img.channels != 3
+            || (spec.height, spec.width, spec.channels) != (img.height, img.width, 3)
+        {
             return Err(StageError::BadInput(format!(
                 "image {}x{}x{} and specular {}x{}x{}: the diffuse network needs two RGB images of one size",
                 img.height, img.width, img.channels, spec.height, spec.width, spec.channels

@@ -9,8 +9,7 @@
 //! `[0, I_diff]`.
 
 use crate::components::{
-    component_mask, mask_dilation, mask_image, one_hot_image, stack_tensor, subtract,
-    tensor_image,
+    component_mask, mask_dilation, mask_image, one_hot_image, stack_tensor, subtract, tensor_image,
 };
 use crate::error::{LearnError, Result};
 use crate::net::{Net, NetSpec};

@@ -94,7 +94,12 @@ pub fn upsample_components(
         diffuse_hi.clone()
     } else {
         let a = guided_upsample(diffuse, ambient, &diffuse_hi, &gp);
-        let w = resample(&mask_image(&region), full.height, full.width, Kernel::Bilinear);
+        let w = resample(
+            &mask_image(&region),
+            full.height,
+            full.width,
+            Kernel::Bilinear,
+        );
         let mut out = diffuse_hi.clone();
         for (k, &wt) in w.data.iter().enumerate() {
             if wt > 0.0 {

@@ -20,7 +20,12 @@ pub fn psnr_of_mse(mse: f64) -> f64 {
 pub fn squared_error(a: &Image, b: &Image, mask: Option<&Grid<bool>>) -> (f64, u64) {
     let c = a.channels.max(1);
     let (mut s, mut n) = (0.0f64, 0u64);
-    for (k, (pa, pb)) in a.data.chunks_exact(c).zip(b.data.chunks_exact(c)).enumerate() {
+    for (k, (pa, pb)) in a
+        .data
+        .chunks_exact(c)
+        .zip(b.data.chunks_exact(c))
+        .enumerate()
+    {
         if mask.is_some_and(|m| !m.data[k]) {
             continue;
         }
@@ -64,8 +69,7 @@ pub fn ssim(a: &Image, b: &Image) -> f64 {
         let vx = saa.data[k] - x * x;
         let vy = sbb.data[k] - y * y;
         let cxy = sab.data[k] - x * y;
-        let s = ((2.0 * x * y + c1) * (2.0 * cxy + c2))
-            / ((x * x + y * y + c1) * (vx + vy + c2));
+        let s = ((2.0 * x * y + c1) * (2.0 * cxy + c2)) / ((x * x + y * y + c1) * (vx + vy + c2));
         total += s as f64;
     }
     total / a.data.len().max(1) as f64

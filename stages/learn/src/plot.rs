@@ -93,7 +93,9 @@ pub fn plot_curves_labelled(
         for y in bottom..bottom + 4 {
             put(&mut img, x as f64, y as f64, black);
         }
-        let lx = x.saturating_sub(4 * label.len()).min(width - 8 * label.len().min(width / 8));
+        let lx = x
+            .saturating_sub(4 * label.len())
+            .min(width - 8 * label.len().min(width / 8));
         draw_text(&mut img, &label, lx, bottom + 6, black);
     }
     let tx = (left + right) / 2 - 4 * x_label.len().min(left + right);

@@ -406,10 +406,9 @@ impl DiffuseTrainer {
 
     /// L1 + perceptual against the ground-truth diffuse.
     fn supervised_loss(&mut self, net: &Net, b: &DiffuseBatch) -> Result<Tensor> {
-        let gt = b
-            .gt
-            .as_ref()
-            .ok_or_else(|| LearnError::Data("supervised training needs ground truth".into()))?;
+        let gt =
+            b.gt.as_ref()
+                .ok_or_else(|| LearnError::Data("supervised training needs ground truth".into()))?;
         let dif = diffuse_forward(net, &b.x)?;
         let l1 = (&dif - gt)?.abs()?.mean_all()?;
         let lp = self.perceptual.loss(&dif, gt, None)?;
@@ -509,10 +508,9 @@ pub fn ambient_loss(
     let mut gts = Vec::new();
     for _ in 0..p.batch.max(1) {
         let s = draw(samples, rng);
-        let gt = s
-            .gt
-            .as_ref()
-            .ok_or_else(|| LearnError::Data(format!("{} has no ground truth", s.id)))?;
+        let gt =
+            s.gt.as_ref()
+                .ok_or_else(|| LearnError::Data(format!("{} has no ground truth", s.id)))?;
         let region = training_region(&s);
         let x = ambient_input_in(&training_diffuse(&s), &s.sunlight, &s.semantic, &region)?;
         xs.push(x);

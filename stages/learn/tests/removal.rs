@@ -111,7 +111,10 @@ fn removal_models_beat_naive_subtraction_on_held_out_rooms() {
         naive_d / k
     );
     assert!(sunlit >= 2, "only {sunlit} held-out rooms have sunlight");
-    assert!(net_a > naive_a, "ambient {net_a:.2} vs naive {naive_a:.2} (sum over rooms)");
+    assert!(
+        net_a > naive_a,
+        "ambient {net_a:.2} vs naive {naive_a:.2} (sum over rooms)"
+    );
 }
 
 #[test]
@@ -138,17 +141,21 @@ fn guided_hires_components_beat_bicubic() {
             guided[k] += psnr(x, g, None).expect("psnr");
             cubic[k] += psnr(y, g, None).expect("psnr");
         }
-        let sum = hi
-            .c
-            .diffuse
-            .data
-            .iter()
-            .zip(&hi.c.spec.data)
-            .zip(&s.rgb.data)
-            .map(|((d, sp), i)| (d + sp - i).abs())
-            .sum::<f32>();
-        assert!(sum / (s.rgb.data.len() as f32) < 0.5 / 255.0, "not additive");
+        let sum =
+            hi.c.diffuse
+                .data
+                .iter()
+                .zip(&hi.c.spec.data)
+                .zip(&s.rgb.data)
+                .map(|((d, sp), i)| (d + sp - i).abs())
+                .sum::<f32>();
+        assert!(
+            sum / (s.rgb.data.len() as f32) < 0.5 / 255.0,
+            "not additive"
+        );
     }
-    eprintln!("hires PSNR diffuse / ambient: guided {guided:?}, bicubic {cubic:?} (sums over 2 rooms)");
+    eprintln!(
+        "hires PSNR diffuse / ambient: guided {guided:?}, bicubic {cubic:?} (sums over 2 rooms)"
+    );
     assert!(guided[0] > cubic[0] && guided[1] > cubic[1]);
 }
