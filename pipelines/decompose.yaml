@@ -11,6 +11,13 @@
 # Everything is predicted from the panorama alone: semantics, HDR, the lighting effects
 # (stage `effects`: spec.png, sunlight.png) and the sun direction, found by the fine search
 # on the PREDICTED sunlight (stage `sun`).
+#
+# The removal stages complete the decomposition: `diffuse` (specular removal), `ambient`
+# (sunlight removal by semantic-aware inpainting) and `hires` (the components at the
+# original resolution, under hires/). The written spec.png and sunlight.png are those of the
+# removal stages (spec = I - diffuse, sunlight = diffuse - ambient, exactly additive in 8
+# bits), so the sink leaves out the effects stage's own detection images (its predictions
+# still feed `sun`, `diffuse` and `ambient`).
 name: decompose
 source:
   synth: { count: 8, seed: 1 }
@@ -32,8 +39,15 @@ stages:
     params: { height: 128 }
   - id: sun
     kind: sun_direction       # semantic <- semantic, sunlight <- effects, sun_coarse <- masks
+  - id: diffuse
+    kind: diffuse             # image <- input, spec <- effects
+  - id: ambient
+    kind: ambient             # diffuse <- diffuse, sunlight <- effects, semantic, coarse_sun <- masks
+  - id: hires
+    kind: hires               # image, image_full <- input, diffuse, ambient
   - id: preview
     kind: preview
     params: { width: 512, semantic_overlay: 0.35 }
 sink:
   dir: ../out/decompose
+  stages: [input, hdr, semantic, layout, masks, sun, diffuse, ambient, hires, preview]

@@ -13,6 +13,9 @@ pub fn register_all(r: &mut Registry) -> Result<(), RegisterError> {
     r.register(pano_learn::kinds::SemanticKind)?;
     r.register(pano_learn::kinds::LayoutKind)?;
     r.register(pano_learn::kinds::EffectsKind)?;
+    r.register(pano_learn::kinds::DiffuseKind)?;
+    r.register(pano_learn::kinds::AmbientKind)?;
+    r.register(pano_learn::kinds::HiresKind)?;
     r.register(pano_lighting::kinds::CoarseMasksKind)?;
     r.register(pano_lighting::kinds::SunDirectionKind)?;
     Ok(())

@@ -35,6 +35,10 @@ enum TrainWhat {
     Semantic(SemanticArgs),
     /// HDR estimation (log-space residue U-Net).
     Hdr(HdrArgs),
+    /// Specular removal (diffuse U-Net): the paper's objective, supervised or hybrid.
+    Diffuse(super::train_removal::DiffuseArgs),
+    /// Sunlight removal (semantic-aware inpainting U-Net).
+    Ambient(super::train_removal::AmbientArgs),
     /// Lighting effects (specular + direct sunlight), the paper's GAN or a variant.
     Effects(super::effects::TrainEffectsArgs),
 }
@@ -120,7 +124,7 @@ struct HdrArgs {
     saturated_weight: f32,
 }
 
-fn command_line() -> String {
+pub(crate) fn command_line() -> String {
     std::env::args().collect::<Vec<_>>().join(" ")
 }
 
@@ -153,7 +157,7 @@ fn load_training(c: &CommonArgs, with_hdr: bool) -> anyhow::Result<Vec<Scene>> {
     Ok(scenes)
 }
 
-fn printer(name: &'static str) -> impl FnMut(&Progress) {
+pub(crate) fn printer(name: &'static str) -> impl FnMut(&Progress) {
     move |p: &Progress| {
         if p.step.is_multiple_of(10) || p.step == p.steps {
             eprintln!(
@@ -231,12 +235,15 @@ pub fn train(args: TrainArgs) -> anyhow::Result<ExitCode> {
         TrainWhat::Semantic(a) => a.common.precision,
         TrainWhat::Hdr(a) => a.common.precision,
         TrainWhat::Effects(a) => a.precision,
+        TrainWhat::Diffuse(_) | TrainWhat::Ambient(_) => None,
     };
     // Every network created from here on (Net::new / Net::load) trains at this precision.
     precision::set_default(chosen.unwrap_or_else(Precision::best));
     match args.what {
         TrainWhat::Semantic(a) => train_semantic(a),
         TrainWhat::Hdr(a) => train_hdr(a),
+        TrainWhat::Diffuse(a) => super::train_removal::train_diffuse(a),
+        TrainWhat::Ambient(a) => super::train_removal::train_ambient(a),
         TrainWhat::Effects(a) => super::effects::train(a),
     }
 }
@@ -368,6 +375,8 @@ pub struct EvalArgs {
 enum EvalWhat {
     /// The lighting-effects networks: the paper's Table 1 (floor mIoU of spec / sunlight).
     Effects(super::effects::EvalEffectsArgs),
+    #[command(flatten)]
+    Removal(super::removal_eval::RemovalEvalWhat),
 }
 
 fn optional_net(p: PathBuf) -> anyhow::Result<Option<Net>> {
@@ -383,8 +392,10 @@ fn optional_net(p: PathBuf) -> anyhow::Result<Option<Net>> {
 
 /// `panodecomp eval`.
 pub fn eval(a: EvalArgs) -> anyhow::Result<ExitCode> {
-    if let Some(EvalWhat::Effects(e)) = a.what {
-        return super::effects::eval(e);
+    match a.what {
+        Some(EvalWhat::Effects(e)) => return super::effects::eval(e),
+        Some(EvalWhat::Removal(w)) => return super::removal_eval::eval(w),
+        None => {}
     }
     let Some(data) = a.data.clone() else {
         bail!("--data is required (held-out scene folders)");

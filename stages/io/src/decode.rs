@@ -1,7 +1,9 @@
 //! `decode`: the ingest kind of file sources. Reads a JPEG/PNG/EXR/HDR panorama, validates
 //! it (pano-core's typed errors become bad-input failures naming the file), tone-maps float
 //! HDR input to an LDR photo (automatic exposure, sRGB), and area-resizes it, in linear light,
-//! to the working size. Provides port `image` (sRGB floats) and writes `rgb.png`.
+//! to the working size. Provides port `image` (sRGB floats) and writes `rgb.png`; when the
+//! input is larger than the working size, also port `image_full`: the original, area-resized
+//! down to at most 1024x2048, for the `hires` stage (internal, never written by the sink).
 
 use pano_contract::{
     artifacts::encode_image, failed, parse_size, ArtifactType, Artifacts, Kind, Locator, Port,
@@ -36,7 +38,7 @@ impl Kind for Decode {
         "decode"
     }
     fn version(&self) -> u32 {
-        2
+        3
     }
     fn description(&self) -> &'static str {
         "read, validate, tone-map (HDR) and area-resize a panorama file to the working size"
@@ -48,7 +50,10 @@ impl Kind for Decode {
         Vec::new()
     }
     fn outputs(&self) -> Vec<Port> {
-        vec![Port::new("image", ArtifactType::Image)]
+        vec![
+            Port::new("image", ArtifactType::Image),
+            Port::new("image_full", ArtifactType::Image),
+        ]
     }
     fn check(&self, p: &DecodeParams) -> Result<(), String> {
         parse_size(&p.size).map(|_| ())
@@ -99,6 +104,8 @@ impl Stage for DecodeStage {
             }
             Encoding::Srgb8 | Encoding::Srgb16 => decoded.image.map(color::srgb_to_linear),
         };
+        let to_srgb =
+            |img: &pano_core::Image| img.map(|v| color::quantize8(color::linear_to_srgb(v)));
         let srgb = if (linear.height, linear.width) == (self.height, self.width)
             && decoded.encoding == Encoding::Srgb8
         {
@@ -106,12 +113,17 @@ impl Stage for DecodeStage {
             // through linear light), so a rendered rgb.png reads back as it was rendered.
             decoded.image
         } else {
-            let small = resize::resize_area(&linear, self.height, self.width);
-            small.map(|v| color::quantize8(color::linear_to_srgb(v)))
+            to_srgb(&resize::resize_area(&linear, self.height, self.width))
         };
         let png = io::encode_png8(&srgb).map_err(failed)?;
-        Ok(Artifacts::new()
+        let mut a = Artifacts::new()
             .with("@image", encode_image(&srgb))
-            .with("rgb.png", png))
+            .with("rgb.png", png);
+        if linear.height > self.height {
+            let h = pano_core::upsample::hires_height(linear.height);
+            let full = resize::resize_area(&linear, h, 2 * h);
+            a.insert("@image_full", encode_image(&to_srgb(&full)));
+        }
+        Ok(a)
     }
 }

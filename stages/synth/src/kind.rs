@@ -56,6 +56,9 @@ impl Kind for SynthKind {
     fn outputs(&self) -> Vec<Port> {
         vec![
             Port::new("image", ArtifactType::Image),
+            // Like `decode`'s, present only when the original is larger than the working
+            // size; a scene is rendered at the working size, so never here.
+            Port::new("image_full", ArtifactType::Image),
             Port::new("gt.semantic", ArtifactType::Labels),
             Port::new("gt.sunlight", ArtifactType::Image),
         ]
