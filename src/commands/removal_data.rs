@@ -21,7 +21,7 @@ use std::path::{Path, PathBuf};
 /// Where the specular and sunlight inputs come from.
 pub enum EffectsSource {
     /// The effects network and its weights' sha256.
-    Net(EffectsNet, String),
+    Net(Box<EffectsNet>, String),
     /// TRAINING / EVALUATION ONLY, until the effects network exists: the ground-truth
     /// components blurred (sigma 1 px) and re-gained per scene (0.6..1.2 for specular,
     /// 0.7..1.1 for sunlight), so that the removal networks see imperfect inputs. No stage
@@ -51,7 +51,7 @@ impl Predictors {
     pub fn load(effects: Option<&Path>, semantic: &Path) -> anyhow::Result<Predictors> {
         let net = |p: &Path| Net::load(p).with_context(|| format!("loading {}", p.display()));
         let effects = match effects {
-            Some(p) => EffectsSource::Net(EffectsNet::new(net(p)?)?, sha256_file(p)?),
+            Some(p) => EffectsSource::Net(Box::new(EffectsNet::new(net(p)?)?), sha256_file(p)?),
             None => EffectsSource::DegradedGroundTruth,
         };
         Ok(Predictors {

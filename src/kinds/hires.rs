@@ -44,7 +44,7 @@ impl StageKind for HiresKind {
     }
     fn check_params(&self, params: &serde_json::Value) -> Result<serde_json::Value, String> {
         let (p, canon): (HiresStageParams, _) = typed_params(params)?;
-        if !(1..=16).contains(&p.radius) || !(p.eps > 0.0 && p.eps < 1.0) {
+        if !((1..=16).contains(&p.radius) && p.eps > 0.0 && p.eps < 1.0) {
             return Err("radius must be 1..16 and eps in (0, 1)".into());
         }
         Ok(canon)
