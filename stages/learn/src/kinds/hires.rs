@@ -52,7 +52,7 @@ impl Kind for HiresKind {
         Vec::new()
     }
     fn check(&self, p: &HiresStageParams) -> Result<(), String> {
-        if !(1..=16).contains(&p.radius) || !(p.eps > 0.0 && p.eps < 1.0) {
+        if !((1..=16).contains(&p.radius) && p.eps > 0.0 && p.eps < 1.0) {
             return Err("radius must be 1..16 and eps in (0, 1)".into());
         }
         Ok(())
