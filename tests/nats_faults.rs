@@ -14,7 +14,7 @@ const LONG: Duration = Duration::from_secs(240);
 /// A pipeline of real stages (decode, two previews) over `input`, retrying twice.
 fn pipeline(path: &Path, input: &Path, out: &Path) {
     let yaml = format!(
-        "name: nats-it\nsource:\n  dir: {}\n  size: 128x256\nretry: {{ max_attempts: 2, backoff_ms: 10 }}\nstages:\n  - id: preview\n    kind: preview\n    params: {{ width: 96 }}\n  - id: overlay\n    kind: preview\n    params: {{ width: 64, semantic_overlay: 0.5, file: overlay.jpg }}\n    inputs: [input, preview]\nsink:\n  dir: {}\n",
+        "name: nats-it\nsource:\n  dir: {}\n  size: 128x256\nretry: {{ max_attempts: 2, backoff_ms: 10 }}\nstages:\n  - id: preview\n    kind: preview\n    params: {{ width: 96 }}\n  - id: overlay\n    kind: preview\n    params: {{ width: 64, semantic_overlay: 0.5, file: overlay.jpg }}\nsink:\n  dir: {}\n",
         input.display(),
         out.display()
     );
