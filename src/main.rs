@@ -50,6 +50,8 @@ enum Command {
     Train(commands::train::TrainArgs),
     /// Evaluate the learned stages on the held-out synthetic split (IoU, HDR log-RMSE).
     Eval(commands::train::EvalArgs),
+    /// Tools for the hand-labelled real development set (annotation grid, overlays).
+    RealLabels(commands::real_labels::RealLabelsArgs),
     /// Benchmarks (synthetic rendering, ...).
     Bench(BenchArgs),
 }
@@ -94,6 +96,7 @@ fn main() -> ExitCode {
         Command::EvalLighting(args) => commands::lighting::eval(args),
         Command::Train(a) => commands::train::train(a),
         Command::Eval(a) => commands::train::eval(a),
+        Command::RealLabels(a) => commands::real_labels::run(a),
         Command::Bench(b) => match b.what {
             None => commands::bench::run(b.engine),
             Some(BenchWhat::Synth(args)) => commands::synth::bench(args),

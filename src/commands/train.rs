@@ -9,9 +9,10 @@
 use anyhow::{bail, Context};
 use pano_core::semantic::NAMES;
 use pano_learn::data::{load_scenes, read_real_hdr, real_hdr_paths};
-use pano_learn::eval::{evaluate, format_iou, EvalModels};
+use pano_learn::eval::{evaluate, format_iou, EvalModels, EvalReport};
 use pano_learn::hdr::{hdr_loss, synthetic_pairs, HdrEstimator, HdrParams};
 use pano_learn::net::{sha256_file, Net, NetSpec};
+use pano_learn::real_labels::load_real_set;
 use pano_learn::segment::Segmenter;
 use pano_learn::train_semantic::{
     class_weights, student_loss, teacher_loss, StudentParams, TeacherParams,
@@ -64,6 +65,31 @@ struct CommonArgs {
     channels: Vec<usize>,
     #[arg(long, default_value_t = 96)]
     bottleneck: usize,
+    /// Start from these weights instead of a random initialisation (fine-tuning; the
+    /// architecture must match --channels / --bottleneck). The teacher and HDR phases only:
+    /// the student always starts from the teacher.
+    #[arg(long)]
+    init: Option<PathBuf>,
+}
+
+/// A new network of `spec`, or the `--init` weights (which must have that architecture),
+/// with the sha256 of the weights started from.
+fn initial_net(c: &CommonArgs, spec: NetSpec) -> anyhow::Result<(Net, Option<String>)> {
+    match &c.init {
+        None => Ok((Net::new(spec, c.seed)?, None)),
+        Some(p) => {
+            let net = Net::load(p).with_context(|| format!("loading --init {}", p.display()))?;
+            if net.spec != spec {
+                bail!(
+                    "--init {} has another architecture ({:?}) than asked ({:?})",
+                    p.display(),
+                    net.spec,
+                    spec
+                );
+            }
+            Ok((net, Some(sha256_file(p)?)))
+        }
+    }
 }
 
 #[derive(clap::Args)]
@@ -245,7 +271,7 @@ fn train_semantic(a: SemanticArgs) -> anyhow::Result<ExitCode> {
             crop: a.crop,
             class_weights: class_weights(&scenes),
         };
-        let mut net = Net::new(spec.clone(), c.seed)?;
+        let (mut net, init) = initial_net(c, spec.clone())?;
         let run = run_for(c, "semantic_teacher", a.teacher_steps, c.lr);
         let s = run_training(
             &run,
@@ -255,6 +281,7 @@ fn train_semantic(a: SemanticArgs) -> anyhow::Result<ExitCode> {
         )?;
         let mut extra = Map::new();
         extra.insert("teacher_params".into(), serde_json::to_value(&tp)?);
+        extra.insert("initialised_from".into(), json!(init));
         record(&c.out, "semantic_teacher", &s, &scenes, &net, extra)?;
     }
     if a.phase != "teacher" {
@@ -308,7 +335,7 @@ fn train_hdr(a: HdrArgs) -> anyhow::Result<ExitCode> {
         real_fraction: a.real_fraction,
         saturated_weight: a.saturated_weight,
     };
-    let mut net = Net::new(NetSpec::hdr(c.channels.clone(), c.bottleneck), c.seed)?;
+    let (mut net, init) = initial_net(c, NetSpec::hdr(c.channels.clone(), c.bottleneck))?;
     let run = run_for(c, "hdr", a.steps, c.lr);
     let s = run_training(
         &run,
@@ -319,6 +346,7 @@ fn train_hdr(a: HdrArgs) -> anyhow::Result<ExitCode> {
     let mut extra = Map::new();
     extra.insert("hdr_params".into(), serde_json::to_value(&p)?);
     extra.insert("real_hdrs".into(), json!(real.len()));
+    extra.insert("initialised_from".into(), json!(init));
     record(&c.out, "hdr", &s, &scenes, &net, extra)?;
     Ok(ExitCode::SUCCESS)
 }
@@ -342,6 +370,13 @@ pub struct EvalArgs {
     /// Also write the report as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
+    /// Hand labels of the real development set (`*.json`, see pano_learn::real_labels);
+    /// skipped when absent.
+    #[arg(long, default_value = "data/real_labels")]
+    real_labels: PathBuf,
+    /// Folders searched for the labelled real panoramas.
+    #[arg(long, default_value = "../shared/data/real")]
+    real_images: Vec<PathBuf>,
 }
 
 fn optional_net(p: PathBuf) -> anyhow::Result<Option<Net>> {
@@ -355,29 +390,11 @@ fn optional_net(p: PathBuf) -> anyhow::Result<Option<Net>> {
     }
 }
 
-/// `panodecomp eval`.
-pub fn eval(a: EvalArgs) -> anyhow::Result<ExitCode> {
-    let scenes = load_scenes(&a.data, a.limit, true)
-        .with_context(|| format!("loading held-out scenes from {}", a.data.display()))?;
-    let m = EvalModels {
-        student: optional_net(a.models.join("semantic_student.safetensors"))?
-            .map(Segmenter::new)
-            .transpose()?,
-        teacher: optional_net(a.models.join("semantic_teacher.safetensors"))?
-            .map(Segmenter::new)
-            .transpose()?,
-        hdr: optional_net(a.models.join("hdr.safetensors"))?
-            .map(HdrEstimator::new)
-            .transpose()?,
-    };
-    let r = evaluate(&scenes, &m, !a.no_voting)?;
+/// Prints one evaluation's tables.
+fn print_report(title: &str, r: &EvalReport) {
     println!(
-        "held-out split: {} scenes of {}x{} from {} ({:.0} s)",
-        r.scenes,
-        r.size.0,
-        r.size.1,
-        a.data.display(),
-        r.seconds
+        "{title}: {} panoramas of {}x{} ({:.0} s)",
+        r.scenes, r.size.0, r.size.1, r.seconds
     );
     let mut head = format!("{:<22}", "IoU %");
     for n in NAMES {
@@ -389,6 +406,7 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<ExitCode> {
         ("student + post", &r.student_post),
         ("teacher on panorama", &r.teacher_pano),
         ("14-view voting", &r.voting),
+        ("14-view voting + post", &r.voting_post),
     ] {
         if let Some(rep) = rep {
             println!("{}", format_iou(name, rep));
@@ -417,31 +435,97 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<ExitCode> {
             100.0 * c
         );
     }
+}
+
+/// Writes the measures of one split into the manifest entries under `key`.
+fn record_eval(mp: &Path, key: &str, split: Value, r: &EvalReport) -> anyhow::Result<()> {
+    let eval_of = |rep: &Option<pano_learn::metrics::IouReport>| {
+        rep.as_ref().map(serde_json::to_value).transpose()
+    };
+    if r.student.is_some() {
+        let mut f = Map::new();
+        f.insert(key.into(), json!({"split": split, "student": eval_of(&r.student)?, "student_post": eval_of(&r.student_post)?,
+            "layout_wall_distance_error": r.layout_wall_distance_error, "layout_ceiling_error": r.layout_ceiling_error}));
+        manifest::update(mp, "semantic_student", f)?;
+    }
+    if r.teacher_pano.is_some() {
+        let mut f = Map::new();
+        f.insert(key.into(), json!({"split": split, "teacher_on_panorama": eval_of(&r.teacher_pano)?, "voting_14_views": eval_of(&r.voting)?,
+            "voting_14_views_post": eval_of(&r.voting_post)?}));
+        manifest::update(mp, "semantic_teacher", f)?;
+    }
+    if let Some(h) = &r.hdr {
+        let mut f = Map::new();
+        f.insert(key.into(), json!({"split": split, "hdr": h}));
+        manifest::update(mp, "hdr", f)?;
+    }
+    Ok(())
+}
+
+/// `panodecomp eval`.
+pub fn eval(a: EvalArgs) -> anyhow::Result<ExitCode> {
+    let scenes = load_scenes(&a.data, a.limit, true)
+        .with_context(|| format!("loading held-out scenes from {}", a.data.display()))?;
+    let m = EvalModels {
+        student: optional_net(a.models.join("semantic_student.safetensors"))?
+            .map(Segmenter::new)
+            .transpose()?,
+        teacher: optional_net(a.models.join("semantic_teacher.safetensors"))?
+            .map(Segmenter::new)
+            .transpose()?,
+        hdr: optional_net(a.models.join("hdr.safetensors"))?
+            .map(HdrEstimator::new)
+            .transpose()?,
+    };
+    let r = evaluate(&scenes, &m, !a.no_voting)?;
+    print_report(&format!("held-out split {}", a.data.display()), &r);
+    // The hand-labelled real development set, at the size of the held-out split.
+    let real = if a.real_labels.is_dir() {
+        let (real_scenes, missing) =
+            load_real_set(&a.real_labels, &a.real_images, r.size.0, r.size.1)
+                .with_context(|| format!("loading {}", a.real_labels.display()))?;
+        for m in &missing {
+            eprintln!(
+                "real dev set: {m} not found in {:?}: skipped",
+                a.real_images
+            );
+        }
+        if real_scenes.is_empty() {
+            eprintln!("real dev set: no labelled image found: skipped");
+            None
+        } else {
+            let rr = evaluate(&real_scenes, &m, !a.no_voting)?;
+            print_report(
+                &format!(
+                    "real development set {} (hand labels)",
+                    a.real_labels.display()
+                ),
+                &rr,
+            );
+            Some(rr)
+        }
+    } else {
+        eprintln!(
+            "{} absent: real development set skipped",
+            a.real_labels.display()
+        );
+        None
+    };
     if let Some(p) = &a.json {
-        std::fs::write(p, serde_json::to_string_pretty(&r)?)
-            .with_context(|| format!("writing {}", p.display()))?;
+        std::fs::write(
+            p,
+            serde_json::to_string_pretty(&json!({"synthetic": r, "real_dev": real}))?,
+        )
+        .with_context(|| format!("writing {}", p.display()))?;
     }
     if a.update_manifest {
         let mp = a.models.join("manifest.json");
-        let eval_of = |rep: &Option<pano_learn::metrics::IouReport>| {
-            rep.as_ref().map(serde_json::to_value).transpose()
-        };
         let split = json!({"data": a.data.display().to_string(), "scenes": r.scenes, "size": format!("{}x{}", r.size.0, r.size.1)});
-        if r.student.is_some() {
-            let mut f = Map::new();
-            f.insert("eval".into(), json!({"split": split, "student": eval_of(&r.student)?, "student_post": eval_of(&r.student_post)?,
-                "layout_wall_distance_error": r.layout_wall_distance_error, "layout_ceiling_error": r.layout_ceiling_error}));
-            manifest::update(&mp, "semantic_student", f)?;
-        }
-        if r.teacher_pano.is_some() {
-            let mut f = Map::new();
-            f.insert("eval".into(), json!({"split": split, "teacher_on_panorama": eval_of(&r.teacher_pano)?, "voting_14_views": eval_of(&r.voting)?}));
-            manifest::update(&mp, "semantic_teacher", f)?;
-        }
-        if let Some(h) = &r.hdr {
-            let mut f = Map::new();
-            f.insert("eval".into(), json!({"split": split, "hdr": h}));
-            manifest::update(&mp, "hdr", f)?;
+        record_eval(&mp, "eval", split, &r)?;
+        if let Some(rr) = &real {
+            let split = json!({"labels": a.real_labels.display().to_string(), "panoramas": rr.scenes,
+                "size": format!("{}x{}", rr.size.0, rr.size.1), "note": "hand-labelled real development set; the HDR network trains on these HDRs, so its real figures are not held out"});
+            record_eval(&mp, "eval_real", split, rr)?;
         }
         eprintln!("metrics written to {}", mp.display());
     }

@@ -1,6 +1,6 @@
 //! The held-out evaluation: per-class IoU and mIoU of the student (raw and
 //! post-processed), of the teacher applied directly to the panorama and of the 14-view
-//! voting baseline; HDR log-RMSE (against the LDR-as-HDR baseline) and the IoU of lamp
+//! voting baseline (raw and with the same post-processing as the student); HDR log-RMSE (against the LDR-as-HDR baseline) and the IoU of lamp
 //! masks (student lamps, lamps refined by the estimated HDR, and the HDR > 2 mask); the
 //! wall-distance and ceiling-height errors of the layout from the predicted semantics.
 
@@ -50,6 +50,8 @@ pub struct EvalReport {
     pub student_post: Option<IouReport>,
     pub teacher_pano: Option<IouReport>,
     pub voting: Option<IouReport>,
+    /// The voting baseline with the student's post-processing (a like-for-like comparison).
+    pub voting_post: Option<IouReport>,
     pub hdr: Option<HdrReport>,
     /// Median over scenes of the median relative per-column wall-distance error of the
     /// Manhattan layout from the post-processed student semantics (camera height 1).
@@ -78,6 +80,7 @@ pub fn evaluate(scenes: &[Scene], m: &EvalModels, voting: bool) -> Result<EvalRe
     let mut c_post = Confusion::default();
     let mut c_tea = Confusion::default();
     let mut c_vote = Confusion::default();
+    let mut c_vote_post = Confusion::default();
     let (mut se, mut se_ldr, mut n) = (0.0f64, 0.0f64, 0u64);
     let (mut ss, mut ss_ldr, mut ns) = (0.0f64, 0.0f64, 0u64);
     let (mut l_stu, mut l_ref, mut l_hdr) = ((0, 0), (0, 0), (0, 0));
@@ -125,7 +128,10 @@ pub fn evaluate(scenes: &[Scene], m: &EvalModels, voting: bool) -> Result<EvalRe
             let (pred, _) = te.segment_pano(&s.rgb)?;
             c_tea.add(&s.semantic, &pred);
             if voting {
-                c_vote.add(&s.semantic, &te.segment_by_voting(&s.rgb)?);
+                let vote = te.segment_by_voting(&s.rgb)?;
+                c_vote.add(&s.semantic, &vote);
+                let post = postprocess(&vote, est_hdr.as_ref(), &post_params);
+                c_vote_post.add(&s.semantic, &post);
             }
         }
     }
@@ -145,6 +151,7 @@ pub fn evaluate(scenes: &[Scene], m: &EvalModels, voting: bool) -> Result<EvalRe
         student_post: m.student.as_ref().map(|_| c_post.report()),
         teacher_pano: m.teacher.as_ref().map(|_| c_tea.report()),
         voting: (m.teacher.is_some() && voting).then(|| c_vote.report()),
+        voting_post: (m.teacher.is_some() && voting).then(|| c_vote_post.report()),
         hdr,
         layout_wall_distance_error: median(&mut lay_err),
         layout_ceiling_error: median(&mut ceil_err),

@@ -24,6 +24,7 @@ pub mod metrics;
 pub mod net;
 pub mod plot;
 pub mod postprocess;
+pub mod real_labels;
 pub mod segment;
 pub mod train_semantic;
 pub mod trainer;
