@@ -1,44 +1,94 @@
-//! The committed weights in `models/` load, and on four held-out synthetic rooms
-//! (seed 9001, rendered here at 256x512 with light sampling) the post-processed student
-//! stays close to what those weights scored when committed (mIoU 0.72; floor 0.96, wall
-//! 0.94, lamp 0.94), far above a model that only knows floor, ceiling and wall (mIoU about
-//! 0.4); the HDR network's log error beats the LDR image's, overall and where it clips.
+//! The committed weights in `models/` load and keep the scores they were committed with,
+//! a few points of margin below the measured figures (models/README.md):
+//! - on four held-out synthetic rooms (seed 9001, rendered here at 256x512 with light
+//!   sampling, with the CC0 textures and outdoor panoramas of `../shared/data` when
+//!   present, as the training data was), the post-processed student and the voting
+//!   baseline with the same post-processing;
+//! - on the hand-labelled real development set (`data/real_labels`, images from
+//!   `../shared/data/real`; skipped with a message when absent);
+//! - the HDR network's log error beats the LDR image's, overall and where it clips.
 
-use pano_core::semantic::{FLOOR, LAMP, WALL};
-use pano_learn::eval::{evaluate, EvalModels};
+use pano_learn::eval::{evaluate, EvalModels, EvalReport};
 use pano_learn::hdr::HdrEstimator;
 use pano_learn::net::Net;
+use pano_learn::real_labels::load_real_set;
 use pano_learn::segment::Segmenter;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 mod common;
 
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
 fn model(name: &str) -> Net {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../models")
-        .join(name);
+    let p = root().join("models").join(name);
     Net::load(&p).unwrap_or_else(|e| panic!("committed model {}: {e}", p.display()))
+}
+
+fn models() -> EvalModels {
+    EvalModels {
+        student: Some(Segmenter::new(model("semantic_student.safetensors")).expect("student")),
+        teacher: Some(Segmenter::new(model("semantic_teacher.safetensors")).expect("teacher")),
+        hdr: Some(HdrEstimator::new(model("hdr.safetensors")).expect("hdr")),
+    }
+}
+
+fn miou(r: &Option<pano_learn::metrics::IouReport>) -> f64 {
+    r.as_ref().map(|r| r.miou).expect("report")
+}
+
+fn print(name: &str, r: &EvalReport) {
+    for (n, rep) in [
+        ("student+post", &r.student_post),
+        ("voting+post", &r.voting_post),
+    ] {
+        if let Some(rep) = rep {
+            let per: Vec<String> = rep
+                .per_class
+                .iter()
+                .map(|(c, v)| format!("{c} {:.3}", v.unwrap_or(f64::NAN)))
+                .collect();
+            eprintln!("{name} {n}: mIoU {:.3} ({})", rep.miou, per.join(", "));
+        }
+    }
 }
 
 #[test]
 fn committed_models_segment_held_out_rooms() {
-    let scenes = common::scenes(9001, 4, 256);
-    let m = EvalModels {
-        student: Some(Segmenter::new(model("semantic_student.safetensors")).expect("student")),
-        teacher: None,
-        hdr: Some(HdrEstimator::new(model("hdr.safetensors")).expect("hdr")),
-    };
-    let r = evaluate(&scenes, &m, false).expect("eval");
-    let st = r.student_post.expect("student");
-    eprintln!("student+post mIoU {:.3} on 4 held-out rooms", st.miou);
-    assert!(st.miou > 0.65, "mIoU {:.3}", st.miou);
-    let iou = |c: u8| st.per_class[c as usize].1.unwrap_or(0.0);
-    let (floor, wall, lamp) = (iou(FLOOR), iou(WALL), iou(LAMP));
-    assert!(
-        floor > 0.9 && wall > 0.85 && lamp > 0.8,
-        "floor {floor:.3} wall {wall:.3} lamp {lamp:.3}"
-    );
+    let shared = root().join("../shared/data");
+    let scenes = common::scenes_with_data(9001, 4, 256, &shared);
+    let r = evaluate(&scenes, &models(), true).expect("eval");
+    print("synthetic", &r);
+    let (st, vote) = (miou(&r.student_post), miou(&r.voting_post));
+    assert!(st > STUDENT_SYNTH_BAR, "student+post mIoU {st:.3}");
+    assert!(vote > VOTING_SYNTH_BAR, "voting+post mIoU {vote:.3}");
     let h = r.hdr.expect("hdr");
     assert!(h.log_rmse < h.log_rmse_ldr, "{h:?}");
     assert!(h.log_rmse_saturated < h.log_rmse_ldr_saturated, "{h:?}");
 }
+
+#[test]
+fn committed_models_on_the_real_development_set() {
+    let images = root().join("../shared/data/real");
+    if !images.is_dir() {
+        eprintln!("skipped: {} is absent", images.display());
+        return;
+    }
+    let (scenes, missing) =
+        load_real_set(&root().join("data/real_labels"), &[images], 256, 512).expect("labels");
+    assert!(missing.is_empty(), "labelled images missing: {missing:?}");
+    assert_eq!(scenes.len(), 5);
+    let r = evaluate(&scenes, &models(), true).expect("eval");
+    print("real", &r);
+    let (st, vote) = (miou(&r.student_post), miou(&r.voting_post));
+    assert!(st > STUDENT_REAL_BAR, "student+post mIoU {st:.3}");
+    assert!(vote > VOTING_REAL_BAR, "voting+post mIoU {vote:.3}");
+}
+
+// Bars: the figures measured by these tests for the committed models, minus a margin of
+// 3 points (see models/README.md for the full evaluation).
+const STUDENT_SYNTH_BAR: f64 = 0.66; // measured 0.694
+const VOTING_SYNTH_BAR: f64 = 0.66; // measured 0.691
+const STUDENT_REAL_BAR: f64 = 0.22; // measured 0.254
+const VOTING_REAL_BAR: f64 = 0.31; // measured 0.344

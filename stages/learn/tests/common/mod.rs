@@ -35,3 +35,28 @@ pub fn scenes(seed: u64, n: u64, h: usize) -> Vec<Scene> {
         })
         .collect()
 }
+
+/// [`scenes`] rendered with the CC0 floor textures and outdoor panoramas of `shared`
+/// (`../shared/data`) where they exist, as `panodecomp synth` does by default.
+pub fn scenes_with_data(seed: u64, n: u64, h: usize, shared: &std::path::Path) -> Vec<Scene> {
+    let cfg = SynthConfig {
+        supersampling: 1,
+        spec_samples: 2,
+        textures_dir: Some(shared.join("textures")).filter(|p| p.is_dir()),
+        outdoor_dir: Some(shared.join("outdoor")).filter(|p| p.is_dir()),
+        ..SynthConfig::new(h, 2 * h)
+    };
+    (0..n)
+        .map(|k| {
+            let s = render_scene(&cfg, seed, k)
+                .unwrap_or_else(|e| panic!("render room {k} of seed {seed}: {e}"));
+            Scene {
+                id: s.id,
+                rgb: s.rgb,
+                semantic: s.semantic,
+                hdr: Some(s.image_hdr),
+                layout: Some(s.layout),
+            }
+        })
+        .collect()
+}
