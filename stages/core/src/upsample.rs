@@ -187,6 +187,15 @@ pub fn guided_upsample(
     out
 }
 
+/// The largest high-resolution size (rows; columns = 2 x rows) of the `hires/` outputs.
+pub const HIRES_MAX_HEIGHT: usize = 1024;
+
+/// The high-resolution size of an original of `h` rows: itself, capped at
+/// [`HIRES_MAX_HEIGHT`] (CONVENTIONS: 1024x2048, or the input's own size when smaller).
+pub fn hires_height(h: usize) -> usize {
+    h.min(HIRES_MAX_HEIGHT)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -275,13 +284,4 @@ mod tests {
             mse(&b)
         );
     }
-}
-
-/// The largest high-resolution size (rows; columns = 2 x rows) of the `hires/` outputs.
-pub const HIRES_MAX_HEIGHT: usize = 1024;
-
-/// The high-resolution size of an original of `h` rows: itself, capped at
-/// [`HIRES_MAX_HEIGHT`] (CONVENTIONS: 1024x2048, or the input's own size when smaller).
-pub fn hires_height(h: usize) -> usize {
-    h.min(HIRES_MAX_HEIGHT)
 }
