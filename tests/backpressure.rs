@@ -22,7 +22,7 @@ fn big(input: &StageInput<'_>) -> Result<Artifacts, StageError> {
 
 fn slow(input: &StageInput<'_>) -> Result<Artifacts, StageError> {
     std::thread::sleep(Duration::from_millis(25));
-    Ok(Artifacts::new().with("@n", input.get("@big")?.len().to_le_bytes().to_vec()))
+    Ok(Artifacts::new().with("@n", input.get("big")?.len().to_le_bytes().to_vec()))
 }
 
 #[test]

@@ -266,19 +266,31 @@ fn invalid_yaml_syntax_is_an_error_not_a_crash() {
     assert!(e.starts_with("p.yaml:"), "{e}");
 }
 
-#[test]
-fn validate_command_exits_2_on_errors() {
-    let d = std::env::temp_dir().join(format!("pd-validate-{}", std::process::id()));
-    std::fs::create_dir_all(&d).expect("dir");
-    let f = d.join("bad.yaml");
-    std::fs::write(&f, "name: t\nsource:\n  synth: { count: 2 }\nstages:\n  - id: a\n    kind: nope\nsink:\n  dir: out\n").expect("w");
+/// `panodecomp validate` on `yaml` written to `dir/name`: exit code and stderr.
+fn validate_file(dir: &Path, name: &str, yaml: &str) -> (Option<i32>, String) {
+    let f = dir.join(name);
+    std::fs::write(&f, yaml).expect("write pipeline");
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_panodecomp"))
         .arg("validate")
         .arg(&f)
         .output()
         .expect("run");
-    assert_eq!(out.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&out.stderr);
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stderr).to_string(),
+    )
+}
+
+#[test]
+fn validate_command_exits_2_on_errors() {
+    let d = std::env::temp_dir().join(format!("pd-validate-{}", std::process::id()));
+    std::fs::create_dir_all(&d).expect("dir");
+    let (code, err) = validate_file(
+        &d,
+        "bad.yaml",
+        "name: t\nsource:\n  synth: { count: 2 }\nstages:\n  - id: a\n    kind: nope\nsink:\n  dir: out\n",
+    );
+    assert_eq!(code, Some(2));
     assert!(
         err.contains("bad.yaml:6:11: unknown stage kind `nope`"),
         "{err}"
@@ -295,15 +307,12 @@ fn validate_command_exits_2_on_errors() {
         String::from_utf8_lossy(&ok.stderr)
     );
     // The sun search with no provider of sunlight: exit 2, naming the port and the line.
-    let f = d.join("nosun.yaml");
-    std::fs::write(&f, "name: t\nsource:\n  synth: { count: 2 }\nstages:\n  - id: semantic\n    kind: semantic\n  - id: sun\n    kind: sun_direction\nsink:\n  dir: out\n").expect("w");
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_panodecomp"))
-        .arg("validate")
-        .arg(&f)
-        .output()
-        .expect("run");
-    assert_eq!(out.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&out.stderr);
+    let (code, err) = validate_file(
+        &d,
+        "nosun.yaml",
+        "name: t\nsource:\n  synth: { count: 2 }\nstages:\n  - id: semantic\n    kind: semantic\n  - id: sun\n    kind: sun_direction\nsink:\n  dir: out\n",
+    );
+    assert_eq!(code, Some(2));
     assert!(
         err.contains(
             "nosun.yaml:8:11: input port `sunlight` (image) of stage `sun` has no provider"

@@ -80,9 +80,9 @@ pub struct StageInput<'a> {
 }
 
 impl StageInput<'_> {
-    /// The value of input port `port` (`"semantic"`; `"@semantic"` is accepted too).
+    /// The value of input port `port` (`"semantic"`).
     pub fn get(&self, port: &str) -> Result<&[u8], StageError> {
-        let name = port.strip_prefix('@').unwrap_or(port);
+        let name = port;
         let missing = |from: String| StageError::MissingInput {
             name: name.to_string(),
             from,

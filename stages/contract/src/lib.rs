@@ -25,4 +25,4 @@ pub use item::{Item, Locator};
 pub use kind::{failed, Kind, Role, Stage, StageError, StageInput, StageKind};
 pub use port::{ArtifactType, Port};
 pub use registry::{RegisterError, Registry};
-pub use size::parse_size;
+pub use size::{parse_size, PanoSize};

@@ -6,27 +6,19 @@
 //! down to at most 1024x2048, for the `hires` stage (internal, never written by the sink).
 
 use pano_contract::{
-    artifacts::encode_image, failed, parse_size, ArtifactType, Artifacts, Kind, Locator, Port,
-    Role, Stage, StageError, StageInput,
+    artifacts::encode_image, failed, ArtifactType, Artifacts, Kind, Locator, PanoSize, Port, Role,
+    Stage, StageError, StageInput,
 };
 use pano_core::color;
 use pano_core::io::{self, Encoding, ReadOptions};
 use pano_core::resize;
 use serde::{Deserialize, Serialize};
 
-#[derive(Clone, Debug, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct DecodeParams {
     /// Working size `HxW`.
-    pub size: String,
-}
-
-impl Default for DecodeParams {
-    fn default() -> Self {
-        DecodeParams {
-            size: "256x512".into(),
-        }
-    }
+    pub size: PanoSize,
 }
 
 /// The `decode` kind.
@@ -55,12 +47,11 @@ impl Kind for Decode {
             Port::new("image_full", ArtifactType::Image),
         ]
     }
-    fn check(&self, p: &DecodeParams) -> Result<(), String> {
-        parse_size(&p.size).map(|_| ())
-    }
     fn instantiate(&self, p: &DecodeParams) -> Result<Box<dyn Stage>, StageError> {
-        let (height, width) = parse_size(&p.size).map_err(StageError::Failed)?;
-        Ok(Box::new(DecodeStage { height, width }))
+        Ok(Box::new(DecodeStage {
+            height: p.size.height,
+            width: p.size.width,
+        }))
     }
 }
 

@@ -7,7 +7,7 @@
 use crate::{Synth, SynthConfig};
 use pano_contract::artifacts::{encode_grid_u8, encode_image};
 use pano_contract::{
-    failed, parse_size, ArtifactType, Artifacts, Kind, Locator, Port, Role, Stage, StageError,
+    failed, ArtifactType, Artifacts, Kind, Locator, PanoSize, Port, Role, Stage, StageError,
     StageInput,
 };
 use serde::{Deserialize, Serialize};
@@ -16,7 +16,7 @@ use std::path::PathBuf;
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SynthParams {
-    pub size: String,
+    pub size: PanoSize,
     /// Folder of floor textures (procedural materials only when absent).
     pub textures: Option<PathBuf>,
     /// Folder of outdoor HDR panoramas seen through the windows (procedural sky when absent).
@@ -26,7 +26,7 @@ pub struct SynthParams {
 impl Default for SynthParams {
     fn default() -> Self {
         SynthParams {
-            size: "256x512".into(),
+            size: PanoSize::default(),
             textures: None,
             outdoor: None,
         }
@@ -63,15 +63,11 @@ impl Kind for SynthKind {
             Port::new("gt.sunlight", ArtifactType::Image),
         ]
     }
-    fn check(&self, p: &SynthParams) -> Result<(), String> {
-        parse_size(&p.size).map(|_| ())
-    }
     fn path_params(&self) -> &'static [&'static str] {
         &["textures", "outdoor"]
     }
     fn instantiate(&self, p: &SynthParams) -> Result<Box<dyn Stage>, StageError> {
-        let (h, w) = parse_size(&p.size).map_err(StageError::Failed)?;
-        let mut cfg = SynthConfig::new(h, w);
+        let mut cfg = SynthConfig::new(p.size.height, p.size.width);
         cfg.textures_dir = p.textures.clone();
         cfg.outdoor_dir = p.outdoor.clone();
         let synth = Synth::new(cfg).map_err(failed)?;
