@@ -13,7 +13,7 @@ use pano_contract::{
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 
-#[derive(Clone, Debug, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SynthParams {
     pub size: PanoSize,
@@ -21,16 +21,6 @@ pub struct SynthParams {
     pub textures: Option<PathBuf>,
     /// Folder of outdoor HDR panoramas seen through the windows (procedural sky when absent).
     pub outdoor: Option<PathBuf>,
-}
-
-impl Default for SynthParams {
-    fn default() -> Self {
-        SynthParams {
-            size: PanoSize::default(),
-            textures: None,
-            outdoor: None,
-        }
-    }
 }
 
 /// The `synth` kind.
