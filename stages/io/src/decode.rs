@@ -97,15 +97,9 @@ impl Stage for DecodeStage {
         };
         let to_srgb =
             |img: &pano_core::Image| img.map(|v| color::quantize8(color::linear_to_srgb(v)));
-        let srgb = if (linear.height, linear.width) == (self.height, self.width)
-            && decoded.encoding == Encoding::Srgb8
-        {
-            // Already 8-bit at the working size: keep the pixels exactly (no round trip
-            // through linear light), so a rendered rgb.png reads back as it was rendered.
-            decoded.image
-        } else {
-            to_srgb(&resize::resize_area(&linear, self.height, self.width))
-        };
+        // An 8-bit input already at the working size comes back exactly: the sRGB curve's
+        // round trip errs by far less than half a code, which quantize8 rounds away.
+        let srgb = to_srgb(&resize::resize_area(&linear, self.height, self.width));
         let png = io::encode_png8(&srgb).map_err(failed)?;
         let mut a = Artifacts::new()
             .with("@image", encode_image(&srgb))
