@@ -8,6 +8,7 @@
 //! renderer's ground truth; the supervised and hybrid variants also read the synthetic
 //! ground-truth components.
 
+use super::provenance::{command_line, data_seeds, manifest_entry, refuse_held_out, Trained};
 use anyhow::{bail, Context};
 use pano_core::{Grid, Image};
 use pano_learn::effects::{Effects, EffectsNet};
@@ -16,7 +17,7 @@ use pano_learn::effects_data::{
 };
 use pano_learn::eval_effects::{iou_curve, FloorCase, IouCurve, THRESHOLDS};
 use pano_learn::manifest;
-use pano_learn::net::{sha256_file, Net};
+use pano_learn::net::Net;
 use pano_learn::train_effects::{
     train_effects, EffectsTrainParams, EffectsTrainer, StepLosses, Variant,
 };
@@ -24,9 +25,6 @@ use pano_learn::trainer::TrainRun;
 use serde_json::{json, Map, Value};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-
-/// The held-out synthetic split.
-const HELD_OUT_SEED: u64 = 9001;
 
 #[derive(clap::Args)]
 pub struct TrainEffectsArgs {
@@ -92,26 +90,6 @@ pub struct TrainEffectsArgs {
     checkpoint_every: u64,
 }
 
-fn command_line() -> String {
-    std::env::args().collect::<Vec<_>>().join(" ")
-}
-
-fn seeds_of(samples: &[EffectsSample]) -> Vec<u64> {
-    let mut v: Vec<u64> = samples
-        .iter()
-        .filter_map(|s| {
-            s.id.strip_prefix("synth_s")?
-                .split('_')
-                .next()?
-                .parse()
-                .ok()
-        })
-        .collect();
-    v.sort_unstable();
-    v.dedup();
-    v
-}
-
 fn load_split(
     data: &Path,
     limit: usize,
@@ -145,13 +123,8 @@ pub fn train(a: TrainEffectsArgs) -> anyhow::Result<ExitCode> {
         )
     })?;
     let all = load_split(&a.data, a.limit, &pred, a.cache.as_ref())?;
-    let seeds = seeds_of(&all);
-    if seeds.contains(&HELD_OUT_SEED) {
-        bail!(
-            "{} holds held-out scenes (seed 9001): refusing to train on them",
-            a.data.display()
-        );
-    }
+    refuse_held_out(all.iter().map(|s| s.id.as_str()), &a.data)?;
+    let seeds = data_seeds(all.iter().map(|s| s.id.as_str()));
     let (mut sup, mut unsup) = (all, Vec::new());
     if variant == Variant::Hybrid {
         let keep = ((sup.len() as f64) * (1.0 - a.withhold)).round().max(1.0) as usize;
@@ -226,25 +199,17 @@ pub fn train(a: TrainEffectsArgs) -> anyhow::Result<ExitCode> {
         },
     )?;
     let weights = run.weights_path();
-    let sha = sha256_file(&weights)?;
-    let mut f = Map::new();
-    f.insert("file".into(), json!(format!("{name}.safetensors")));
-    f.insert("sha256".into(), json!(sha));
-    f.insert("command".into(), json!(command_line()));
+    let mut f = manifest_entry(&Trained {
+        weights: &weights,
+        seeds,
+        scenes: sup.len(),
+        height: a.height,
+        steps: s.steps,
+        wall_time_s: s.wall_time_s,
+    })?;
+    let sha = f["sha256"].clone();
     f.insert("variant".into(), json!(variant.name()));
-    f.insert("data_seed".into(), json!(seeds));
-    f.insert("train_scenes".into(), json!(sup.len()));
     f.insert("unlabelled_images".into(), json!(unsup.len()));
-    f.insert(
-        "train_resolution".into(),
-        json!(format!("{}x{}", a.height, 2 * a.height)),
-    );
-    f.insert("steps".into(), json!(s.steps));
-    f.insert(
-        "wall_time_s".into(),
-        json!((s.wall_time_s * 10.0).round() / 10.0),
-    );
-    f.insert("threads".into(), json!(rayon::current_num_threads()));
     f.insert("first_loss".into(), json!(s.first.generator));
     f.insert("final_loss".into(), json!(s.last.generator));
     f.insert("first_losses".into(), serde_json::to_value(s.first)?);

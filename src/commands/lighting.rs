@@ -22,7 +22,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 /// The held-out synthetic split: never used for training.
-const HELD_OUT_SEED: u64 = 9001;
+use super::provenance::HELD_OUT_SEED;
 const DEFAULT_TEXTURES: &str = "../shared/data/textures";
 
 #[derive(clap::Args)]

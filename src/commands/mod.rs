@@ -7,6 +7,7 @@ pub mod nats;
 pub mod nets;
 pub mod pool;
 pub mod progress_display;
+pub mod provenance;
 pub mod real_labels;
 pub mod removal_data;
 pub mod removal_eval;

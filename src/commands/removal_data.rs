@@ -157,11 +157,6 @@ fn resized(s: RemovalSample, height: usize) -> RemovalSample {
     }
 }
 
-/// The synth seed of a scene id (`synth_s<seed>_<k>`).
-pub fn scene_seed(id: &str) -> Option<u64> {
-    id.strip_prefix("synth_s")?.split('_').next()?.parse().ok()
-}
-
 /// Synthetic samples (at most `limit`) of the scene folders under `root`, predicted at
 /// their own size and resized to `height` (`None`: kept).
 pub fn synthetic_samples(
@@ -244,15 +239,4 @@ pub fn real_samples(
         }
     }
     Ok(out)
-}
-
-/// Refuses held-out scenes (seed 9001) for training.
-pub fn refuse_held_out(samples: &[RemovalSample], root: &Path) -> anyhow::Result<()> {
-    if samples.iter().any(|s| scene_seed(&s.id) == Some(9001)) {
-        bail!(
-            "{} holds held-out scenes (seed 9001): refusing to train on them",
-            root.display()
-        );
-    }
-    Ok(())
 }

@@ -118,7 +118,7 @@ fn held_out(a: &RemovalEvalCommon) -> anyhow::Result<(Predictors, Vec<RemovalSam
         .with_context(|| format!("held-out scenes of {}", a.data.display()))?;
     if let Some(bad) = s
         .iter()
-        .find(|s| super::removal_data::scene_seed(&s.id) != Some(9001))
+        .find(|s| super::provenance::scene_seed(&s.id) != Some(super::provenance::HELD_OUT_SEED))
     {
         eprintln!(
             "warning: {} is not a held-out scene (seed 9001): the figures are not held-out",

@@ -6,6 +6,7 @@
 //! `panodecomp eval`: IoU / mIoU of student, teacher-on-panorama and 14-view voting, HDR
 //! log-RMSE and lamp-mask IoU on the held-out split; `--update-manifest` stores them.
 
+use super::provenance::{data_seeds, manifest_entry, refuse_held_out, Trained};
 use anyhow::{bail, Context};
 use pano_core::semantic::NAMES;
 use pano_learn::data::{load_scenes, read_real_hdr, real_hdr_paths};
@@ -150,36 +151,10 @@ struct HdrArgs {
     saturated_weight: f32,
 }
 
-pub(crate) fn command_line() -> String {
-    std::env::args().collect::<Vec<_>>().join(" ")
-}
-
-/// The synth seeds of the scene ids (`synth_s<seed>_<k>`).
-fn data_seeds(scenes: &[Scene]) -> Vec<u64> {
-    let mut v: Vec<u64> = scenes
-        .iter()
-        .filter_map(|s| {
-            s.id.strip_prefix("synth_s")?
-                .split('_')
-                .next()?
-                .parse()
-                .ok()
-        })
-        .collect();
-    v.sort_unstable();
-    v.dedup();
-    v
-}
-
 fn load_training(c: &CommonArgs, with_hdr: bool) -> anyhow::Result<Vec<Scene>> {
     let scenes = load_scenes(&c.data, c.limit, with_hdr)
         .with_context(|| format!("loading training scenes from {}", c.data.display()))?;
-    if data_seeds(&scenes).contains(&9001) {
-        bail!(
-            "{} holds held-out scenes (seed 9001): refusing to train on them",
-            c.data.display()
-        );
-    }
+    refuse_held_out(scenes.iter().map(|s| s.id.as_str()), &c.data)?;
     Ok(scenes)
 }
 
@@ -202,27 +177,14 @@ fn record(
     net: &Net,
     extra: Map<String, Value>,
 ) -> anyhow::Result<()> {
-    let sha = sha256_file(&s.weights)?;
-    let h = scenes.first().map(|s| s.rgb.height).unwrap_or(0);
-    let mut f = Map::new();
-    f.insert(
-        "file".into(),
-        json!(s
-            .weights
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())),
-    );
-    f.insert("sha256".into(), json!(sha));
-    f.insert("command".into(), json!(command_line()));
-    f.insert("data_seed".into(), json!(data_seeds(scenes)));
-    f.insert("train_scenes".into(), json!(scenes.len()));
-    f.insert("train_resolution".into(), json!(format!("{h}x{}", 2 * h)));
-    f.insert("steps".into(), json!(s.steps));
-    f.insert(
-        "wall_time_s".into(),
-        json!((s.wall_time_s * 10.0).round() / 10.0),
-    );
-    f.insert("threads".into(), json!(rayon::current_num_threads()));
+    let mut f = manifest_entry(&Trained {
+        weights: &s.weights,
+        seeds: data_seeds(scenes.iter().map(|s| s.id.as_str())),
+        scenes: scenes.len(),
+        height: scenes.first().map(|s| s.rgb.height).unwrap_or(0),
+        steps: s.steps,
+        wall_time_s: s.wall_time_s,
+    })?;
     f.insert("first_loss".into(), json!(s.first_loss));
     f.insert("final_loss".into(), json!(s.final_loss));
     f.insert("resumed_from".into(), json!(s.resumed_from));
@@ -230,15 +192,16 @@ fn record(
     f.insert("precision".into(), json!(net.precision.name()));
     f.insert("spec".into(), serde_json::to_value(&net.spec)?);
     f.extend(extra);
-    manifest::update(&out.join("manifest.json"), name, f)?;
     eprintln!(
-        "{name}: {} steps in {:.0} s, loss {:.4} -> {:.4}, weights {} (sha256 {sha})",
+        "{name}: {} steps in {:.0} s, loss {:.4} -> {:.4}, weights {} (sha256 {})",
         s.steps,
         s.wall_time_s,
         s.first_loss,
         s.final_loss,
-        s.weights.display()
+        s.weights.display(),
+        f["sha256"]
     );
+    manifest::update(&out.join("manifest.json"), name, f)?;
     Ok(())
 }
 

@@ -3,8 +3,9 @@
 //! inputs the stages see at inference (the effects network's specular and sunlight, the
 //! student's semantics), seeded and resumable, recorded in `<out>/manifest.json`.
 
-use super::removal_data::{real_samples, refuse_held_out, synthetic_samples, Predictors};
-use super::train::{command_line, printer};
+use super::provenance::{data_seeds, manifest_entry, refuse_held_out, Trained};
+use super::removal_data::{real_samples, synthetic_samples, Predictors};
+use super::train::printer;
 use anyhow::bail;
 use pano_learn::diffuse::INPUTS as DIFFUSE_INPUTS;
 use pano_learn::manifest;
@@ -111,7 +112,7 @@ fn run_for(c: &RemovalCommon, name: &str) -> TrainRun {
 fn load(c: &RemovalCommon) -> anyhow::Result<(Predictors, Vec<RemovalSample>)> {
     let pred = Predictors::load(effects_path(&c.effects), &c.semantic)?;
     let samples = synthetic_samples(&c.data, c.limit, Some(c.height), &pred)?;
-    refuse_held_out(&samples, &c.data)?;
+    refuse_held_out(samples.iter().map(|s| s.id.as_str()), &c.data)?;
     eprintln!(
         "{} training scenes at {}x{} (inputs: {}; semantics {})",
         samples.len(),
@@ -131,38 +132,14 @@ fn record(
     net: &Net,
     extra: Map<String, Value>,
 ) -> anyhow::Result<()> {
-    let sha = sha256_file(&s.weights)?;
-    let mut seeds: Vec<u64> = samples
-        .iter()
-        .filter_map(|s| super::removal_data::scene_seed(&s.id))
-        .collect();
-    seeds.sort_unstable();
-    seeds.dedup();
-    let mut f = Map::new();
-    f.insert(
-        "file".into(),
-        json!(s
-            .weights
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())),
-    );
-    f.insert("sha256".into(), json!(sha));
-    f.insert("command".into(), json!(command_line()));
-    f.insert("data_seed".into(), json!(seeds));
-    f.insert(
-        "train_scenes".into(),
-        json!(samples.iter().filter(|s| s.gt.is_some()).count()),
-    );
-    f.insert(
-        "train_resolution".into(),
-        json!(format!("{}x{}", c.height, 2 * c.height)),
-    );
-    f.insert("steps".into(), json!(s.steps));
-    f.insert(
-        "wall_time_s".into(),
-        json!((s.wall_time_s * 10.0).round() / 10.0),
-    );
-    f.insert("threads".into(), json!(rayon::current_num_threads()));
+    let mut f = manifest_entry(&Trained {
+        weights: &s.weights,
+        seeds: data_seeds(samples.iter().map(|s| s.id.as_str())),
+        scenes: samples.iter().filter(|s| s.gt.is_some()).count(),
+        height: c.height,
+        steps: s.steps,
+        wall_time_s: s.wall_time_s,
+    })?;
     f.insert("first_loss".into(), json!(s.first_loss));
     f.insert("final_loss".into(), json!(s.final_loss));
     f.insert("resumed_from".into(), json!(s.resumed_from));
@@ -184,14 +161,16 @@ fn record(
         json!({"effects": effects, "semantic": sha256_file(&c.semantic)?}),
     );
     f.extend(extra);
+    let sha = f["sha256"].clone();
     manifest::update(&c.out.join("manifest.json"), name, f)?;
     eprintln!(
-        "{name}: {} steps in {:.0} s, loss {:.4} -> {:.4}, weights {} (sha256 {sha})",
+        "{name}: {} steps in {:.0} s, loss {:.4} -> {:.4}, weights {} (sha256 {})",
         s.steps,
         s.wall_time_s,
         s.first_loss,
         s.final_loss,
-        s.weights.display()
+        s.weights.display(),
+        sha
     );
     Ok(())
 }
@@ -292,7 +271,7 @@ pub fn train_diffuse(a: DiffuseArgs) -> anyhow::Result<ExitCode> {
             ));
             if (step + 1) % every == 0 || step + 1 == c.steps {
                 if let Some(d) = &trainer.disc {
-                    d.net.save(&d.checkpoint)?;
+                    d.save()?;
                 }
             }
             Ok(l)

@@ -24,6 +24,7 @@
 
 pub mod ambient;
 pub mod augment;
+pub mod checkpoint;
 pub mod components;
 pub mod data;
 pub mod diffuse;

@@ -23,6 +23,7 @@
 //! generator total, and `<name>.gan.png` the discriminator and adversarial terms.
 
 use crate::augment::{roll_flip_grid, roll_flip_image};
+use crate::checkpoint::{load_adams, open_loss_log, save_adams, sorted_vars};
 use crate::discriminator::{balanced_weights, weighted_bce_with_logits, LocalDiscriminator};
 use crate::effects::{effects_input, EffectsNet};
 use crate::effects_data::{resize_sample, EffectsSample};
@@ -35,7 +36,6 @@ use pano_core::{Grid, Image};
 use pano_nn::optim::Adam;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
-use std::collections::HashMap;
 use std::io::Write;
 use std::path::Path;
 use std::time::Instant;
@@ -277,18 +277,6 @@ fn scalar(t: &Tensor) -> Result<f64> {
     Ok(t.to_scalar::<f32>()? as f64)
 }
 
-/// The variables of a `VarMap` sorted by name: a fixed order (a `VarMap` is a hash map),
-/// so that an optimiser's checkpointed state maps back onto the same variables.
-fn sorted_vars(vm: &candle_nn::VarMap) -> Result<Vec<candle_core::Var>> {
-    let data = vm
-        .data()
-        .lock()
-        .map_err(|_| LearnError::Model("poisoned VarMap".into()))?;
-    let mut named: Vec<(&String, &candle_core::Var)> = data.iter().collect();
-    named.sort_by(|a, b| a.0.cmp(b.0));
-    Ok(named.into_iter().map(|(_, v)| v.clone()).collect())
-}
-
 /// The generator, the discriminators and their optimisers.
 pub struct EffectsTrainer {
     pub g: EffectsNet,
@@ -490,32 +478,15 @@ impl EffectsTrainer {
     fn save_checkpoint(&self, run: &TrainRun, step: u64, elapsed_s: f64) -> Result<()> {
         let base = run.out_dir.join(&run.name);
         self.g.net.save(&base.with_extension("ckpt.safetensors"))?;
-        let mut opt = HashMap::new();
-        let mut adam_steps = Vec::new();
-        let mut put = |prefix: String, o: &Adam| -> Result<()> {
-            let (st, moments) = o.state();
-            adam_steps.push(st);
-            for (i, (m, v)) in moments.into_iter().enumerate() {
-                opt.insert(
-                    format!("{prefix}.m.{i}"),
-                    Tensor::from_slice(m, m.len(), &Device::Cpu)?,
-                );
-                opt.insert(
-                    format!("{prefix}.v.{i}"),
-                    Tensor::from_slice(v, v.len(), &Device::Cpu)?,
-                );
-            }
-            Ok(())
-        };
-        put("g".into(), &self.opt_g)?;
-        for (k, o) in self.opt_d.iter().enumerate() {
-            put(format!("d{k}"), o)?;
-        }
-        let op = base.with_extension("ckpt.optim.safetensors");
-        candle_core::safetensors::save(&opt, &op).map_err(|e| LearnError::BadFile {
-            path: op.clone(),
-            reason: e.to_string(),
-        })?;
+        let mut opts: Vec<(String, &Adam)> = vec![("g".into(), &self.opt_g)];
+        opts.extend(
+            self.opt_d
+                .iter()
+                .enumerate()
+                .map(|(k, o)| (format!("d{k}"), o)),
+        );
+        let named: Vec<(&str, &Adam)> = opts.iter().map(|(p, o)| (p.as_str(), *o)).collect();
+        let adam_steps = save_adams(&base.with_extension("ckpt.optim.safetensors"), &named)?;
         for (k, d) in self.ds.iter().enumerate() {
             d.save_weights(&base.with_extension(format!("ckpt.d{k}.safetensors")))?;
         }
@@ -547,33 +518,19 @@ impl EffectsTrainer {
         for (k, d) in self.ds.iter_mut().enumerate() {
             d.load_weights(&base.with_extension(format!("ckpt.d{k}.safetensors")))?;
         }
-        let op = base.with_extension("ckpt.optim.safetensors");
-        let t =
-            candle_core::safetensors::load(&op, &Device::Cpu).map_err(|e| LearnError::BadFile {
-                path: op.clone(),
-                reason: e.to_string(),
-            })?;
-        let take = |prefix: &str, o: &mut Adam, step: u64| -> Result<()> {
-            let n = o.state().1.len();
-            let mut moments = Vec::with_capacity(n);
-            for i in 0..n {
-                let get = |k: &str| -> Result<Vec<f32>> {
-                    let key = format!("{prefix}.{k}.{i}");
-                    let v = t.get(&key).ok_or_else(|| LearnError::BadFile {
-                        path: op.clone(),
-                        reason: format!("no {key}"),
-                    })?;
-                    Ok(v.to_vec1::<f32>()?)
-                };
-                moments.push((get("m")?, get("v")?));
-            }
-            Ok(o.set_state(step, moments)?)
-        };
-        let steps = |k: usize| st.adam_steps.get(k).copied().unwrap_or(0);
-        take("g", &mut self.opt_g, steps(0))?;
-        for k in 0..self.opt_d.len() {
-            take(&format!("d{k}"), &mut self.opt_d[k], steps(k + 1))?;
-        }
+        let prefixes: Vec<String> = (0..self.opt_d.len()).map(|k| format!("d{k}")).collect();
+        let mut opts: Vec<(&str, &mut Adam)> = vec![("g", &mut self.opt_g)];
+        opts.extend(
+            prefixes
+                .iter()
+                .map(String::as_str)
+                .zip(self.opt_d.iter_mut()),
+        );
+        load_adams(
+            &base.with_extension("ckpt.optim.safetensors"),
+            &mut opts,
+            &st.adam_steps,
+        )?;
         Ok(Some((st.step, st.elapsed_s)))
     }
 }
@@ -605,16 +562,7 @@ pub fn train_effects(
         }
     }
     let csv = run.csv_path();
-    let mut log = std::fs::OpenOptions::new()
-        .create(true)
-        .append(resumed_from.is_some())
-        .write(true)
-        .truncate(resumed_from.is_none())
-        .open(&csv)
-        .map_err(|e| LearnError::io(&csv, e))?;
-    if resumed_from.is_none() {
-        writeln!(log, "{CSV_HEADER}").map_err(|e| LearnError::io(&csv, e))?;
-    }
+    let mut log = open_loss_log(&csv, CSV_HEADER, resumed_from.is_some())?;
     let t0 = Instant::now();
     let (mut first, mut last) = (None, StepLosses::default());
     for step in start..run.steps {

@@ -30,6 +30,7 @@
 
 use crate::ambient::{ambient_forward, ambient_input_in, sunlit_region};
 use crate::augment::{roll_flip_grid, roll_flip_image};
+use crate::checkpoint::{load_adams, save_adams, sorted_vars};
 use crate::components::{component_mask, mask_dilation, mask_image, stack_tensor, Components};
 use crate::data::pano_elevation;
 use crate::diffuse::{diffuse_forward, diffuse_input};
@@ -40,7 +41,7 @@ use pano_core::{Grid, Image};
 use pano_nn::optim::Adam;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Fine specular mask threshold (sRGB units: 8 codes, as the synthetic `gt_spec_mask`).
 pub const SPEC_THRESHOLD: f32 = 8.0 / 255.0;
@@ -301,18 +302,49 @@ pub struct Discriminator {
 }
 
 impl Discriminator {
-    /// A fresh discriminator, or the one in `checkpoint` when `resume` and it exists.
+    /// A fresh discriminator, or the one in `checkpoint` (weights and Adam state) when
+    /// `resume` and it exists.
     pub fn new(seed: u64, lr: f64, checkpoint: PathBuf, resume: bool) -> Result<Discriminator> {
         let mut net = Net::new(discriminator_spec(), seed ^ 0xD15C)?;
+        let mut opt = Adam::new(sorted_vars(&net.vm)?, lr)?;
         if resume && checkpoint.is_file() {
             net.load_weights(&checkpoint)?;
+            let state = Self::optim_path(&checkpoint);
+            let step = Self::step_path(&checkpoint);
+            if state.is_file() && step.is_file() {
+                let k = std::fs::read_to_string(&step)
+                    .map_err(|e| LearnError::io(&step, e))?
+                    .trim()
+                    .parse::<u64>()
+                    .map_err(|e| LearnError::BadFile {
+                        path: step.clone(),
+                        reason: e.to_string(),
+                    })?;
+                load_adams(&state, &mut [("opt", &mut opt)], &[k])?;
+            }
         }
-        let opt = Adam::new(net.vm.all_vars(), lr)?;
         Ok(Discriminator {
             net,
             opt,
             checkpoint,
         })
+    }
+
+    /// Saves the weights and the optimiser state beside them.
+    pub fn save(&self) -> Result<()> {
+        self.net.save(&self.checkpoint)?;
+        let steps = save_adams(&Self::optim_path(&self.checkpoint), &[("opt", &self.opt)])?;
+        let step = Self::step_path(&self.checkpoint);
+        let k = steps.first().copied().unwrap_or(0);
+        std::fs::write(&step, k.to_string()).map_err(|e| LearnError::io(&step, e))
+    }
+
+    fn optim_path(checkpoint: &Path) -> PathBuf {
+        checkpoint.with_extension("optim.safetensors")
+    }
+
+    fn step_path(checkpoint: &Path) -> PathBuf {
+        checkpoint.with_extension("optim.step")
     }
 }
 

@@ -3,9 +3,11 @@
 //! checkpoints (`<name>.ckpt.safetensors` + `<name>.ckpt.json` with the step and elapsed
 //! time) to resume from, the loss log `<name>.loss.csv` and its plot `<name>.loss.png`.
 //!
-//! Resuming restores the weights, the step and the elapsed time; Adam's moment estimates
-//! start again from zero (pano-nn's `Adam` keeps them private), a short re-warm-up.
+//! Resuming restores the weights, the step, the elapsed time and Adam's state (moments and
+//! step count, `<name>.ckpt.optim.safetensors`), so a resumed run continues the
+//! uninterrupted one.
 
+use crate::checkpoint::{load_adams, open_loss_log, save_adams, sorted_vars};
 use crate::error::{LearnError, Result};
 use crate::net::Net;
 use crate::plot::{plot_curves, smooth};
@@ -50,6 +52,9 @@ pub struct TrainSummary {
 struct CheckpointState {
     step: u64,
     elapsed_s: f64,
+    /// Adam's step count (absent in checkpoints written before Adam's state was saved).
+    #[serde(default)]
+    adam_step: Option<u64>,
 }
 
 /// One progress line.
@@ -99,6 +104,8 @@ pub fn train(
     std::fs::create_dir_all(&run.out_dir).map_err(|e| LearnError::io(&run.out_dir, e))?;
     let ckpt_w = run.path(".ckpt.safetensors");
     let ckpt_s = run.path(".ckpt.json");
+    let ckpt_o = run.path(".ckpt.optim.safetensors");
+    let mut opt = Adam::new(sorted_vars(&net.vm)?, run.lr)?;
     let mut start = 0u64;
     let mut elapsed0 = 0.0f64;
     let mut resumed_from = None;
@@ -109,22 +116,19 @@ pub fn train(
             reason: e.to_string(),
         })?;
         net.load_weights(&ckpt_w)?;
+        match st.adam_step {
+            Some(k) if ckpt_o.is_file() => load_adams(&ckpt_o, &mut [("opt", &mut opt)], &[k])?,
+            _ => tracing::warn!(
+                "{}: checkpoint without optimiser state; Adam's moments start from zero",
+                ckpt_s.display()
+            ),
+        }
         start = st.step.min(run.steps);
         elapsed0 = st.elapsed_s;
         resumed_from = Some(start);
     }
     let csv = run.csv_path();
-    let mut log = std::fs::OpenOptions::new()
-        .create(true)
-        .append(resumed_from.is_some())
-        .write(true)
-        .truncate(resumed_from.is_none())
-        .open(&csv)
-        .map_err(|e| LearnError::io(&csv, e))?;
-    if resumed_from.is_none() {
-        writeln!(log, "step,loss,lr,elapsed_s").map_err(|e| LearnError::io(&csv, e))?;
-    }
-    let mut opt = Adam::new(net.vm.all_vars(), run.lr)?;
+    let mut log = open_loss_log(&csv, "step,loss,lr,elapsed_s", resumed_from.is_some())?;
     let t0 = Instant::now();
     let mut first_loss = f64::NAN;
     let mut last_loss = f64::NAN;
@@ -154,9 +158,11 @@ pub fn train(
         });
         if (step + 1) % run.checkpoint_every.max(1) == 0 || step + 1 == run.steps {
             net.save(&ckpt_w)?;
+            let adam = save_adams(&ckpt_o, &[("opt", &opt)])?;
             let st = CheckpointState {
                 step: step + 1,
                 elapsed_s: elapsed,
+                adam_step: adam.first().copied(),
             };
             let s = serde_json::to_string(&st).map_err(|e| LearnError::Model(e.to_string()))?;
             std::fs::write(&ckpt_s, s).map_err(|e| LearnError::io(&ckpt_s, e))?;

@@ -105,3 +105,84 @@ fn student_transfer_loss_reaches_the_network_through_the_warp() {
         vars.len()
     );
 }
+
+/// A run interrupted after a checkpoint and resumed ends with the same weights as an
+/// uninterrupted one: the checkpoint carries Adam's moments and step count, not only the
+/// weights (with fresh moments the resumed steps would differ).
+#[test]
+fn interrupted_and_resumed_run_equals_the_uninterrupted_one() {
+    let sc = common::scenes(100, 2, 64);
+    let tp = TeacherParams {
+        batch: 2,
+        crop: 32,
+        class_weights: class_weights(&sc),
+    };
+    let spec = NetSpec::segmentation(vec![8, 16], 16);
+    let run_in = |dir: &std::path::Path| TrainRun {
+        out_dir: dir.to_path_buf(),
+        name: "t".into(),
+        steps: 24,
+        lr: 3e-3,
+        lr_final_frac: 0.2,
+        seed: 7,
+        checkpoint_every: 12,
+        resume: false,
+    };
+    let weights = |n: &Net| -> Vec<f32> {
+        let mut names: Vec<String> = n.vm.data().lock().expect("vars").keys().cloned().collect();
+        names.sort();
+        let data = n.vm.data().lock().expect("vars");
+        names
+            .iter()
+            .flat_map(|k| {
+                data[k]
+                    .flatten_all()
+                    .and_then(|t| t.to_vec1::<f32>())
+                    .expect("weights")
+            })
+            .collect()
+    };
+    let whole_dir = tempfile::tempdir().expect("tempdir");
+    let mut whole = Net::new(spec.clone(), 3).expect("net");
+    train(
+        &run_in(whole_dir.path()),
+        &mut whole,
+        |n, _, rng| teacher_loss(n, &sc, &tp, rng),
+        |_| {},
+    )
+    .expect("uninterrupted run");
+
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut run = run_in(dir.path());
+    let mut first = Net::new(spec.clone(), 3).expect("net");
+    let crash = train(
+        &run,
+        &mut first,
+        |n, step, rng| {
+            if step == 12 {
+                return Err(pano_learn::error::LearnError::Model("simulated crash".into()));
+            }
+            teacher_loss(n, &sc, &tp, rng)
+        },
+        |_| {},
+    );
+    assert!(crash.is_err(), "the first run stops at step 12");
+    run.resume = true;
+    let mut resumed = Net::new(spec, 99).expect("net");
+    let s = train(
+        &run,
+        &mut resumed,
+        |n, _, rng| teacher_loss(n, &sc, &tp, rng),
+        |_| {},
+    )
+    .expect("resumed run");
+    assert_eq!(s.resumed_from, Some(12));
+    let (a, b) = (weights(&whole), weights(&resumed));
+    assert_eq!(a.len(), b.len());
+    let max_diff = a
+        .iter()
+        .zip(&b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0f32, f32::max);
+    assert!(max_diff < 1e-5, "resumed weights differ by {max_diff}");
+}
