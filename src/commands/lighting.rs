@@ -23,6 +23,7 @@ use std::process::ExitCode;
 
 /// The held-out synthetic split: never used for training.
 use super::provenance::HELD_OUT_SEED;
+use pano_lighting::kinds::SunDirectionParams;
 const DEFAULT_TEXTURES: &str = "../shared/data/textures";
 
 #[derive(clap::Args)]
@@ -70,6 +71,18 @@ pub struct EvalArgs {
     /// Working height of the effects network for --end-to-end (default: the scene's).
     #[arg(long)]
     effects_height: Option<usize>,
+    /// Presence decision of the end-to-end fine search: sunlit-pixel threshold, minimum
+    /// sunlit share of floor + walls, minimum score (defaults: the `sun_direction` kind's).
+    #[arg(long)]
+    sunlit_threshold: Option<f32>,
+    #[arg(long)]
+    min_sunlit_fraction: Option<f32>,
+    #[arg(long)]
+    min_score: Option<f32>,
+    /// With --end-to-end: also print presence accuracy and direction errors over a grid of
+    /// presence parameters (for choosing them on a development split, never the test split).
+    #[arg(long)]
+    presence_sweep: bool,
     /// Print JSON instead of the table.
     #[arg(long)]
     json: bool,
@@ -218,6 +231,7 @@ fn evaluate(
     sc: &EvalScene,
     sem: &Grid<u8>,
     strong_spec: f32,
+    fine: &FineParams,
     out: Option<&Path>,
     acc: &mut Accumulator,
 ) -> anyhow::Result<()> {
@@ -234,7 +248,7 @@ fn evaluate(
         .coarse(&sc.rgb, &CoarseParams::default())
         .with_context(|| format!("{}: coarse search", sc.id))?;
     let report = search
-        .fine(&sc.sunlight, &cands, &FineParams::default())
+        .fine(&sc.sunlight, &cands, fine)
         .with_context(|| format!("{}: fine search", sc.id))?;
     let spec_mask = coarse_spec_mask(sem, &SpecMaskParams::default());
     let sun_mask = search.sunlight_mask(&cands, &SunMaskParams::default());
@@ -480,6 +494,17 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
     } else {
         None
     };
+    let e2e_fine = {
+        let d = SunDirectionParams::default();
+        SunDirectionParams {
+            sunlit_threshold: args.sunlit_threshold.unwrap_or(d.sunlit_threshold),
+            min_sunlit_fraction: args.min_sunlit_fraction.unwrap_or(d.min_sunlit_fraction),
+            min_score: args.min_score.unwrap_or(d.min_score),
+            ..d
+        }
+        .fine()
+    };
+    let mut sweep = PresenceSweep::default();
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     for k in 0..args.count {
         if args.bench_only && k >= bench_n {
@@ -505,6 +530,7 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
             &sc,
             &sc.semantic,
             args.strong_spec,
+            &FineParams::default(),
             out_gt.as_deref(),
             &mut gt,
         )?;
@@ -521,7 +547,14 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
                 );
             }
             let out_pred = args.out.as_ref().map(|o| o.join("pred_semantics"));
-            evaluate(&sc, &sem, args.strong_spec, out_pred.as_deref(), &mut pred)?;
+            evaluate(
+                &sc,
+                &sem,
+                args.strong_spec,
+                &FineParams::default(),
+                out_pred.as_deref(),
+                &mut pred,
+            )?;
         }
         if let Some((predictor, effects)) = &e2e_models {
             // Predictions only: the scene's ground truth is used for scoring, never as input.
@@ -534,9 +567,13 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
                 &pred_sc,
                 &m.semantic,
                 args.strong_spec,
+                &e2e_fine,
                 out_e2e.as_deref(),
                 &mut e2e,
             )?;
+            if args.presence_sweep {
+                sweep.add(&pred_sc, &m.semantic)?;
+            }
         }
         if !args.json {
             eprint!("\r{}/{} scenes", k + 1, args.count);
@@ -587,5 +624,92 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
             print_bench(&report.bench);
         }
     }
+    if args.presence_sweep {
+        sweep.print();
+    }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Presence parameters over a grid, end to end: each scene's fine search runs once per
+/// sunlit threshold (with presence switched off), and every (threshold, share, score)
+/// triple's decision is then read from the scene's sunlit share and best score.
+#[derive(Default)]
+struct PresenceSweep {
+    scenes: Vec<SweepScene>,
+}
+
+/// One scene of the sweep: the true sun (elevation, azimuth) when present, and the
+/// outcome at each sunlit threshold.
+type SweepScene = (Option<(f32, f32)>, Vec<SweepOutcome>);
+
+/// One scene's fine search at one sunlit threshold: (sunlit share, best score, angle error
+/// to the true sun when there is one).
+type SweepOutcome = (f32, f32, Option<f32>);
+
+impl PresenceSweep {
+    const THRESHOLDS: [f32; 5] = [0.03, 0.05, 0.08, 0.12, 0.2];
+    const SHARES: [f32; 6] = [0.001, 0.005, 0.01, 0.02, 0.04, 0.08];
+    const SCORES: [f32; 6] = [0.02, 0.05, 0.1, 0.15, 0.2, 0.3];
+
+    fn add(&mut self, sc: &EvalScene, sem: &Grid<u8>) -> anyhow::Result<()> {
+        let search = match SunSearch::new(sem) {
+            Ok(s) => s,
+            Err(pano_lighting::LightingError::Room(_)) => {
+                self.scenes.push((sc.sun, Vec::new()));
+                return Ok(());
+            }
+            Err(e) => return Err(e).with_context(|| format!("{}: sun search", sc.id)),
+        };
+        let cands = search.coarse(&sc.rgb, &CoarseParams::default())?;
+        let mut per = Vec::new();
+        for t in Self::THRESHOLDS {
+            let p = FineParams {
+                sunlit_threshold: t,
+                min_sunlit_fraction: 0.0,
+                min_score: 0.0,
+                ..Default::default()
+            };
+            let r = search.fine(&sc.sunlight, &cands, &p)?;
+            let share = search.sunlit_fraction(&sc.sunlight, t)?;
+            let err = sc.sun.map(|(e, a)| {
+                angle_errors(r.direction(), geometry::report_angles_to_dir(e, a)).angle
+            });
+            per.push((share, if r.present { r.score } else { 0.0 }, err));
+        }
+        self.scenes.push((sc.sun, per));
+        Ok(())
+    }
+
+    fn print(&self) {
+        let mut rows = Vec::new();
+        for (ti, t) in Self::THRESHOLDS.iter().enumerate() {
+            for f in Self::SHARES {
+                for m in Self::SCORES {
+                    let (mut right, mut within10, mut sunny) = (0usize, 0usize, 0usize);
+                    for (truth, per) in &self.scenes {
+                        let (share, score, err) = per.get(ti).copied().unwrap_or((0.0, 0.0, None));
+                        let present = share >= f && share > 0.0 && score >= m;
+                        right += usize::from(present == truth.is_some());
+                        if truth.is_some() {
+                            sunny += 1;
+                            within10 += usize::from(present && err.is_some_and(|e| e <= 10.0));
+                        }
+                    }
+                    rows.push((right, within10, sunny, *t, f, m));
+                }
+            }
+        }
+        rows.sort_by_key(|r| std::cmp::Reverse(r.0 + r.1));
+        println!(
+            "presence sweep over {} scenes (end to end), best first by correct presence + sunny scenes found within 10 deg:",
+            self.scenes.len()
+        );
+        println!("sunlit_threshold min_sunlit_fraction min_score | presence correct | found within 10 deg");
+        for (right, w10, sunny, t, f, m) in rows.iter().take(15) {
+            println!(
+                "{t:>16} {f:>19} {m:>9} | {right:>3}/{:<3} | {w10:>3}/{sunny}",
+                self.scenes.len()
+            );
+        }
+    }
 }

@@ -160,7 +160,9 @@ fn interrupted_and_resumed_run_equals_the_uninterrupted_one() {
         &mut first,
         |n, step, rng| {
             if step == 12 {
-                return Err(pano_learn::error::LearnError::Model("simulated crash".into()));
+                return Err(pano_learn::error::LearnError::Model(
+                    "simulated crash".into(),
+                ));
             }
             teacher_loss(n, &sc, &tp, rng)
         },

@@ -142,12 +142,35 @@ impl Stage for CoarseMasks {
 pub struct SunDirectionParams {
     /// Grid step of the fine search, degrees.
     pub step_deg: f32,
+    /// A floor/wall pixel counts as sunlit above this sunlight luminance.
+    pub sunlit_threshold: f32,
+    /// Present only with at least this share of floor/wall pixels sunlit.
+    pub min_sunlit_fraction: f32,
+    /// Present only when the best direction's score reaches this.
+    pub min_score: f32,
 }
 
 impl Default for SunDirectionParams {
     fn default() -> Self {
+        let f = FineParams::default();
         SunDirectionParams {
-            step_deg: FineParams::default().step_deg,
+            step_deg: f.step_deg,
+            sunlit_threshold: f.sunlit_threshold,
+            min_sunlit_fraction: f.min_sunlit_fraction,
+            min_score: f.min_score,
+        }
+    }
+}
+
+impl SunDirectionParams {
+    /// The fine search's parameters.
+    pub fn fine(&self) -> FineParams {
+        FineParams {
+            step_deg: self.step_deg,
+            sunlit_threshold: self.sunlit_threshold,
+            min_sunlit_fraction: self.min_sunlit_fraction,
+            min_score: self.min_score,
+            ..Default::default()
         }
     }
 }
@@ -180,6 +203,15 @@ impl Kind for SunDirectionKind {
         if !(0.25..=10.0).contains(&p.step_deg) {
             return Err(format!("step_deg must be 0.25..10 (got {})", p.step_deg));
         }
+        for (name, v) in [
+            ("sunlit_threshold", p.sunlit_threshold),
+            ("min_sunlit_fraction", p.min_sunlit_fraction),
+            ("min_score", p.min_score),
+        ] {
+            if !(0.0..=1.0).contains(&v) {
+                return Err(format!("{name} must be 0..1 (got {v})"));
+            }
+        }
         Ok(())
     }
     fn instantiate(&self, p: &SunDirectionParams) -> Result<Box<dyn Stage>, StageError> {
@@ -201,14 +233,7 @@ impl Stage for SunDirection {
         };
         let report = match SunSearch::new(&sem) {
             Ok(search) => search
-                .fine(
-                    &sunlight.luminance(),
-                    &coarse,
-                    &FineParams {
-                        step_deg: self.p.step_deg,
-                        ..Default::default()
-                    },
-                )
+                .fine(&sunlight.luminance(), &coarse, &self.p.fine())
                 .map_err(failed)?,
             Err(_) => SunReport {
                 present: false,

@@ -385,6 +385,24 @@ impl SunSearch {
         Ok(per_el)
     }
 
+    /// Share of the floor and wall pixels whose sunlight exceeds `threshold` (0 without
+    /// any): with the best score, what [`SunSearch::fine`] decides presence from.
+    pub fn sunlit_fraction(
+        &self,
+        sunlight: &Grid<f32>,
+        threshold: f32,
+    ) -> Result<f32, LightingError> {
+        self.check_size("sunlight image", sunlight.height, sunlight.width)?;
+        let vals = self.target_values(sunlight, Targets::FloorAndWalls);
+        let surfaces = vals.iter().filter(|v| !v.is_nan()).count();
+        let sunlit = vals.iter().filter(|&&v| v > threshold).count();
+        Ok(if surfaces == 0 {
+            0.0
+        } else {
+            sunlit as f32 / surfaces as f32
+        })
+    }
+
     /// Fine search on a sunlight image (e.g. the luminance of the direct-sunlight component),
     /// floor and walls. `coarse` is copied into the report.
     pub fn fine(
