@@ -8,7 +8,9 @@
 //! renderer's ground truth; the supervised and hybrid variants also read the synthetic
 //! ground-truth components.
 
-use super::provenance::{command_line, data_seeds, manifest_entry, refuse_held_out, Trained};
+use super::provenance::{
+    command_line, data_seeds, load_init, manifest_entry, refuse_held_out, Trained,
+};
 use anyhow::{bail, Context};
 use pano_core::{Grid, Image};
 use pano_learn::effects::{Effects, EffectsNet};
@@ -88,6 +90,10 @@ pub struct TrainEffectsArgs {
     resume: bool,
     #[arg(long, default_value_t = 50)]
     checkpoint_every: u64,
+    /// Start the generator from these weights (fine-tuning; same --channels / --bottleneck)
+    /// instead of a fresh network.
+    #[arg(long)]
+    init: Option<PathBuf>,
 }
 
 fn load_split(
@@ -161,7 +167,17 @@ pub fn train(a: TrainEffectsArgs) -> anyhow::Result<ExitCode> {
         effect_weight: a.effect_weight,
         ..EffectsTrainParams::paper(variant)
     };
-    let g = EffectsNet::fresh(a.channels.clone(), a.bottleneck, a.seed)?;
+    let (g, init_sha) = match &a.init {
+        None => (
+            EffectsNet::fresh(a.channels.clone(), a.bottleneck, a.seed)?,
+            None,
+        ),
+        Some(p) => {
+            let spec = pano_learn::net::NetSpec::effects(a.channels.clone(), a.bottleneck);
+            let (net, sha) = load_init(p, &spec)?;
+            (EffectsNet::new(net)?, Some(sha))
+        }
+    };
     let mut trainer = EffectsTrainer::new(g, params.clone(), a.lr, a.seed)?;
     let run = TrainRun {
         out_dir: a.out.clone(),
@@ -209,6 +225,7 @@ pub fn train(a: TrainEffectsArgs) -> anyhow::Result<ExitCode> {
     })?;
     let sha = f["sha256"].clone();
     f.insert("variant".into(), json!(variant.name()));
+    f.insert("initialised_from".into(), json!(init_sha));
     f.insert("unlabelled_images".into(), json!(unsup.len()));
     f.insert("first_loss".into(), json!(s.first.generator));
     f.insert("final_loss".into(), json!(s.last.generator));

@@ -1,10 +1,11 @@
 //! Where trained weights come from, shared by every `train` command: the held-out split a
 //! training refuses, the data seeds of the scenes it read, and the fields every
 //! `models/manifest.json` entry starts with (file, sha256, exact command, data seeds,
-//! scenes, resolution, steps, wall time, threads).
+//! scenes, resolution, steps, wall time, threads), and the `--init` weights a fine-tuning
+//! starts from.
 
-use anyhow::bail;
-use pano_learn::net::sha256_file;
+use anyhow::{bail, Context};
+use pano_learn::net::{sha256_file, Net, NetSpec};
 use serde_json::{json, Map, Value};
 use std::path::Path;
 
@@ -79,4 +80,19 @@ pub fn manifest_entry(t: &Trained<'_>) -> anyhow::Result<Map<String, Value>> {
     );
     f.insert("threads".into(), json!(rayon::current_num_threads()));
     Ok(f)
+}
+
+/// The `--init` weights of a fine-tuning, which must have the architecture `spec`, with
+/// their sha256 (recorded as `initialised_from`).
+pub fn load_init(path: &Path, spec: &NetSpec) -> anyhow::Result<(Net, String)> {
+    let net = Net::load(path).with_context(|| format!("loading --init {}", path.display()))?;
+    if &net.spec != spec {
+        bail!(
+            "--init {} has another architecture ({:?}) than asked ({:?})",
+            path.display(),
+            net.spec,
+            spec
+        );
+    }
+    Ok((net, sha256_file(path)?))
 }

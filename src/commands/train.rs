@@ -6,7 +6,7 @@
 //! `panodecomp eval`: IoU / mIoU of student, teacher-on-panorama and 14-view voting, HDR
 //! log-RMSE and lamp-mask IoU on the held-out split; `--update-manifest` stores them.
 
-use super::provenance::{data_seeds, manifest_entry, refuse_held_out, Trained};
+use super::provenance::{data_seeds, load_init, manifest_entry, refuse_held_out, Trained};
 use anyhow::{bail, Context};
 use pano_core::semantic::NAMES;
 use pano_learn::data::{load_scenes, read_real_hdr, real_hdr_paths};
@@ -89,18 +89,7 @@ struct CommonArgs {
 fn initial_net(c: &CommonArgs, spec: NetSpec) -> anyhow::Result<(Net, Option<String>)> {
     match &c.init {
         None => Ok((Net::new(spec, c.seed)?, None)),
-        Some(p) => {
-            let net = Net::load(p).with_context(|| format!("loading --init {}", p.display()))?;
-            if net.spec != spec {
-                bail!(
-                    "--init {} has another architecture ({:?}) than asked ({:?})",
-                    p.display(),
-                    net.spec,
-                    spec
-                );
-            }
-            Ok((net, Some(sha256_file(p)?)))
-        }
+        Some(p) => load_init(p, &spec).map(|(n, sha)| (n, Some(sha))),
     }
 }
 

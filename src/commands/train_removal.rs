@@ -3,7 +3,7 @@
 //! inputs the stages see at inference (the effects network's specular and sunlight, the
 //! student's semantics), seeded and resumable, recorded in `<out>/manifest.json`.
 
-use super::provenance::{data_seeds, manifest_entry, refuse_held_out, Trained};
+use super::provenance::{data_seeds, load_init, manifest_entry, refuse_held_out, Trained};
 use super::removal_data::{real_samples, synthetic_samples, Predictors};
 use super::train::printer;
 use anyhow::bail;
@@ -178,12 +178,14 @@ fn record(
 /// A network to train: `--init`'s weights, or fresh with its output layer zeroed (the
 /// removal networks predict a correction of the naive subtraction, so they start from it).
 fn fresh(c: &RemovalCommon, spec: NetSpec) -> anyhow::Result<Net> {
-    let mut net = Net::new(spec, c.seed)?;
     match &c.init {
-        Some(p) => net.load_weights(p)?,
-        None => zero_output(&net)?,
+        Some(p) => Ok(load_init(p, &spec)?.0),
+        None => {
+            let net = Net::new(spec, c.seed)?;
+            zero_output(&net)?;
+            Ok(net)
+        }
     }
-    Ok(net)
 }
 
 fn zero_output(net: &Net) -> anyhow::Result<()> {
