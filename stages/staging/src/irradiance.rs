@@ -1,0 +1,191 @@
+//! Irradiance "rendered from the HDR map": the HDR panorama, down-sampled by area, becomes
+//! a set of emitting patches placed on the room's surfaces (each pixel's direction cast to
+//! the layout), so the irradiance at any room point is the form-factor sum
+//! `E(p, n) = sum_k L_k cos_p cos_k A_k / r^2` over the patches — deterministic (no
+//! sampling noise), energy-preserving for small bright lamps, and exact for an empty convex
+//! room up to the patch size. [`IrradianceField`] tabulates it on a grid over the floor and
+//! every wall and interpolates bilinearly.
+
+use crate::components::{pixel_point, Scene};
+use crate::room::{pixel_dir, Room, Surface};
+use glam::Vec3A;
+use pano_core::resize::resize_area;
+use pano_core::Image;
+use rayon::prelude::*;
+
+/// One emitting patch of the environment.
+#[derive(Clone, Copy, Debug)]
+pub struct Patch {
+    pub q: Vec3A,
+    pub n: Vec3A,
+    pub radiance: Vec3A,
+    pub area: f32,
+}
+
+/// The HDR panorama as patches on the room.
+pub struct EnvPatches {
+    pub patches: Vec<Patch>,
+}
+
+impl EnvPatches {
+    /// Patches from the HDR panorama down-sampled to `rows x 2 rows`.
+    pub fn new(hdr: &Image, room: &Room, rows: usize) -> EnvPatches {
+        let (h, w) = (rows.max(4), 2 * rows.max(4));
+        let small = resize_area(hdr, h, w);
+        let dtheta = 2.0 * std::f32::consts::PI / w as f32;
+        let dphi = std::f32::consts::PI / h as f32;
+        let mut patches = Vec::with_capacity(h * w);
+        for i in 0..h {
+            for j in 0..w {
+                let d = pixel_dir(i, j, h, w);
+                let Some(hit) = room.hit(Vec3A::ZERO, d) else {
+                    continue;
+                };
+                let omega = dtheta * dphi * (d.z.clamp(-1.0, 1.0).asin().cos());
+                let cos_q = (-d.dot(hit.n)).max(0.05);
+                let px = small.pixel(i, j);
+                patches.push(Patch {
+                    q: hit.p,
+                    n: hit.n,
+                    radiance: Vec3A::new(px[0], px[1], px[2]).max(Vec3A::ZERO),
+                    area: omega * hit.t * hit.t / cos_q,
+                });
+            }
+        }
+        EnvPatches { patches }
+    }
+
+    /// The form factor `cos_p cos_k A_k / r^2` of patch `k` seen from `(p, n)` and the unit
+    /// direction toward it (0 when behind either surface).
+    #[inline]
+    pub fn form_factor(pt: &Patch, p: Vec3A, n: Vec3A) -> (f32, Vec3A, f32) {
+        let d = pt.q - p;
+        let r2 = d.length_squared();
+        let r = r2.sqrt();
+        if r < 1e-6 {
+            return (0.0, Vec3A::Z, 0.0);
+        }
+        let u = d / r;
+        let cp = n.dot(u);
+        let cq = -pt.n.dot(u);
+        if cp <= 0.0 || cq <= 0.0 {
+            return (0.0, u, r);
+        }
+        // Near a patch the point-source formula diverges; cap at the patch's own area.
+        (cp * cq * pt.area / r2.max(pt.area), u, r)
+    }
+
+    /// Irradiance at `p` with normal `n` (no occluders: an empty room).
+    pub fn irradiance(&self, p: Vec3A, n: Vec3A) -> Vec3A {
+        let mut e = Vec3A::ZERO;
+        for pt in &self.patches {
+            let (g, _, _) = Self::form_factor(pt, p, n);
+            e += pt.radiance * g;
+        }
+        e
+    }
+}
+
+/// Irradiance tabulated over the floor (an x-y grid) and each wall (a u-z grid).
+pub struct IrradianceField {
+    step: f32,
+    floor_min: [f32; 2],
+    floor_n: [usize; 2],
+    floor: Vec<Vec3A>,
+    /// Per wall: columns along u, rows along z, values.
+    walls: Vec<(usize, usize, Vec<Vec3A>)>,
+    floor_z0: f32,
+}
+
+impl IrradianceField {
+    /// Tabulates the irradiance of `env` with nodes every `step` floor units.
+    pub fn new(env: &EnvPatches, room: &Room, poly_min: [f32; 2], poly_max: [f32; 2], step: f32) -> Self {
+        let nx = (((poly_max[0] - poly_min[0]) / step).ceil() as usize + 1).clamp(2, 400);
+        let ny = (((poly_max[1] - poly_min[1]) / step).ceil() as usize + 1).clamp(2, 400);
+        let floor: Vec<Vec3A> = (0..nx * ny)
+            .into_par_iter()
+            .map(|k| {
+                let (ix, iy) = (k % nx, k / nx);
+                let p = Vec3A::new(
+                    poly_min[0] + ix as f32 * step,
+                    poly_min[1] + iy as f32 * step,
+                    -1.0 + 1e-3,
+                );
+                env.irradiance(p, Vec3A::Z)
+            })
+            .collect();
+        let zn = ((room.ceiling_z + 1.0) / step).ceil() as usize + 1;
+        let walls = (0..room.wall_count())
+            .map(|k| {
+                let un = ((room.wall_len(k) / step).ceil() as usize + 1).clamp(2, 400);
+                let v: Vec<Vec3A> = (0..un * zn)
+                    .into_par_iter()
+                    .map(|m| {
+                        let (iu, iz) = (m % un, m / un);
+                        let u = (iu as f32 * step).min(room.wall_len(k));
+                        let z = (-1.0 + iz as f32 * step).min(room.ceiling_z);
+                        let (p, n) = room.wall_point(k, u, z);
+                        env.irradiance(p + n * 1e-3, n)
+                    })
+                    .collect();
+                (un, zn, v)
+            })
+            .collect();
+        IrradianceField {
+            step,
+            floor_min: poly_min,
+            floor_n: [nx, ny],
+            floor,
+            walls,
+            floor_z0: -1.0,
+        }
+    }
+
+    /// The field for a scene's room (its floor polygon's bounding box).
+    pub fn for_scene(sc: &Scene, env: &EnvPatches, step: f32) -> IrradianceField {
+        let (lo, hi) = sc.room.bbox();
+        IrradianceField::new(env, &sc.room, lo, hi, step)
+    }
+
+    fn bilinear(v: &[Vec3A], nu: usize, nv: usize, u: f32, w: f32) -> Vec3A {
+        let u = u.clamp(0.0, (nu - 1) as f32);
+        let w = w.clamp(0.0, (nv - 1) as f32);
+        let (u0, w0) = (u.floor() as usize, w.floor() as usize);
+        let (u1, w1) = ((u0 + 1).min(nu - 1), (w0 + 1).min(nv - 1));
+        let (fu, fw) = (u - u0 as f32, w - w0 as f32);
+        let a = v[w0 * nu + u0] * (1.0 - fu) + v[w0 * nu + u1] * fu;
+        let b = v[w1 * nu + u0] * (1.0 - fu) + v[w1 * nu + u1] * fu;
+        a * (1.0 - fw) + b * fw
+    }
+
+    /// Irradiance at a floor or wall point (zero on the ceiling, which no edit needs).
+    pub fn at(&self, room: &Room, p: Vec3A, surface: Surface) -> Vec3A {
+        match surface {
+            Surface::Floor => Self::bilinear(
+                &self.floor,
+                self.floor_n[0],
+                self.floor_n[1],
+                (p.x - self.floor_min[0]) / self.step,
+                (p.y - self.floor_min[1]) / self.step,
+            ),
+            Surface::Wall(k) => {
+                let (u, z) = room.wall_uv(k, p);
+                let (nu, nz, v) = &self.walls[k];
+                Self::bilinear(v, *nu, *nz, u / self.step, (z - self.floor_z0) / self.step)
+            }
+            Surface::Ceiling => Vec3A::ZERO,
+        }
+    }
+}
+
+/// Per-pixel surface point, normal and surface of every floor and wall pixel (`None`
+/// elsewhere), the geometry all applications share.
+pub fn pixel_points(sc: &Scene) -> Vec<Option<(Vec3A, Vec3A, Surface)>> {
+    (0..sc.h * sc.w)
+        .into_par_iter()
+        .map(|k| {
+            let (i, j) = (k / sc.w, k % sc.w);
+            pixel_point(&sc.room, sc.class[k], i, j, sc.h, sc.w)
+        })
+        .collect()
+}
