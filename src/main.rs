@@ -49,9 +49,24 @@ enum Command {
     /// Train the learned stages (semantic teacher/student, HDR) on synthetic scenes.
     Train(commands::train::TrainArgs),
     /// Evaluate the learned stages on the held-out synthetic split (IoU, HDR log-RMSE).
-    Eval(commands::train::EvalArgs),
+    Eval(EvalCmd),
     /// Benchmarks (synthetic rendering, ...).
     Bench(BenchArgs),
+}
+
+#[derive(clap::Args)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+struct EvalCmd {
+    #[command(subcommand)]
+    what: Option<EvalWhat>,
+    #[command(flatten)]
+    nets: Option<commands::train::EvalArgs>,
+}
+
+#[derive(Subcommand)]
+enum EvalWhat {
+    /// Staging applications against re-rendered synthetic ground truth (PSNR, SSIM).
+    Staging(commands::staging::EvalStagingArgs),
 }
 
 #[derive(clap::Args)]
@@ -68,6 +83,8 @@ enum BenchWhat {
     Synth(commands::synth::SynthBenchArgs),
     /// Network forward/training-step benchmark.
     Nets(commands::nets::NetsBenchArgs),
+    /// Inserting two meshes into a 1024x2048 panorama.
+    Staging(commands::staging::BenchStagingArgs),
 }
 
 fn main() -> ExitCode {
@@ -93,11 +110,16 @@ fn main() -> ExitCode {
         Command::Synth(args) => commands::synth::run(args),
         Command::EvalLighting(args) => commands::lighting::eval(args),
         Command::Train(a) => commands::train::train(a),
-        Command::Eval(a) => commands::train::eval(a),
+        Command::Eval(e) => match (e.what, e.nets) {
+            (Some(EvalWhat::Staging(a)), _) => commands::staging::eval(a),
+            (None, Some(a)) => commands::train::eval(a),
+            (None, None) => Err(anyhow::anyhow!("eval needs --data DIR or a subcommand")),
+        },
         Command::Bench(b) => match b.what {
             None => commands::bench::run(b.engine),
             Some(BenchWhat::Synth(args)) => commands::synth::bench(args),
             Some(BenchWhat::Nets(args)) => commands::nets::bench(args),
+            Some(BenchWhat::Staging(args)) => commands::staging::bench(args),
         },
     };
     match result {

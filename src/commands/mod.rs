@@ -6,5 +6,6 @@ pub mod nets;
 pub mod pool;
 pub mod progress_display;
 pub mod run;
+pub mod staging;
 pub mod synth;
 pub mod train;

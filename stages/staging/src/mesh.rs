@@ -224,3 +224,33 @@ impl Mesh {
         }
     }
 }
+
+/// The meshes as the synthetic renderer's inserted geometry (ground truth of `eval
+/// staging`), in the same camera frame.
+impl pano_synth::edit::Occluder for Mesh {
+    fn hit(
+        &self,
+        o: pano_synth::math::DVec3,
+        d: pano_synth::math::DVec3,
+        tmax: f64,
+    ) -> Option<(f64, pano_synth::math::DVec3, pano_synth::scene::Rgb)> {
+        let o = Vec3A::new(o.x as f32, o.y as f32, o.z as f32);
+        let d = Vec3A::new(d.x as f32, d.y as f32, d.z as f32);
+        let h = Mesh::hit(self, o, d, tmax.min(1e6) as f32)?;
+        let n = self.facing_normal(h.tri, d);
+        let a = self.albedo[h.tri];
+        Some((
+            h.t as f64,
+            pano_synth::math::DVec3::new(n.x as f64, n.y as f64, n.z as f64),
+            pano_synth::scene::Rgb::new(a.x, a.y, a.z),
+        ))
+    }
+
+    fn bounds(&self) -> (pano_synth::math::DVec3, f64) {
+        let c = self.center;
+        (
+            pano_synth::math::DVec3::new(c.x as f64, c.y as f64, c.z as f64),
+            self.radius as f64,
+        )
+    }
+}

@@ -15,6 +15,7 @@
 //! on any machine and any thread count (portable `libm` math, hashed per-pixel samples).
 
 pub mod camera;
+pub mod edit;
 pub mod error;
 pub mod frames;
 pub mod generate;
@@ -214,9 +215,21 @@ impl Synth {
         seed: u64,
         index: u64,
     ) -> (scene::SceneDesc, radiosity::Radiosity, lightmap::Lightmaps) {
+        self.prepare_with(seed, index, |_| {})
+    }
+
+    /// [`Synth::prepare`] with the scene description changed by `edit` before the
+    /// lighting is solved (the staging edits of [`edit`]).
+    pub fn prepare_with(
+        &self,
+        seed: u64,
+        index: u64,
+        edit: impl FnOnce(&mut scene::SceneDesc),
+    ) -> (scene::SceneDesc, radiosity::Radiosity, lightmap::Lightmaps) {
         let mut rng = rng::scene_rng(seed, index);
         let salt = rng::hash(&[seed, index, 0x5A17]);
         let mut desc = generate::generate(&mut rng, salt, &self.textures);
+        edit(&mut desc);
         let patches = radiosity::build_patches(&desc, self.cfg.patch_size);
         let rad = radiosity::solve(&desc, patches);
         // Open doors look onto a dimmer space, lit as a fraction of the room's walls.
@@ -319,6 +332,7 @@ impl Synth {
                 materials::FloorPattern::Tiles { .. } => "tiles",
                 materials::FloorPattern::Carpet { .. } => "carpet",
                 materials::FloorPattern::Image { .. } => "texture",
+                materials::FloorPattern::Staged { .. } => "staged",
             }
             .into(),
             floor_texture: desc.floor_texture_name.clone(),

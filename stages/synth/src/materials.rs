@@ -39,6 +39,14 @@ pub enum FloorPattern {
         tint: Rgb,
         rotate: bool,
     },
+    /// A staging edit's texture ([`crate::edit`]): laid out in the camera frame, so that
+    /// `(u, v) = rot_z(p - origin, -yaw) / tile_m`.
+    Staged {
+        texture: Arc<Texture>,
+        tile_m: f64,
+        origin: crate::math::DVec2,
+        yaw: f64,
+    },
 }
 
 /// A floor: pattern plus specular parameters.
@@ -136,6 +144,17 @@ impl FloorMaterial {
             } => {
                 let (u, v) = if *rotate { (y, x) } else { (x, y) };
                 texture.sample(u / tile_m, v / tile_m, fw / tile_m) * *tint
+            }
+            FloorPattern::Staged {
+                texture,
+                tile_m,
+                origin,
+                yaw,
+            } => {
+                let (sn, cs) = (crate::math::sin(*yaw), crate::math::cos(*yaw));
+                let (dx, dy) = (x - origin.x, y - origin.y);
+                let (u, v) = (cs * dx + sn * dy, -sn * dx + cs * dy);
+                texture.sample(u / tile_m, v / tile_m, fw / tile_m)
             }
         }
     }

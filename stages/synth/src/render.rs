@@ -55,7 +55,7 @@ fn radical_inverse(mut k: u32) -> f64 {
 /// Samples a GGX microfacet normal from the distribution of visible normals (Heitz 2018)
 /// for view `v` (local frame, z = surface normal) and width `alpha`.
 #[inline]
-fn sample_vndf(v: DVec3, alpha: f64, u1: f64, u2: f64) -> DVec3 {
+pub(crate) fn sample_vndf(v: DVec3, alpha: f64, u1: f64, u2: f64) -> DVec3 {
     let vh = DVec3::new(alpha * v.x, alpha * v.y, v.z).normalize();
     let lensq = vh.x * vh.x + vh.y * vh.y;
     let t1 = if lensq > 1e-14 {
@@ -76,7 +76,7 @@ fn sample_vndf(v: DVec3, alpha: f64, u1: f64, u2: f64) -> DVec3 {
 
 /// Smith's masking term `G1` of GGX for direction `l` (local frame).
 #[inline]
-fn smith_g1(l: DVec3, alpha: f64) -> f64 {
+pub(crate) fn smith_g1(l: DVec3, alpha: f64) -> f64 {
     let c2 = (l.z * l.z).max(1e-12);
     let tan2 = (1.0 - c2) / c2;
     2.0 / (1.0 + (1.0 + alpha * alpha * tan2).sqrt())
@@ -319,6 +319,19 @@ impl Ctx<'_> {
         }
         sum
     }
+}
+
+/// Radiance (ambient + direct sun, without the glossy reflection) leaving the room at
+/// `hit` toward `-d`, as a reflection or a gather ray sees it.
+pub fn hit_radiance(scene: &SceneDesc, lm: &Lightmaps, hit: &Hit, d: DVec3) -> Rgb {
+    let ctx = Ctx {
+        scene,
+        lm,
+        spec_n: 1,
+        lights: vec![],
+    };
+    let s = ctx.shade(hit, d, 0.05, None);
+    s.amb + s.sun
 }
 
 /// One rendered row: ambient, sun, specular, semantic.
