@@ -18,7 +18,7 @@ use pano_staging::edit::{FloorMaterialEdit, ObjectEdit, SunEdit, UpAxis};
 use pano_staging::floor::{floor_material, load_texture, FloorSettings};
 use pano_staging::insert::{insert, InsertSettings};
 use pano_staging::mesh::Mesh;
-use pano_staging::metrics::{psnr, ssim};
+use pano_staging::metrics::{psnr, psnr_masked, ssim};
 use pano_staging::sun::{sun_change, SunSettings};
 use pano_staging::{Decomposition, Scene};
 use pano_synth::edit::{clean_rgb, EditSpec, FloorSpec, Occluder};
@@ -222,7 +222,10 @@ pub fn eval(a: EvalStagingArgs) -> anyhow::Result<ExitCode> {
                 ..Default::default()
             });
         }
+        let tg = Instant::now();
         let (scene, gts) = synth.render_edits(a.seed, k, &specs)?;
+        let t_gt = tg.elapsed().as_secs_f64();
+        let ts = Instant::now();
         let clean = clean_rgb(&scene.image_hdr);
         let gt: Vec<Image> = gts.iter().map(clean_rgb).collect();
         let staged_floor = floor_material(&sc, &floor, &tex, &FloorSettings::default())?;
@@ -236,8 +239,18 @@ pub fn eval(a: EvalStagingArgs) -> anyhow::Result<ExitCode> {
             su.add(&r.rgb, &gt[2], &scene.rgb, &clean);
             staged_sun = Some(r.rgb);
         }
+        let t_st = ts.elapsed().as_secs_f64();
+        let floor_mask: Vec<bool> = scene.semantic.data.iter().map(|&c| c == pano_core::semantic::FLOOR).collect();
+        let rest: Vec<bool> = floor_mask.iter().map(|f| !f).collect();
         eprintln!(
-            "{} floor {:.2} dB  insert {:.2} dB  sun {}  ({:.0} s)",
+            "  floor-only / rest PSNR: floor_material {:.2} / {:.2}, insert {:.2} / {:.2}",
+            psnr_masked(&staged_floor.rgb, &gt[0], &floor_mask),
+            psnr_masked(&staged_floor.rgb, &gt[0], &rest),
+            psnr_masked(&staged_ins.rgb, &gt[1], &floor_mask),
+            psnr_masked(&staged_ins.rgb, &gt[1], &rest),
+        );
+        eprintln!(
+            "{} floor {:.2} dB  insert {:.2} dB  sun {}  (ground truth {t_gt:.1} s, staging {t_st:.1} s, total {:.0} s)",
             scene.id,
             psnr(&staged_floor.rgb, &gt[0]),
             psnr(&staged_ins.rgb, &gt[1]),

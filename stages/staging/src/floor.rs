@@ -8,8 +8,10 @@
 //! - specular (wood, tile): the GGX lobe integrated over the HDR map seen from the floor
 //!   point (room hits of the lobe's directions looked up in the panorama); none on carpet.
 //!
-//! Other pixels keep the input.
+//! Other surfaces keep their direct sun and specular; their ambient takes the new floor's
+//! changed bounce ([`crate::bounce`]).
 
+use crate::bounce::{bounce_factors, reflects};
 use crate::components::{encode, linear_input, radiance_at, Scene};
 use crate::edit::FloorMaterialEdit;
 use crate::error::StagingError;
@@ -31,6 +33,8 @@ pub struct FloorSettings {
     pub grid_step: f32,
     /// Lobe samples per pixel.
     pub spec_samples: usize,
+    /// Rows of the grid the bounce correction of the other surfaces is computed on.
+    pub bounce_rows: usize,
 }
 
 impl Default for FloorSettings {
@@ -39,6 +43,7 @@ impl Default for FloorSettings {
             env_rows: 64,
             grid_step: 0.05,
             spec_samples: 32,
+            bounce_rows: 32,
         }
     }
 }
@@ -76,14 +81,14 @@ pub fn floor_material(
     let alpha = edit.roughness;
     let f0 = edit.specular;
     let tile = edit.tile_size;
-    let out: Vec<(Vec3A, Option<f32>)> = (0..h * w)
+    let out: Vec<(Vec3A, Option<f32>, Vec3A, Vec3A)> = (0..h * w)
         .into_par_iter()
         .map(|k| {
             let Some((p, _, Surface::Floor)) = pts[k] else {
-                return (base[k], None);
+                return (base[k], None, Vec3A::ZERO, Vec3A::ZERO);
             };
             if sc.class[k] != pano_core::semantic::FLOOR {
-                return (base[k], None);
+                return (base[k], None, Vec3A::ZERO, Vec3A::ZERO);
             }
             let (i, j) = (k / w, k % w);
             let d = pixel_dir(i, j, h, w);
@@ -106,7 +111,8 @@ pub fn floor_material(
             } else {
                 1.0
             };
-            let mut c = albedo * (kd / PI) * (e + e_sun);
+            let diffuse = albedo * (kd / PI) * (e + e_sun);
+            let mut c = diffuse;
             if edit.glossy() {
                 let n = set.spec_samples.max(1);
                 let key = k as u64 ^ 0x5EC0_F100;
@@ -122,9 +128,17 @@ pub fn floor_material(
                 c += acc / n as f32;
             }
             let lum_sun = e_sun.x + e_sun.y + e_sun.z;
-            (c, (lum_sun > 1e-3).then_some(lum_sun / 3.0))
+            (
+                c,
+                (lum_sun > 1e-3).then_some(lum_sun / 3.0),
+                diffuse - (sc.a[k] + sc.s[k]),
+                albedo * (kd / PI) * e,
+            )
         })
         .collect();
+    // The other surfaces receive the new floor's bounce.
+    let delta: Vec<Vec3A> = out.iter().map(|o| o.2).collect();
+    let bounce = bounce_factors(sc, &delta, set.bounce_rows);
     let mut sun: Vec<f32> = out.iter().filter_map(|o| o.1).collect();
     sun.sort_by(f32::total_cmp);
     let floor_pixels = pts
@@ -132,7 +146,20 @@ pub fn floor_material(
         .zip(&sc.class)
         .filter(|(p, &c)| matches!(p, Some((_, _, Surface::Floor))) && c == pano_core::semantic::FLOOR)
         .count();
-    let lin: Vec<Vec3A> = out.iter().map(|o| o.0).collect();
+    let lin: Vec<Vec3A> = (0..h * w)
+        .map(|k| {
+            let floor = matches!(pts[k], Some((_, _, Surface::Floor)))
+                && sc.class[k] == pano_core::semantic::FLOOR;
+            if floor {
+                // The new floor's ambient part also receives the changed bounce.
+                out[k].0 + out[k].3 * (bounce[k] - Vec3A::ONE)
+            } else if !reflects(sc.class[k]) {
+                out[k].0
+            } else {
+                sc.a[k] * bounce[k] + sc.s[k] + sc.p[k]
+            }
+        })
+        .collect();
     Ok(FloorResult {
         rgb: encode(&lin, h, w),
         floor_pixels,

@@ -11,6 +11,7 @@
 //! components the upstream stages (or an evaluation) hand it.
 
 pub mod albedo;
+pub mod bounce;
 pub mod components;
 pub mod edit;
 pub mod error;

@@ -23,6 +23,26 @@ pub fn psnr(a: &Image, b: &Image) -> f64 {
     }
 }
 
+/// PSNR (dB) over the pixels where `keep` is true (all channels).
+pub fn psnr_masked(a: &Image, b: &Image, keep: &[bool]) -> f64 {
+    let c = a.channels;
+    let (mut se, mut n) = (0.0f64, 0usize);
+    for (k, &m) in keep.iter().enumerate() {
+        if !m {
+            continue;
+        }
+        for ch in 0..c {
+            let i = k * c + ch;
+            se += ((a.data[i] - b.data[i]) as f64).powi(2);
+            n += 1;
+        }
+    }
+    if n == 0 || se <= 0.0 {
+        return f64::INFINITY;
+    }
+    10.0 * ((n as f64) / se).log10()
+}
+
 /// Mean SSIM of `a` against `b` over all pixels and channels.
 pub fn ssim(a: &Image, b: &Image) -> f64 {
     let (h, w, c) = (a.height, a.width, a.channels);

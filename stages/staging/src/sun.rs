@@ -7,8 +7,10 @@
 //! irradiance through `w` is `E0 = (S/A)(q) E(q) / cos_old(q)` (`E` the ambient irradiance
 //! rendered from the HDR map, [`crate::irradiance`]; the unknown albedo cancels in `S/A`),
 //! and the new sunlight at `q'` is `A(q') / E(q') * E0 * cos_new(q')`. The ambient and
-//! specular components are kept.
+//! specular components are kept, the ambient scaled by the moved patches' changed bounce
+//! ([`crate::bounce`]).
 
+use crate::bounce::{bounce_factors, reflects};
 use crate::components::{encode, sample_field, Scene};
 use crate::error::StagingError;
 use crate::irradiance::{pixel_points, EnvPatches, IrradianceField};
@@ -24,6 +26,8 @@ pub struct SunSettings {
     pub grid_step: f32,
     /// Smallest cosine of the old sun with a surface for its sunlight to be trusted.
     pub min_cos: f32,
+    /// Rows of the grid of the bounce correction ([`crate::bounce`]).
+    pub bounce_rows: usize,
 }
 
 impl Default for SunSettings {
@@ -32,6 +36,7 @@ impl Default for SunSettings {
             env_rows: 64,
             grid_step: 0.05,
             min_cos: 0.08,
+            bounce_rows: 32,
         }
     }
 }
@@ -132,12 +137,19 @@ pub fn sun_change(sc: &Scene, new_sun: Vec3A, set: &SunSettings) -> Result<SunRe
         })
         .collect();
     // Pixels that are not floor or wall (windows, doors, lamps...) keep their sunlight.
+    let keep = |k: usize| {
+        !receives_sun(sc.class[k]) || !matches!(pts[k], Some((_, _, Surface::Floor | Surface::Wall(_))))
+    };
+    // The moved sunlit patches light the room differently.
+    let delta: Vec<Vec3A> = (0..sc.h * sc.w)
+        .map(|k| if keep(k) { Vec3A::ZERO } else { sunlight[k] - sc.s[k] })
+        .collect();
+    let bounce = bounce_factors(sc, &delta, set.bounce_rows);
     let lin: Vec<Vec3A> = (0..sc.h * sc.w)
         .map(|k| {
-            let keep = !receives_sun(sc.class[k])
-                || !matches!(pts[k], Some((_, _, Surface::Floor | Surface::Wall(_))));
-            let s = if keep { sc.s[k] } else { sunlight[k] };
-            sc.a[k] + s + sc.p[k]
+            let s = if keep(k) { sc.s[k] } else { sunlight[k] };
+            let a = if reflects(sc.class[k]) { sc.a[k] * bounce[k] } else { sc.a[k] };
+            a + s + sc.p[k]
         })
         .collect();
     let sunlit_pixels = sunlight.iter().filter(|s| s.max_element() > 1e-3).count();
