@@ -46,7 +46,7 @@ pub fn bounce_factors(sc: &Scene, delta: &[Vec3A], rows: usize) -> Vec<Vec3A> {
     let cell = ((h / gh) * (w / gw)).max(1) as u32;
     // Patch geometry (the grid's pixels cast to the room).
     let mut geo = Vec::with_capacity(gh * gw);
-    let env = EnvPatches::new(&sc.hdr, &sc.room, gh);
+    let env = EnvPatches::new(&sc.hdr, Some(&sc.class), &sc.room, gh);
     let mut idx = 0;
     for k in 0..gh * gw {
         let d = pixel_dir(k / gw, k % gw, gh, gw);

@@ -41,7 +41,7 @@ impl Default for FloorSettings {
     fn default() -> Self {
         FloorSettings {
             env_rows: 64,
-            grid_step: 0.05,
+            grid_step: 0.1,
             spec_samples: 32,
             bounce_rows: 32,
         }
@@ -73,7 +73,7 @@ pub fn floor_material(
 ) -> Result<FloorResult, StagingError> {
     edit.validate()?;
     let (h, w) = (sc.h, sc.w);
-    let env = EnvPatches::new(&sc.hdr, &sc.room, set.env_rows);
+    let env = EnvPatches::new(&sc.hdr, Some(&sc.class), &sc.room, set.env_rows);
     let field = IrradianceField::for_scene(sc, &env, set.grid_step);
     let pts = pixel_points(sc);
     let base = linear_input(sc);

@@ -116,7 +116,7 @@ impl Shading<'_> {
 pub fn insert(sc: &Scene, mesh: &Mesh, set: &InsertSettings) -> Result<InsertResult, StagingError> {
     let (h, w) = (sc.h, sc.w);
     let pts = pixel_points(sc);
-    let env = EnvPatches::new(&sc.hdr, &sc.room, set.env_rows);
+    let env = EnvPatches::new(&sc.hdr, Some(&sc.class), &sc.room, set.env_rows);
     // Radiance around the objects: the room seen from their centre, as the camera sees it.
     let c = mesh.center;
     let sh = ShIrradiance::project(16, |d| match sc.room.hit(c, d) {

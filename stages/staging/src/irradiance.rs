@@ -3,7 +3,12 @@
 //! the layout), so the irradiance at any room point is the form-factor sum
 //! `E(p, n) = sum_k L_k cos_p cos_k A_k / r^2` over the patches — deterministic (no
 //! sampling noise), energy-preserving for small bright lamps, and exact for an empty convex
-//! room up to the patch size. [`IrradianceField`] tabulates it on a grid over the floor and
+//! room up to the patch size. Window patches are special: what lies behind the glass is
+//! far away, so its radiance depends on the direction only, and a floor point looking up
+//! through a window sees the sky where the camera sees the horizon. A ray toward a window
+//! patch therefore takes the panorama's radiance in its own direction when the camera sees
+//! a window in that direction too (a distant-environment lookup), and the patch's radiance
+//! otherwise. [`IrradianceField`] tabulates it on a grid over the floor and
 //! every wall and interpolates bilinearly.
 
 use crate::components::{pixel_point, Scene};
@@ -25,13 +30,31 @@ pub struct Patch {
 /// The HDR panorama as patches on the room.
 pub struct EnvPatches {
     pub patches: Vec<Patch>,
+    /// Whether each patch is window glass (mostly window pixels).
+    pub window: Vec<bool>,
+    /// The down-sampled panorama and its window mask, for distant lookups.
+    small: Image,
+    small_window: Vec<bool>,
 }
 
 impl EnvPatches {
-    /// Patches from the HDR panorama down-sampled to `rows x 2 rows`.
-    pub fn new(hdr: &Image, room: &Room, rows: usize) -> EnvPatches {
+    /// Patches from the HDR panorama down-sampled to `rows x 2 rows`; `class` (the
+    /// semantic ids at the panorama's size) marks the window patches.
+    pub fn new(hdr: &Image, class: Option<&[u8]>, room: &Room, rows: usize) -> EnvPatches {
         let (h, w) = (rows.max(4), 2 * rows.max(4));
         let small = resize_area(hdr, h, w);
+        let mut win_count = vec![0u32; h * w];
+        if let Some(cl) = class {
+            for (k, &c) in cl.iter().enumerate().take(hdr.height * hdr.width) {
+                if c == pano_core::semantic::WINDOW {
+                    let (i, j) = (k / hdr.width * h / hdr.height, k % hdr.width * w / hdr.width);
+                    win_count[i * w + j] += 1;
+                }
+            }
+        }
+        let cell = ((hdr.height / h) * (hdr.width / w)).max(1) as u32;
+        let small_window: Vec<bool> = win_count.iter().map(|&c| 2 * c > cell).collect();
+        let mut window = Vec::with_capacity(h * w);
         let dtheta = 2.0 * std::f32::consts::PI / w as f32;
         let dphi = std::f32::consts::PI / h as f32;
         let mut patches = Vec::with_capacity(h * w);
@@ -44,6 +67,7 @@ impl EnvPatches {
                 let omega = dtheta * dphi * (d.z.clamp(-1.0, 1.0).asin().cos());
                 let cos_q = (-d.dot(hit.n)).max(0.05);
                 let px = small.pixel(i, j);
+                window.push(small_window[i * w + j]);
                 patches.push(Patch {
                     q: hit.p,
                     n: hit.n,
@@ -52,7 +76,28 @@ impl EnvPatches {
                 });
             }
         }
-        EnvPatches { patches }
+        EnvPatches {
+            patches,
+            window,
+            small,
+            small_window,
+        }
+    }
+
+    /// Radiance of patch `k` seen along `u` (distant lookup through windows).
+    #[inline]
+    pub fn radiance_toward(&self, k: usize, u: Vec3A) -> Vec3A {
+        if !self.window[k] {
+            return self.patches[k].radiance;
+        }
+        let (h, w) = (self.small.height, self.small.width);
+        let (r, c) = crate::room::dir_pixel(u, h, w);
+        let (i, j) = ((r as usize).min(h - 1), (c as usize).min(w - 1));
+        if self.small_window[i * w + j] {
+            crate::components::sample_rgb(&self.small, r, c).max(Vec3A::ZERO)
+        } else {
+            self.patches[k].radiance
+        }
     }
 
     /// The form factor `cos_p cos_k A_k / r^2` of patch `k` seen from `(p, n)` and the unit
@@ -78,9 +123,11 @@ impl EnvPatches {
     /// Irradiance at `p` with normal `n` (no occluders: an empty room).
     pub fn irradiance(&self, p: Vec3A, n: Vec3A) -> Vec3A {
         let mut e = Vec3A::ZERO;
-        for pt in &self.patches {
-            let (g, _, _) = Self::form_factor(pt, p, n);
-            e += pt.radiance * g;
+        for (k, pt) in self.patches.iter().enumerate() {
+            let (g, u, _) = Self::form_factor(pt, p, n);
+            if g > 0.0 {
+                e += self.radiance_toward(k, u) * g;
+            }
         }
         e
     }

@@ -34,7 +34,7 @@ impl Default for SunSettings {
     fn default() -> Self {
         SunSettings {
             env_rows: 64,
-            grid_step: 0.05,
+            grid_step: 0.1,
             min_cos: 0.08,
             bounce_rows: 32,
         }
@@ -111,7 +111,7 @@ pub fn sun_change(sc: &Scene, new_sun: Vec3A, set: &SunSettings) -> Result<SunRe
     if s_new.z <= 0.0 {
         return Err(StagingError::Edit("the new sun is below the horizon".into()));
     }
-    let env = EnvPatches::new(&sc.hdr, &sc.room, set.env_rows);
+    let env = EnvPatches::new(&sc.hdr, Some(&sc.class), &sc.room, set.env_rows);
     let field = IrradianceField::for_scene(sc, &env, set.grid_step);
     let pts = pixel_points(sc);
     let ratio = sun_ratio(sc, &pts);
