@@ -50,6 +50,8 @@ enum Command {
     Train(commands::train::TrainArgs),
     /// Evaluate the learned stages on the held-out synthetic split (IoU, HDR log-RMSE).
     Eval(EvalCmd),
+    /// A static HTML report of a job's output folder (360° viewer per panorama, job tables).
+    Report(commands::report::ReportArgs),
     /// Benchmarks (synthetic rendering, ...).
     Bench(BenchArgs),
 }
@@ -115,6 +117,7 @@ fn main() -> ExitCode {
             (None, Some(a)) => commands::train::eval(a),
             (None, None) => Err(anyhow::anyhow!("eval needs --data DIR or a subcommand")),
         },
+        Command::Report(a) => commands::report::run(a),
         Command::Bench(b) => match b.what {
             None => commands::bench::run(b.engine),
             Some(BenchWhat::Synth(args)) => commands::synth::bench(args),

@@ -5,6 +5,7 @@ pub mod lighting;
 pub mod nets;
 pub mod pool;
 pub mod progress_display;
+pub mod report;
 pub mod run;
 pub mod staging;
 pub mod synth;

@@ -192,8 +192,7 @@ pub fn status(args: StatusArgs) -> anyhow::Result<ExitCode> {
         None => {
             let jobs: Vec<JobRecord> = store.jobs()?;
             if args.json {
-                let v: Vec<_> = jobs.iter().map(|j| serde_json::json!({"id": j.id, "name": j.name, "state": j.state, "summary": j.summary})).collect();
-                println!("{}", serde_json::to_string_pretty(&v)?);
+                println!("{}", serde_json::to_string_pretty(&jobs_json(&jobs))?);
             } else {
                 for j in jobs {
                     println!("{:<40} {:?}", j.id, j.state);
@@ -212,20 +211,7 @@ pub fn status(args: StatusArgs) -> anyhow::Result<ExitCode> {
                 .filter(|(_, l)| l.record.as_ref().is_some_and(|r| r.done))
                 .count();
             if args.json {
-                let per_item: Vec<_> = items
-                    .iter()
-                    .filter_map(|(item, l)| {
-                        let r = l.record.as_ref()?;
-                        Some(serde_json::json!({"item": item, "done": r.done, "error": r.error,
-                            "stages": l.stages.iter().map(|(s, e)| serde_json::json!({"stage": s, "state": e.state, "attempts": e.attempts, "cached": e.cached, "ms": e.duration_ms, "error": e.error})).collect::<Vec<_>>()}))
-                    })
-                    .collect();
-                println!(
-                    "{}",
-                    serde_json::to_string_pretty(
-                        &serde_json::json!({"id": job.id, "state": job.state, "done": done, "failed": dead.len(), "summary": job.summary, "dead_letters": dead, "items": per_item})
-                    )?
-                );
+                println!("{}", serde_json::to_string_pretty(&job_json(&store, &job)?)?);
             } else {
                 println!("job {} ({}): {:?}", job.id, job.name, job.state);
                 println!("  items done: {done}, failed: {}", dead.len());
@@ -241,8 +227,37 @@ pub fn status(args: StatusArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// The job list of `status --json`.
+pub fn jobs_json(jobs: &[JobRecord]) -> serde_json::Value {
+    serde_json::Value::Array(
+        jobs.iter()
+            .map(|j| serde_json::json!({"id": j.id, "name": j.name, "state": j.state, "summary": j.summary}))
+            .collect(),
+    )
+}
+
+/// One job's ledger as `status JOB --json` prints it: state, counts, dead letters and
+/// per-item, per-stage state, attempts, cache hits, latency and error.
+pub fn job_json(store: &Store, job: &JobRecord) -> anyhow::Result<serde_json::Value> {
+    let items = store.job_items(&job.id)?;
+    let dead = store.dead_letters(&job.id)?;
+    let done = items
+        .iter()
+        .filter(|(_, l)| l.record.as_ref().is_some_and(|r| r.done))
+        .count();
+    let per_item: Vec<_> = items
+        .iter()
+        .filter_map(|(item, l)| {
+            let r = l.record.as_ref()?;
+            Some(serde_json::json!({"item": item, "done": r.done, "error": r.error,
+                "stages": l.stages.iter().map(|(s, e)| serde_json::json!({"stage": s, "state": e.state, "attempts": e.attempts, "cached": e.cached, "ms": e.duration_ms, "error": e.error})).collect::<Vec<_>>()}))
+        })
+        .collect();
+    Ok(serde_json::json!({"id": job.id, "name": job.name, "state": job.state, "done": done, "failed": dead.len(), "summary": job.summary, "dead_letters": dead, "items": per_item}))
+}
+
 /// Opens a state folder that must already exist (reading commands never create one).
-fn open_existing(state: &std::path::Path) -> anyhow::Result<Option<Store>> {
+pub fn open_existing(state: &std::path::Path) -> anyhow::Result<Option<Store>> {
     if !state.join("db").exists() {
         eprintln!("no panodecomp state in {}", state.display());
         return Ok(None);
