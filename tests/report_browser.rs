@@ -51,7 +51,11 @@ fn handle(mut s: TcpStream, root: &Path) {
     let rel = path.trim_start_matches('/').split('?').next().unwrap_or("");
     let file = root.join(if rel.is_empty() { "index.html" } else { rel });
     let ok = !rel.contains("..") && file.is_file();
-    let body = if ok { std::fs::read(&file).unwrap_or_default() } else { b"not found".to_vec() };
+    let body = if ok {
+        std::fs::read(&file).unwrap_or_default()
+    } else {
+        b"not found".to_vec()
+    };
     let ctype = match file.extension().and_then(|e| e.to_str()) {
         Some("html") => "text/html; charset=utf-8",
         Some("js") => "application/javascript",
@@ -99,7 +103,11 @@ fn get(url: &str) -> Value {
 
 impl Driver {
     fn start(chromium: &Path, chromedriver: &Path, profile: &Path) -> Driver {
-        let port = TcpListener::bind("127.0.0.1:0").expect("port").local_addr().expect("addr").port();
+        let port = TcpListener::bind("127.0.0.1:0")
+            .expect("port")
+            .local_addr()
+            .expect("addr")
+            .port();
         let child = Command::new(chromedriver)
             .arg(format!("--port={port}"))
             .stdout(Stdio::null())
@@ -109,7 +117,10 @@ impl Driver {
         let base = format!("http://127.0.0.1:{port}");
         let t = Instant::now();
         while ureq::get(&format!("{base}/status")).call().is_err() {
-            assert!(t.elapsed() < Duration::from_secs(20), "chromedriver did not come up");
+            assert!(
+                t.elapsed() < Duration::from_secs(20),
+                "chromedriver did not come up"
+            );
             std::thread::sleep(Duration::from_millis(100));
         }
         let caps = json!({"capabilities": {"alwaysMatch": {
@@ -121,17 +132,31 @@ impl Driver {
                 format!("--user-data-dir={}", profile.display())]},
             "goog:loggingPrefs": {"browser": "ALL"}}}});
         let v = post(&format!("{base}/session"), caps);
-        let session = v["value"]["sessionId"].as_str().expect("session id").to_string();
-        Driver { child, base, session }
+        let session = v["value"]["sessionId"]
+            .as_str()
+            .expect("session id")
+            .to_string();
+        Driver {
+            child,
+            base,
+            session,
+        }
     }
     fn url(&self, tail: &str) -> String {
         format!("{}/session/{}/{tail}", self.base, self.session)
     }
     fn js(&self, script: &str) -> Value {
-        post(&self.url("execute/sync"), json!({"script": script, "args": []}))["value"].clone()
+        post(
+            &self.url("execute/sync"),
+            json!({"script": script, "args": []}),
+        )["value"]
+            .clone()
     }
     fn element(&self, css: &str) -> String {
-        let v = post(&self.url("element"), json!({"using": "css selector", "value": css}));
+        let v = post(
+            &self.url("element"),
+            json!({"using": "css selector", "value": css}),
+        );
         v["value"]
             .as_object()
             .and_then(|o| o.values().next())
@@ -148,8 +173,13 @@ impl Driver {
     }
     fn wait_loaded(&self) {
         let t = Instant::now();
-        while self.js("return typeof viewer !== 'undefined' && viewer.isLoaded() === true;") != json!(true) {
-            assert!(t.elapsed() < Duration::from_secs(30), "the viewer did not load");
+        while self.js("return typeof viewer !== 'undefined' && viewer.isLoaded() === true;")
+            != json!(true)
+        {
+            assert!(
+                t.elapsed() < Duration::from_secs(30),
+                "the viewer did not load"
+            );
             std::thread::sleep(Duration::from_millis(200));
         }
         std::thread::sleep(Duration::from_millis(500));
@@ -179,16 +209,27 @@ fn base64(s: &str) -> Vec<u8> {
 fn std_dev(img: &Image) -> f64 {
     let n = img.data.len().max(1) as f64;
     let m = img.data.iter().map(|&v| v as f64).sum::<f64>() / n;
-    (img.data.iter().map(|&v| (v as f64 - m).powi(2)).sum::<f64>() / n).sqrt()
+    (img.data
+        .iter()
+        .map(|&v| (v as f64 - m).powi(2))
+        .sum::<f64>()
+        / n)
+        .sqrt()
 }
 
 fn mean_abs_diff(a: &Image, b: &Image) -> f64 {
-    a.data.iter().zip(&b.data).map(|(x, y)| (x - y).abs() as f64).sum::<f64>() / a.data.len().max(1) as f64
+    a.data
+        .iter()
+        .zip(&b.data)
+        .map(|(x, y)| (x - y).abs() as f64)
+        .sum::<f64>()
+        / a.data.len().max(1) as f64
 }
 
 #[test]
 fn report_viewer_renders_switches_and_logs_no_errors() {
-    let (Some(chromium), Some(chromedriver)) = (on_path("chromium"), on_path("chromedriver")) else {
+    let (Some(chromium), Some(chromedriver)) = (on_path("chromium"), on_path("chromedriver"))
+    else {
         eprintln!(
             "SKIPPED report_browser: `chromium` and `chromedriver` are not installed \
              (apt-get install -y chromium chromium-driver)"
@@ -200,7 +241,9 @@ fn report_viewer_renders_switches_and_logs_no_errors() {
     let _ = std::fs::remove_dir_all(&tmp);
     let out = tmp.join("out");
     let st = Command::new(exe)
-        .args(["synth", "--count", "1", "--seed", "9001", "--size", "64x128", "--out"])
+        .args([
+            "synth", "--count", "1", "--seed", "9001", "--size", "64x128", "--out",
+        ])
         .arg(&out)
         .status()
         .expect("synth runs");
@@ -224,12 +267,24 @@ fn report_viewer_renders_switches_and_logs_no_errors() {
         .expect("an item page");
     let port = serve(report.clone());
     let drv = Driver::start(&chromium, &chromedriver, &tmp.join("profile"));
-    post(&drv.url("url"), json!({"url": format!("http://127.0.0.1:{port}/{page}")}));
+    post(
+        &drv.url("url"),
+        json!({"url": format!("http://127.0.0.1:{port}/{page}")}),
+    );
     drv.wait_loaded();
     let pano = drv.element("#pano");
     let first = drv.shot(&pano);
-    assert!(first.width > 100 && first.height > 100, "viewer {}x{}", first.width, first.height);
-    assert!(std_dev(&first) > 0.02, "the viewer screenshot is blank (std {})", std_dev(&first));
+    assert!(
+        first.width > 100 && first.height > 100,
+        "viewer {}x{}",
+        first.width,
+        first.height
+    );
+    assert!(
+        std_dev(&first) > 0.02,
+        "the viewer screenshot is blank (std {})",
+        std_dev(&first)
+    );
     assert_eq!(drv.js("return viewer.getScene();"), json!("input"));
     let button = drv.element("#layer-spec");
     post(&drv.url(&format!("element/{button}/click")), json!({}));
@@ -237,7 +292,10 @@ fn report_viewer_renders_switches_and_logs_no_errors() {
     assert_eq!(drv.js("return viewer.getScene();"), json!("spec"));
     let second = drv.shot(&pano);
     let d = mean_abs_diff(&first, &second);
-    assert!(d > 0.03, "the view did not change after the switch (mean difference {d})");
+    assert!(
+        d > 0.03,
+        "the view did not change after the switch (mean difference {d})"
+    );
     let logs = post(&drv.url("se/log"), json!({"type": "browser"}));
     let errors: Vec<&Value> = logs["value"]
         .as_array()

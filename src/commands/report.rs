@@ -52,7 +52,13 @@ fn esc(s: &str) -> String {
 /// A plain name usable in a file name and an element id.
 fn slug(s: &str) -> String {
     s.chars()
-        .map(|c| if c.is_ascii_alphanumeric() || c == '_' || c == '-' { c } else { '_' })
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '_' || c == '-' {
+                c
+            } else {
+                '_'
+            }
+        })
         .collect()
 }
 
@@ -84,7 +90,8 @@ fn collect_item(src: &Path, dst: &Path, id: &str) -> anyhow::Result<Option<Item>
     for (label, file) in LAYERS {
         let p = src.join(file);
         if p.is_file() {
-            std::fs::copy(&p, dst.join(file)).with_context(|| format!("copying {}", p.display()))?;
+            std::fs::copy(&p, dst.join(file))
+                .with_context(|| format!("copying {}", p.display()))?;
             layers.push((label.to_string(), file.to_string()));
         }
     }
@@ -106,7 +113,10 @@ fn collect_item(src: &Path, dst: &Path, id: &str) -> anyhow::Result<Option<Item>
         return Ok(None);
     }
     // Semantic overlay on the input.
-    if let (true, Ok(sem)) = (src.join("rgb.png").is_file(), io::read_gray8(&src.join("semantic.png"))) {
+    if let (true, Ok(sem)) = (
+        src.join("rgb.png").is_file(),
+        io::read_gray8(&src.join("semantic.png")),
+    ) {
         let input = io::read_image(&src.join("rgb.png"), &ReadOptions::any_aspect())?;
         if let Some(o) = overlay(&input.image, &sem) {
             io::write_png8(&dst.join("semantic_overlay.png"), &o)?;
@@ -120,7 +130,10 @@ fn collect_item(src: &Path, dst: &Path, id: &str) -> anyhow::Result<Option<Item>
             if v["present"].as_bool() != Some(true) {
                 return None;
             }
-            Some((v["elevation_deg"].as_f64()? as f32, v["azimuth_deg"].as_f64()? as f32))
+            Some((
+                v["elevation_deg"].as_f64()? as f32,
+                v["azimuth_deg"].as_f64()? as f32,
+            ))
         });
     Ok(Some(Item {
         id: id.to_string(),
@@ -274,8 +287,13 @@ fn job_section(job: &serde_json::Value) -> String {
 }
 
 pub fn run(a: ReportArgs) -> anyhow::Result<ExitCode> {
-    let rd = std::fs::read_dir(&a.out_dir).with_context(|| format!("reading {}", a.out_dir.display()))?;
-    let mut dirs: Vec<PathBuf> = rd.filter_map(|e| e.ok()).map(|e| e.path()).filter(|p| p.is_dir()).collect();
+    let rd = std::fs::read_dir(&a.out_dir)
+        .with_context(|| format!("reading {}", a.out_dir.display()))?;
+    let mut dirs: Vec<PathBuf> = rd
+        .filter_map(|e| e.ok())
+        .map(|e| e.path())
+        .filter(|p| p.is_dir())
+        .collect();
     dirs.sort();
     let vendor = a.report.join("vendor");
     std::fs::create_dir_all(&vendor)?;
@@ -284,13 +302,19 @@ pub fn run(a: ReportArgs) -> anyhow::Result<ExitCode> {
     std::fs::write(vendor.join("PANNELLUM-LICENSE"), PANNELLUM_LICENSE)?;
     let mut items = Vec::new();
     for d in &dirs {
-        let id = d.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        let id = d
+            .file_name()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
         let dst = a.report.join("items").join(slug(&id));
         if let Some(mut it) = collect_item(d, &dst, &id)? {
             for l in &mut it.layers {
                 l.1 = format!("items/{}/{}", slug(&id), l.1);
             }
-            std::fs::write(a.report.join(format!("item_{}.html", slug(&id))), item_page(&it))?;
+            std::fs::write(
+                a.report.join(format!("item_{}.html", slug(&id))),
+                item_page(&it),
+            )?;
             items.push(it);
         }
     }
@@ -298,7 +322,12 @@ pub fn run(a: ReportArgs) -> anyhow::Result<ExitCode> {
         "<!doctype html><html><head><meta charset=\"utf-8\"><title>panodecomp report</title><link rel=\"icon\" href=\"data:,\">\
 <style>body{font-family:sans-serif;margin:1em} img{width:256px;margin:2px}</style></head><body><h1>panodecomp report</h1>",
     );
-    let _ = write!(index, "<p>Output folder: {}</p><h2>Panoramas ({})</h2><ul>", esc(&a.out_dir.display().to_string()), items.len());
+    let _ = write!(
+        index,
+        "<p>Output folder: {}</p><h2>Panoramas ({})</h2><ul>",
+        esc(&a.out_dir.display().to_string()),
+        items.len()
+    );
     for it in &items {
         let _ = write!(
             index,
@@ -306,7 +335,12 @@ pub fn run(a: ReportArgs) -> anyhow::Result<ExitCode> {
             slug(&it.id),
             it.layers[0].1,
             esc(&it.id),
-            esc(&it.layers.iter().map(|l| l.0.as_str()).collect::<Vec<_>>().join(", "))
+            esc(&it
+                .layers
+                .iter()
+                .map(|l| l.0.as_str())
+                .collect::<Vec<_>>()
+                .join(", "))
         );
     }
     index.push_str("</ul>");

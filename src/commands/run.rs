@@ -211,7 +211,10 @@ pub fn status(args: StatusArgs) -> anyhow::Result<ExitCode> {
                 .filter(|(_, l)| l.record.as_ref().is_some_and(|r| r.done))
                 .count();
             if args.json {
-                println!("{}", serde_json::to_string_pretty(&job_json(&store, &job)?)?);
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&job_json(&store, &job)?)?
+                );
             } else {
                 println!("job {} ({}): {:?}", job.id, job.name, job.state);
                 println!("  items done: {done}, failed: {}", dead.len());
@@ -253,7 +256,9 @@ pub fn job_json(store: &Store, job: &JobRecord) -> anyhow::Result<serde_json::Va
                 "stages": l.stages.iter().map(|(s, e)| serde_json::json!({"stage": s, "state": e.state, "attempts": e.attempts, "cached": e.cached, "ms": e.duration_ms, "error": e.error})).collect::<Vec<_>>()}))
         })
         .collect();
-    Ok(serde_json::json!({"id": job.id, "name": job.name, "state": job.state, "done": done, "failed": dead.len(), "summary": job.summary, "dead_letters": dead, "items": per_item}))
+    Ok(
+        serde_json::json!({"id": job.id, "name": job.name, "state": job.state, "done": done, "failed": dead.len(), "summary": job.summary, "dead_letters": dead, "items": per_item}),
+    )
 }
 
 /// Opens a state folder that must already exist (reading commands never create one).

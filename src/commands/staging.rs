@@ -129,7 +129,12 @@ fn oracle(scene: &pano_synth::Scene) -> Decomposition {
 /// The edits of scene `k`: a glossy tile floor on even scenes, a matte (carpet-like) wood
 /// texture on odd ones; the sun turned by 12 deg and raised or lowered by 8; a cow in front
 /// of the camera, at 55% of the way to the wall of the centre column.
-fn edits_for(k: u64, sc: &Scene, shared: &Path, sun: Option<(f32, f32)>) -> (FloorMaterialEdit, Option<SunEdit>, ObjectEdit) {
+fn edits_for(
+    k: u64,
+    sc: &Scene,
+    shared: &Path,
+    sun: Option<(f32, f32)>,
+) -> (FloorMaterialEdit, Option<SunEdit>, ObjectEdit) {
     let floor = if k % 2 == 0 {
         FloorMaterialEdit {
             albedo_texture: shared.join("textures/tile_grid_light.png"),
@@ -184,8 +189,13 @@ pub fn eval(a: EvalStagingArgs) -> anyhow::Result<ExitCode> {
     let mut cfg = SynthConfig::new(a.size.0, a.size.1);
     cfg.textures_dir = Some(a.shared.join("textures"));
     let synth = Synth::new(cfg)?;
-    let (mut fl, mut fg, mut fc, mut su, mut ins) =
-        (Acc::default(), Acc::default(), Acc::default(), Acc::default(), Acc::default());
+    let (mut fl, mut fg, mut fc, mut su, mut ins) = (
+        Acc::default(),
+        Acc::default(),
+        Acc::default(),
+        Acc::default(),
+        Acc::default(),
+    );
     let t0 = Instant::now();
     for k in 0..a.count {
         // The edit description is the user's: derived from the scene's own geometry only to
@@ -230,7 +240,12 @@ pub fn eval(a: EvalStagingArgs) -> anyhow::Result<ExitCode> {
         let gt: Vec<Image> = gts.iter().map(clean_rgb).collect();
         let staged_floor = floor_material(&sc, &floor, &tex, &FloorSettings::default())?;
         fl.add(&staged_floor.rgb, &gt[0], &scene.rgb, &clean);
-        if floor.glossy() { &mut fg } else { &mut fc }.add(&staged_floor.rgb, &gt[0], &scene.rgb, &clean);
+        if floor.glossy() { &mut fg } else { &mut fc }.add(
+            &staged_floor.rgb,
+            &gt[0],
+            &scene.rgb,
+            &clean,
+        );
         let staged_ins = insert(&sc, &mesh, &InsertSettings::default())?;
         ins.add(&staged_ins.rgb, &gt[1], &scene.rgb, &clean);
         let mut staged_sun = None;
@@ -240,7 +255,12 @@ pub fn eval(a: EvalStagingArgs) -> anyhow::Result<ExitCode> {
             staged_sun = Some(r.rgb);
         }
         let t_st = ts.elapsed().as_secs_f64();
-        let floor_mask: Vec<bool> = scene.semantic.data.iter().map(|&c| c == pano_core::semantic::FLOOR).collect();
+        let floor_mask: Vec<bool> = scene
+            .semantic
+            .data
+            .iter()
+            .map(|&c| c == pano_core::semantic::FLOOR)
+            .collect();
         let rest: Vec<bool> = floor_mask.iter().map(|f| !f).collect();
         eprintln!(
             "  floor-only / rest PSNR: floor_material {:.2} / {:.2}, insert {:.2} / {:.2}",
@@ -320,7 +340,10 @@ pub fn bench(a: BenchStagingArgs) -> anyhow::Result<ExitCode> {
     let spot = a.shared.join("models/spot.obj");
     let teapot = a.shared.join("models/teapot.obj");
     if !spot.exists() || !teapot.exists() {
-        bail!("{} lacks models/spot.obj or models/teapot.obj", a.shared.display());
+        bail!(
+            "{} lacks models/spot.obj or models/teapot.obj",
+            a.shared.display()
+        );
     }
     let mut cfg = SynthConfig::new(a.size.0, a.size.1);
     cfg.supersampling = 1;

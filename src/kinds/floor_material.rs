@@ -41,7 +41,11 @@ fn component(input: &StageInput<'_>, name: &str) -> Result<Image, StageError> {
 pub(crate) fn decomposition(input: &StageInput<'_>) -> Result<Decomposition, StageError> {
     let layout: Layout = serde_json::from_slice(input.get("layout.json")?).map_err(bad)?;
     let sun: serde_json::Value = serde_json::from_slice(input.get("sun.json")?).map_err(bad)?;
-    let sun = match (sun["present"].as_bool(), sun["elevation_deg"].as_f64(), sun["azimuth_deg"].as_f64()) {
+    let sun = match (
+        sun["present"].as_bool(),
+        sun["elevation_deg"].as_f64(),
+        sun["azimuth_deg"].as_f64(),
+    ) {
         (Some(true), Some(el), Some(az)) => Some(report_angles_to_dir(el as f32, az as f32)),
         _ => None,
     };
@@ -57,7 +61,11 @@ pub(crate) fn decomposition(input: &StageInput<'_>) -> Result<Decomposition, Sta
 }
 
 /// `staged/NAME/rgb.png` and `staged/NAME/edit.json`.
-pub(crate) fn staged(name: &str, rgb: &Image, edit: &impl Serialize) -> Result<Artifacts, StageError> {
+pub(crate) fn staged(
+    name: &str,
+    rgb: &Image,
+    edit: &impl Serialize,
+) -> Result<Artifacts, StageError> {
     let png = pano_core::io::encode_png8(rgb).map_err(failed)?;
     let mut json = serde_json::to_vec_pretty(edit).map_err(failed)?;
     json.push(b'\n');
@@ -67,8 +75,14 @@ pub(crate) fn staged(name: &str, rgb: &Image, edit: &impl Serialize) -> Result<A
 }
 
 pub(crate) fn check_name(name: &str) -> Result<(), String> {
-    if name.is_empty() || !name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
-        return Err(format!("name `{name}` must be a plain name (letters, digits, _ and -)"));
+    if name.is_empty()
+        || !name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+    {
+        return Err(format!(
+            "name `{name}` must be a plain name (letters, digits, _ and -)"
+        ));
     }
     Ok(())
 }
@@ -141,6 +155,10 @@ impl Stage for FloorMaterialStage {
         let sc = decomposition(input)?.scene().map_err(bad)?;
         let edit = self.p.edit();
         let r = floor_material(&sc, &edit, &self.tex, &FloorSettings::default()).map_err(bad)?;
-        staged(&self.p.name, &r.rgb, &serde_json::json!({ "floor_material": edit, "sun_scale": r.sun_scale }))
+        staged(
+            &self.p.name,
+            &r.rgb,
+            &serde_json::json!({ "floor_material": edit, "sun_scale": r.sun_scale }),
+        )
     }
 }

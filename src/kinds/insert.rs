@@ -72,6 +72,10 @@ impl Stage for InsertStage {
             .map_err(|e| StageError::BadInput(e.to_string()))?;
         let r = insert(&sc, &self.mesh, &InsertSettings::default())
             .map_err(|e| StageError::BadInput(e.to_string()))?;
-        staged(&self.p.name, &r.rgb, &serde_json::json!({ "objects": self.p.objects }))
+        staged(
+            &self.p.name,
+            &r.rgb,
+            &serde_json::json!({ "objects": self.p.objects }),
+        )
     }
 }

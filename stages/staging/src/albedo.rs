@@ -17,7 +17,10 @@ pub fn retinex_albedo(lin: &[Vec3A], h: usize, w: usize, sigma_frac: f32) -> Vec
         .iter()
         .map(|v| (0.2126 * v.x + 0.7152 * v.y + 0.0722 * v.z).max(1e-4).ln())
         .collect();
-    let shading = gaussian_blur(&Image::from_vec(h, w, 1, loglum), (sigma_frac * h as f32).max(0.5));
+    let shading = gaussian_blur(
+        &Image::from_vec(h, w, 1, loglum),
+        (sigma_frac * h as f32).max(0.5),
+    );
     let mut alb: Vec<Vec3A> = lin
         .iter()
         .zip(&shading.data)

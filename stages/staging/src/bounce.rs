@@ -59,7 +59,9 @@ pub fn bounce_factors(sc: &Scene, delta: &[Vec3A], rows: usize) -> Vec<Vec3A> {
         });
     }
     let patches = &env.patches;
-    let px = |img: &Image, k: usize| Vec3A::new(img.data[3 * k], img.data[3 * k + 1], img.data[3 * k + 2]);
+    let px = |img: &Image, k: usize| {
+        Vec3A::new(img.data[3 * k], img.data[3 * k + 1], img.data[3 * k + 2])
+    };
     let gather = |vals: &[Vec3A]| -> Vec<Vec3A> {
         (0..gh * gw)
             .into_par_iter()
@@ -78,7 +80,9 @@ pub fn bounce_factors(sc: &Scene, delta: &[Vec3A], rows: usize) -> Vec<Vec3A> {
             })
             .collect()
     };
-    let l: Vec<Vec3A> = (0..gh * gw).map(|k| px(&l_img, k).max(Vec3A::ZERO)).collect();
+    let l: Vec<Vec3A> = (0..gh * gw)
+        .map(|k| px(&l_img, k).max(Vec3A::ZERO))
+        .collect();
     let dl0: Vec<Vec3A> = (0..gh * gw).map(|k| px(&d_img, k)).collect();
     let e = gather(&l);
     // Reflectance over pi of each patch, after the edit.
@@ -87,7 +91,13 @@ pub fn bounce_factors(sc: &Scene, delta: &[Vec3A], rows: usize) -> Vec<Vec3A> {
             if emit[k] * 2 > cell || geo[k].is_none() {
                 return Vec3A::ZERO;
             }
-            let f = |l: f32, e: f32| if e > 1e-6 { (l / e).clamp(0.0, 0.3) } else { 0.0 };
+            let f = |l: f32, e: f32| {
+                if e > 1e-6 {
+                    (l / e).clamp(0.0, 0.3)
+                } else {
+                    0.0
+                }
+            };
             let lk = (l[k] + dl0[k]).max(Vec3A::ZERO);
             Vec3A::new(f(lk.x, e[k].x), f(lk.y, e[k].y), f(lk.z, e[k].z))
         })
@@ -103,8 +113,18 @@ pub fn bounce_factors(sc: &Scene, delta: &[Vec3A], rows: usize) -> Vec<Vec3A> {
     }
     let grid: Vec<Vec3A> = (0..gh * gw)
         .map(|k| {
-            let f = |e: f32, de: f32| if e > 1e-6 { ((e + de) / e).clamp(0.2, 5.0) } else { 1.0 };
-            Vec3A::new(f(e[k].x, de_total[k].x), f(e[k].y, de_total[k].y), f(e[k].z, de_total[k].z))
+            let f = |e: f32, de: f32| {
+                if e > 1e-6 {
+                    ((e + de) / e).clamp(0.2, 5.0)
+                } else {
+                    1.0
+                }
+            };
+            Vec3A::new(
+                f(e[k].x, de_total[k].x),
+                f(e[k].y, de_total[k].y),
+                f(e[k].z, de_total[k].z),
+            )
         })
         .collect();
     (0..h * w)

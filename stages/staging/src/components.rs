@@ -157,7 +157,8 @@ pub fn pixel_point(
     if class == semantic::FLOOR && d.z < -1e-4 {
         return Some((d * (-1.0 / d.z), Vec3A::Z, Surface::Floor));
     }
-    room.hit(Vec3A::ZERO, d).map(|hit| (hit.p, hit.n, hit.surface))
+    room.hit(Vec3A::ZERO, d)
+        .map(|hit| (hit.p, hit.n, hit.surface))
 }
 
 /// The HDR radiance the camera sees at a 3D point (its panorama pixel).
@@ -171,7 +172,9 @@ pub fn encode(lin: &[Vec3A], h: usize, w: usize) -> Image {
     let mut data = Vec::with_capacity(h * w * 3);
     for v in lin {
         for c in [v.x, v.y, v.z] {
-            data.push(pano_core::color::quantize8(linear_to_srgb(c.clamp(0.0, 1.0))));
+            data.push(pano_core::color::quantize8(linear_to_srgb(
+                c.clamp(0.0, 1.0),
+            )));
         }
     }
     Image::from_vec(h, w, 3, data)
@@ -179,5 +182,7 @@ pub fn encode(lin: &[Vec3A], h: usize, w: usize) -> Image {
 
 /// Linear input: `A + S + P` per pixel.
 pub fn linear_input(sc: &Scene) -> Vec<Vec3A> {
-    (0..sc.h * sc.w).map(|k| sc.a[k] + sc.s[k] + sc.p[k]).collect()
+    (0..sc.h * sc.w)
+        .map(|k| sc.a[k] + sc.s[k] + sc.p[k])
+        .collect()
 }

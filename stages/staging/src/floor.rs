@@ -101,9 +101,21 @@ pub fn floor_material(
             // Sun irradiance from the sun-to-ambient ratio of the input (albedo-free).
             let (am, s) = (sc.a[k], sc.s[k]);
             let ratio = Vec3A::new(
-                if am.x > 1e-4 { (s.x / am.x).max(0.0) } else { 0.0 },
-                if am.y > 1e-4 { (s.y / am.y).max(0.0) } else { 0.0 },
-                if am.z > 1e-4 { (s.z / am.z).max(0.0) } else { 0.0 },
+                if am.x > 1e-4 {
+                    (s.x / am.x).max(0.0)
+                } else {
+                    0.0
+                },
+                if am.y > 1e-4 {
+                    (s.y / am.y).max(0.0)
+                } else {
+                    0.0
+                },
+                if am.z > 1e-4 {
+                    (s.z / am.z).max(0.0)
+                } else {
+                    0.0
+                },
             );
             let e_sun = e * ratio;
             let kd = if edit.glossy() {
@@ -144,7 +156,9 @@ pub fn floor_material(
     let floor_pixels = pts
         .iter()
         .zip(&sc.class)
-        .filter(|(p, &c)| matches!(p, Some((_, _, Surface::Floor))) && c == pano_core::semantic::FLOOR)
+        .filter(|(p, &c)| {
+            matches!(p, Some((_, _, Surface::Floor))) && c == pano_core::semantic::FLOOR
+        })
         .count();
     let lin: Vec<Vec3A> = (0..h * w)
         .map(|k| {

@@ -59,7 +59,14 @@ pub fn hash01(a: u64, b: u64) -> f32 {
 /// seen from `v` (unit, toward the viewer), rotated by the pixel's hash `key`; `None` when
 /// the direction goes below the floor. Returns `(l, weight = F(v.h) G1(l))`.
 #[inline]
-pub fn floor_lobe_sample(v: Vec3A, alpha: f32, f0: f32, k: usize, n: usize, key: u64) -> Option<(Vec3A, f32)> {
+pub fn floor_lobe_sample(
+    v: Vec3A,
+    alpha: f32,
+    f0: f32,
+    k: usize,
+    n: usize,
+    key: u64,
+) -> Option<(Vec3A, f32)> {
     let u1 = ((k as f32 + 0.5) / n as f32 + hash01(key, 1)).fract();
     let u2 = ((k as f32 * 0.618_034) + hash01(key, 2)).fract();
     let h = sample_vndf(v, alpha, u1, u2);

@@ -136,7 +136,8 @@ pub fn insert(sc: &Scene, mesh: &Mesh, set: &InsertSettings) -> Result<InsertRes
         set: *set,
     };
     // Mean object radiance (what an occluded patch is replaced by).
-    let mean_albedo = mesh.albedo.iter().fold(Vec3A::ZERO, |a, b| a + *b) / mesh.albedo.len() as f32;
+    let mean_albedo =
+        mesh.albedo.iter().fold(Vec3A::ZERO, |a, b| a + *b) / mesh.albedo.len() as f32;
     let l_obj = mean_albedo / PI
         * ([Vec3A::X, -Vec3A::X, Vec3A::Y, -Vec3A::Y, Vec3A::Z]
             .iter()
@@ -178,7 +179,13 @@ pub fn insert(sc: &Scene, mesh: &Mesh, set: &InsertSettings) -> Result<InsertRes
                     de += (pt.radiance - l_obj) * g;
                 }
             }
-            let f = |e: f32, de: f32| if e > 1e-6 { (1.0 - de / e).clamp(0.0, 1.5) } else { 1.0 };
+            let f = |e: f32, de: f32| {
+                if e > 1e-6 {
+                    (1.0 - de / e).clamp(0.0, 1.5)
+                } else {
+                    1.0
+                }
+            };
             Vec3A::new(f(e.x, de.x), f(e.y, de.y), f(e.z, de.z))
         })
         .collect();
@@ -216,7 +223,8 @@ pub fn insert(sc: &Scene, mesh: &Mesh, set: &InsertSettings) -> Result<InsertRes
                     for a in 0..m {
                         let rr = rad * ((a as f32 + 0.5) / m as f32).sqrt();
                         let ph = 2.4 * a as f32 + 6.283 * hash01(key, 3);
-                        let dir = (sd + sun_t * (rr * ph.cos()) + sun_b * (rr * ph.sin())).normalize();
+                        let dir =
+                            (sd + sun_t * (rr * ph.cos()) + sun_b * (rr * ph.sin())).normalize();
                         if mesh.occluded(q, dir, 100.0) {
                             blocked += 1;
                         }
@@ -231,7 +239,9 @@ pub fn insert(sc: &Scene, mesh: &Mesh, set: &InsertSettings) -> Result<InsertRes
                 let mirror = Vec3A::new(d.x, d.y, -d.z);
                 // Quick reject: the lobe's central direction far from the objects.
                 let to_c = (mesh.center - q).normalize_or_zero();
-                let reach = (mesh.radius / (mesh.center - q).length().max(1e-6)).min(1.0).asin();
+                let reach = (mesh.radius / (mesh.center - q).length().max(1e-6))
+                    .min(1.0)
+                    .asin();
                 let spread = 3.0 * set.spec_roughness;
                 if mirror.dot(to_c).clamp(-1.0, 1.0).acos() < reach + spread {
                     let (mut all, mut now) = (Vec3A::ZERO, Vec3A::ZERO);
@@ -248,12 +258,20 @@ pub fn insert(sc: &Scene, mesh: &Mesh, set: &InsertSettings) -> Result<InsertRes
                         all += lr;
                         match mesh.hit(q, l, rh.t) {
                             Some(mh) => {
-                                now += shade.object_radiance(q + l * mh.t, mh.tri, l, key ^ m as u64) * wgt
+                                now +=
+                                    shade.object_radiance(q + l * mh.t, mh.tri, l, key ^ m as u64)
+                                        * wgt
                             }
                             None => now += lr,
                         }
                     }
-                    let f = |n: f32, a: f32| if a > 1e-5 { (n / a).clamp(0.0, 4.0) } else { 1.0 };
+                    let f = |n: f32, a: f32| {
+                        if a > 1e-5 {
+                            (n / a).clamp(0.0, 4.0)
+                        } else {
+                            1.0
+                        }
+                    };
                     spec *= Vec3A::new(f(now.x, all.x), f(now.y, all.y), f(now.z, all.z));
                 }
             }

@@ -47,7 +47,10 @@ impl EnvPatches {
         if let Some(cl) = class {
             for (k, &c) in cl.iter().enumerate().take(hdr.height * hdr.width) {
                 if c == pano_core::semantic::WINDOW {
-                    let (i, j) = (k / hdr.width * h / hdr.height, k % hdr.width * w / hdr.width);
+                    let (i, j) = (
+                        k / hdr.width * h / hdr.height,
+                        k % hdr.width * w / hdr.width,
+                    );
                     win_count[i * w + j] += 1;
                 }
             }
@@ -146,7 +149,13 @@ pub struct IrradianceField {
 
 impl IrradianceField {
     /// Tabulates the irradiance of `env` with nodes every `step` floor units.
-    pub fn new(env: &EnvPatches, room: &Room, poly_min: [f32; 2], poly_max: [f32; 2], step: f32) -> Self {
+    pub fn new(
+        env: &EnvPatches,
+        room: &Room,
+        poly_min: [f32; 2],
+        poly_max: [f32; 2],
+        step: f32,
+    ) -> Self {
         let nx = (((poly_max[0] - poly_min[0]) / step).ceil() as usize + 1).clamp(2, 400);
         let ny = (((poly_max[1] - poly_min[1]) / step).ceil() as usize + 1).clamp(2, 400);
         let floor: Vec<Vec3A> = (0..nx * ny)

@@ -101,7 +101,9 @@ pub fn place(tris: &[[Vec3A; 3]], obj: &ObjectEdit) -> Vec<[Vec3A; 3]> {
             u.z - 1.0,
         )
     };
-    tris.iter().map(|t| [map(t[0]), map(t[1]), map(t[2])]).collect()
+    tris.iter()
+        .map(|t| [map(t[0]), map(t[1]), map(t[2])])
+        .collect()
 }
 
 impl Mesh {
@@ -131,7 +133,11 @@ impl Mesh {
                 v2: t[2],
             })
             .collect();
-        let bvh = build_cwbvh_from_tris(&prims, BvhBuildParams::medium_build(), &mut Duration::default());
+        let bvh = build_cwbvh_from_tris(
+            &prims,
+            BvhBuildParams::medium_build(),
+            &mut Duration::default(),
+        );
         // Reorder the primitives into BVH order so that hits index them directly.
         let order: Vec<usize> = bvh.primitive_indices.iter().map(|&i| i as usize).collect();
         let tris_o: Vec<Triangle> = order.iter().map(|&i| prims[i]).collect();

@@ -48,7 +48,12 @@ pub fn ssim(a: &Image, b: &Image) -> f64 {
     let (h, w, c) = (a.height, a.width, a.channels);
     let (c1, c2) = (0.01f32 * 0.01, 0.03f32 * 0.03);
     let mul = |x: &Image, y: &Image| {
-        Image::from_vec(h, w, c, x.data.iter().zip(&y.data).map(|(p, q)| p * q).collect())
+        Image::from_vec(
+            h,
+            w,
+            c,
+            x.data.iter().zip(&y.data).map(|(p, q)| p * q).collect(),
+        )
     };
     let s = 1.5;
     let (ma, mb) = (gaussian_blur(a, s), gaussian_blur(b, s));

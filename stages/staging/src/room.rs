@@ -54,7 +54,9 @@ impl Room {
         }
         let n = l.floor_polygon.len();
         if n < 3 {
-            return Err(StagingError::Layout(format!("floor polygon with {n} corners")));
+            return Err(StagingError::Layout(format!(
+                "floor polygon with {n} corners"
+            )));
         }
         let ceiling_z = l.ceiling_z() / s;
         if !(ceiling_z.is_finite() && ceiling_z > 0.0) {

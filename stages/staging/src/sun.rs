@@ -101,7 +101,11 @@ pub fn sun_ratio(sc: &Scene, pts: &[Option<(Vec3A, Vec3A, Surface)>]) -> Vec<Vec
 }
 
 /// Moves the sun to `new_sun` (unit, toward the sun, camera frame).
-pub fn sun_change(sc: &Scene, new_sun: Vec3A, set: &SunSettings) -> Result<SunResult, StagingError> {
+pub fn sun_change(
+    sc: &Scene,
+    new_sun: Vec3A,
+    set: &SunSettings,
+) -> Result<SunResult, StagingError> {
     let Some(s_old) = sc.sun else {
         return Err(StagingError::NoSun(
             "the input has no sun (sun.json present = false): there is no sunlight to move".into(),
@@ -109,7 +113,9 @@ pub fn sun_change(sc: &Scene, new_sun: Vec3A, set: &SunSettings) -> Result<SunRe
     };
     let s_new = new_sun.normalize();
     if s_new.z <= 0.0 {
-        return Err(StagingError::Edit("the new sun is below the horizon".into()));
+        return Err(StagingError::Edit(
+            "the new sun is below the horizon".into(),
+        ));
     }
     let env = EnvPatches::new(&sc.hdr, Some(&sc.class), &sc.room, set.env_rows);
     let field = IrradianceField::for_scene(sc, &env, set.grid_step);
@@ -138,17 +144,28 @@ pub fn sun_change(sc: &Scene, new_sun: Vec3A, set: &SunSettings) -> Result<SunRe
         .collect();
     // Pixels that are not floor or wall (windows, doors, lamps...) keep their sunlight.
     let keep = |k: usize| {
-        !receives_sun(sc.class[k]) || !matches!(pts[k], Some((_, _, Surface::Floor | Surface::Wall(_))))
+        !receives_sun(sc.class[k])
+            || !matches!(pts[k], Some((_, _, Surface::Floor | Surface::Wall(_))))
     };
     // The moved sunlit patches light the room differently.
     let delta: Vec<Vec3A> = (0..sc.h * sc.w)
-        .map(|k| if keep(k) { Vec3A::ZERO } else { sunlight[k] - sc.s[k] })
+        .map(|k| {
+            if keep(k) {
+                Vec3A::ZERO
+            } else {
+                sunlight[k] - sc.s[k]
+            }
+        })
         .collect();
     let bounce = bounce_factors(sc, &delta, set.bounce_rows);
     let lin: Vec<Vec3A> = (0..sc.h * sc.w)
         .map(|k| {
             let s = if keep(k) { sc.s[k] } else { sunlight[k] };
-            let a = if reflects(sc.class[k]) { sc.a[k] * bounce[k] } else { sc.a[k] };
+            let a = if reflects(sc.class[k]) {
+                sc.a[k] * bounce[k]
+            } else {
+                sc.a[k]
+            };
             a + s + sc.p[k]
         })
         .collect();

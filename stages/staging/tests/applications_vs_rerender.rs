@@ -35,7 +35,10 @@ fn staged_images_approach_the_rerendered_room() {
         semantic: first.semantic.clone(),
         layout: first.layout.clone(),
         hdr: first.image_hdr.clone(),
-        sun: Some(report_angles_to_dir(first.sun.elevation_deg, first.sun.azimuth_deg)),
+        sun: Some(report_angles_to_dir(
+            first.sun.elevation_deg,
+            first.sun.azimuth_deg,
+        )),
     };
     let sc = dec.scene().unwrap();
     let floor = FloorMaterialEdit {
@@ -58,7 +61,9 @@ fn staged_images_approach_the_rerendered_room() {
     let specs = [
         EditSpec {
             floor: Some(FloorSpec {
-                texture: Arc::new(pano_synth::texture::Texture::load(&floor.albedo_texture).unwrap()),
+                texture: Arc::new(
+                    pano_synth::texture::Texture::load(&floor.albedo_texture).unwrap(),
+                ),
                 tile_size: 0.5,
                 roughness: 0.12,
                 specular: 0.04,
@@ -78,25 +83,42 @@ fn staged_images_approach_the_rerendered_room() {
     let gt: Vec<_> = gts.iter().map(clean_rgb).collect();
     let tex = load_texture(&floor).unwrap();
     let staged = [
-        floor_material(&sc, &floor, &tex, &FloorSettings::default()).unwrap().rgb,
-        sun_change(&sc, Vec3A::from(report_angles_to_dir(el, az)), &SunSettings::default())
+        floor_material(&sc, &floor, &tex, &FloorSettings::default())
             .unwrap()
             .rgb,
+        sun_change(
+            &sc,
+            Vec3A::from(report_angles_to_dir(el, az)),
+            &SunSettings::default(),
+        )
+        .unwrap()
+        .rgb,
         insert(&sc, &mesh, &InsertSettings::default()).unwrap().rgb,
     ];
     let clean = clean_rgb(&scene.image_hdr);
-    for (k, name) in ["floor_material", "sun_change", "insert"].iter().enumerate() {
+    for (k, name) in ["floor_material", "sun_change", "insert"]
+        .iter()
+        .enumerate()
+    {
         // Where the edit changed the room by more than 3 codes in some channel.
         let changed: Vec<bool> = (0..gt[k].height * gt[k].width)
-            .map(|i| (0..3).any(|c| (gt[k].data[3 * i + c] - clean.data[3 * i + c]).abs() > 3.0 / 255.0))
+            .map(|i| {
+                (0..3).any(|c| (gt[k].data[3 * i + c] - clean.data[3 * i + c]).abs() > 3.0 / 255.0)
+            })
             .collect();
         let n = changed.iter().filter(|&&c| c).count();
         assert!(n > 20, "{name}: the edit changed only {n} pixels");
-        let (p, p0) = (psnr_masked(&staged[k], &gt[k], &changed), psnr_masked(&scene.rgb, &gt[k], &changed));
+        let (p, p0) = (
+            psnr_masked(&staged[k], &gt[k], &changed),
+            psnr_masked(&scene.rgb, &gt[k], &changed),
+        );
         eprintln!(
             "{name}: on the {n} changed pixels staged {p:.2} dB, unedited input {p0:.2} dB (whole image {:.2} dB)",
             psnr(&staged[k], &gt[k])
         );
-        assert!(p > p0 + 3.0, "{name}: staged {p:.2} dB vs unedited {p0:.2} dB");
+        assert!(
+            p > p0 + 3.0,
+            "{name}: staged {p:.2} dB vs unedited {p0:.2} dB"
+        );
     }
 }

@@ -53,7 +53,12 @@ pub struct EditSpec<'a> {
 
 /// Clean 8-bit sRGB image (as `k / 255` floats) of a linear camera-unit image.
 pub fn clean_rgb(image_hdr: &Image) -> Image {
-    camera::codes_to_image(&camera::codes(image_hdr), image_hdr.height, image_hdr.width, 3)
+    camera::codes_to_image(
+        &camera::codes(image_hdr),
+        image_hdr.height,
+        image_hdr.width,
+        3,
+    )
 }
 
 fn apply_floor(desc: &mut SceneDesc, f: &FloorSpec) {
@@ -99,7 +104,12 @@ impl Synth {
     /// Renders scene `(seed, index)` once and the same room after each edit; returns the
     /// original scene (with all its ground truth) and each edited clean-camera HDR image
     /// (camera units, the original exposure).
-    pub fn render_edits(&self, seed: u64, index: u64, edits: &[EditSpec]) -> Result<(Scene, Vec<Image>), SynthError> {
+    pub fn render_edits(
+        &self,
+        seed: u64,
+        index: u64,
+        edits: &[EditSpec],
+    ) -> Result<(Scene, Vec<Image>), SynthError> {
         let orig = self.render(seed, index)?;
         let (h, w) = (self.cfg.height, self.cfg.width);
         let prm = render::RenderParams {
@@ -238,7 +248,11 @@ impl Inserter<'_> {
             return None;
         }
         let inside = dist <= self.radius;
-        let cos_c = if inside { -1.0 } else { (1.0 - sin_c * sin_c).sqrt() };
+        let cos_c = if inside {
+            -1.0
+        } else {
+            (1.0 - sin_c * sin_c).sqrt()
+        };
         let axis = if inside { n } else { oc / dist };
         let (t, b) = basis(axis);
         let m = 32;
@@ -285,7 +299,13 @@ impl Inserter<'_> {
         let p = hit.p + n * 1e-5;
         if let Some(de) = self.delta_irradiance(p, n, key) {
             let e = self.lightmap_irradiance(hit);
-            let f = |e: f32, de: f32| if e > 1e-9 { (1.0 - de / e).clamp(0.0, 1.5) } else { 1.0 };
+            let f = |e: f32, de: f32| {
+                if e > 1e-9 {
+                    (1.0 - de / e).clamp(0.0, 1.5)
+                } else {
+                    1.0
+                }
+            };
             amb *= Rgb::new(f(e.x, de.x), f(e.y, de.y), f(e.z, de.z));
         }
         if let Some(s) = &self.desc.sun {
@@ -352,7 +372,8 @@ fn insert_objects(
         center: desc.camera + rot_z(c * cz, desc.yaw),
         radius: r * cz,
     };
-    let px = |img: &Image, k: usize| Rgb::new(img.data[3 * k], img.data[3 * k + 1], img.data[3 * k + 2]);
+    let px =
+        |img: &Image, k: usize| Rgb::new(img.data[3 * k], img.data[3 * k + 1], img.data[3 * k + 2]);
     let rows: Vec<Vec<f32>> = (0..h)
         .into_par_iter()
         .map(|i| {
@@ -370,7 +391,13 @@ fn insert_objects(
                     let n = desc.normal(hit.surface);
                     let affected = (ins.center - hit.p).dot(n) > -ins.radius;
                     if affected {
-                        v = ins.room_pixel(hit, d, [px(amb, k), px(sun, k), px(spec, k)], gain, key);
+                        v = ins.room_pixel(
+                            hit,
+                            d,
+                            [px(amb, k), px(sun, k), px(spec, k)],
+                            gain,
+                            key,
+                        );
                     }
                 }
                 if near {
@@ -383,7 +410,13 @@ fn insert_objects(
                         let ds = rot_z(pixel_dir(row, col, h, w), desc.yaw);
                         let tmax = desc.trace(desc.camera, ds).map_or(1e3, |hh| hh.t);
                         if let Some((t, n, a)) = ins.obj_hit(desc.camera, ds, tmax) {
-                            acc += ins.object_radiance(desc.camera + ds * t, n, a, 48, hash(&[key, s])) * gain;
+                            acc += ins.object_radiance(
+                                desc.camera + ds * t,
+                                n,
+                                a,
+                                48,
+                                hash(&[key, s]),
+                            ) * gain;
                             covered += 1;
                         }
                     }
