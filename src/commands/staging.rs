@@ -293,6 +293,26 @@ pub fn eval(a: EvalStagingArgs) -> anyhow::Result<ExitCode> {
             let alb = pano_staging::albedo::albedo(&sc, 1.0 / 16.0);
             write_png(&d, "albedo_input.png", &alb.input_albedo)?;
             write_png(&d, "albedo_ambient.png", &alb.ambient_albedo)?;
+            // One sheet: before | staged | re-rendered ground truth, per application.
+            use pano_synth::sheet::{panel, tile};
+            let ph = 128;
+            let mut panels = vec![
+                panel(&scene.rgb, ph, "input"),
+                panel(&staged_floor.rgb, ph, "floor_material (staged)"),
+                panel(&gt[0], ph, "floor: re-rendered truth"),
+                panel(&scene.rgb, ph, "input"),
+                panel(&staged_ins.rgb, ph, "insert (staged)"),
+                panel(&gt[1], ph, "insert: re-rendered truth"),
+            ];
+            if let Some(s) = &staged_sun {
+                panels.push(panel(&scene.rgb, ph, "input"));
+                panels.push(panel(s, ph, "sun_change (staged)"));
+                panels.push(panel(&gt[2], ph, "sun: re-rendered truth"));
+            }
+            panels.push(panel(&scene.rgb, ph, "input"));
+            panels.push(panel(&alb.input_albedo, ph, "albedo of the input"));
+            panels.push(panel(&alb.ambient_albedo, ph, "albedo of the ambient"));
+            write_png(&d, "sheet.png", &tile(&panels, 3))?;
         }
     }
     let s = Summary {

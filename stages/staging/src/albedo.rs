@@ -59,11 +59,11 @@ fn to_image(v: &[Vec3A], h: usize, w: usize) -> Image {
 /// other floor/wall pixels. 0 when the albedo does not see the sun.
 pub fn leakage(alb: &[Vec3A], sc: &Scene) -> f32 {
     let (mut a, mut na, mut b, mut nb) = (0.0f64, 0usize, 0.0f64, 0usize);
-    for k in 0..sc.h * sc.w {
+    for (k, a_k) in alb.iter().enumerate().take(sc.h * sc.w) {
         if !crate::sun::receives_sun(sc.class[k]) {
             continue;
         }
-        let l = ((alb[k].x + alb[k].y + alb[k].z) / 3.0).max(1e-3).ln() as f64;
+        let l = ((a_k.x + a_k.y + a_k.z) / 3.0).max(1e-3).ln() as f64;
         let lit = sc.s[k].max_element() > 0.1 * sc.a[k].max_element().max(1e-4);
         if lit {
             a += l;

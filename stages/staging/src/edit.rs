@@ -18,9 +18,11 @@ pub struct SunEdit {
 impl SunEdit {
     /// Checks the ranges of `CONVENTIONS.md`.
     pub fn validate(&self) -> Result<(), StagingError> {
-        if !(self.elevation_deg > 0.0 && self.elevation_deg <= 90.0)
-            || !(self.azimuth_deg > -180.0 && self.azimuth_deg <= 180.0)
-        {
+        let ok = self.elevation_deg > 0.0
+            && self.elevation_deg <= 90.0
+            && self.azimuth_deg > -180.0
+            && self.azimuth_deg <= 180.0;
+        if !ok {
             return Err(StagingError::Edit(format!(
                 "sun elevation {} must lie in (0, 90] and azimuth {} in (-180, 180]",
                 self.elevation_deg, self.azimuth_deg
@@ -104,7 +106,7 @@ fn default_albedo() -> [f32; 3] {
 impl ObjectEdit {
     pub fn validate(&self) -> Result<(), StagingError> {
         let finite = self.position.iter().all(|v| v.is_finite()) && self.rotation_deg.is_finite();
-        if !finite || !(self.scale > 1e-4 && self.scale < 1e4) {
+        if !(finite && self.scale > 1e-4 && self.scale < 1e4) {
             return Err(StagingError::Edit(format!(
                 "object {}: position {:?}, rotation {} and scale {} must be finite (scale in (1e-4, 1e4))",
                 self.mesh.display(),

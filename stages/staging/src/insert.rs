@@ -222,7 +222,7 @@ pub fn insert(sc: &Scene, mesh: &Mesh, set: &InsertSettings) -> Result<InsertRes
                     let mut blocked = 0;
                     for a in 0..m {
                         let rr = rad * ((a as f32 + 0.5) / m as f32).sqrt();
-                        let ph = 2.4 * a as f32 + 6.283 * hash01(key, 3);
+                        let ph = 2.4 * a as f32 + std::f32::consts::TAU * hash01(key, 3);
                         let dir =
                             (sd + sun_t * (rr * ph.cos()) + sun_b * (rr * ph.sin())).normalize();
                         if mesh.occluded(q, dir, 100.0) {
