@@ -135,7 +135,7 @@ fn edits_for(
     shared: &Path,
     sun: Option<(f32, f32)>,
 ) -> (FloorMaterialEdit, Option<SunEdit>, ObjectEdit) {
-    let floor = if k % 2 == 0 {
+    let floor = if k.is_multiple_of(2) {
         FloorMaterialEdit {
             albedo_texture: shared.join("textures/tile_grid_light.png"),
             tile_size: 0.5,
