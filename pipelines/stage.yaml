@@ -4,12 +4,8 @@
 # camera height 1 (CONVENTIONS.md, edit.json). Paths are relative to the working directory
 # (run from the repository root; the meshes and textures are the shared data's).
 #
-# The staging stages need the decomposition's components `@diffuse` and `@ambient` (raw
-# images, or diffuse.png / ambient.png). No stage of the pipeline computes them yet (the
-# effects and removal networks are being built): until one is added here and listed in
-# the staging stages' `inputs`, their items fail with "needs artifact `@diffuse`" and the
-# run exits with code 3, while the decomposition stages' outputs are still written.
-# `panodecomp eval staging` measures the applications on ground-truth components instead.
+# The staging stages read the predicted decomposition through their ports (image, semantic,
+# hdr, layout, sun, diffuse, ambient), each fed by the one stage providing it.
 name: stage
 source:
   synth: { count: 4, seed: 1 }
@@ -22,16 +18,19 @@ stages:
     kind: hdr
   - id: semantic
     kind: semantic
-    inputs: [input, hdr]
   - id: layout
     kind: layout
-    inputs: [semantic]
   - id: masks
     kind: coarse_masks
-    inputs: [semantic, input]
+  - id: effects
+    kind: effects
+    params: { height: 128 }
   - id: sun
     kind: sun_direction
-    inputs: [semantic, input, masks]
+  - id: diffuse
+    kind: diffuse
+  - id: ambient
+    kind: ambient
   - id: floor
     kind: floor_material
     params:
@@ -39,20 +38,17 @@ stages:
       tile_size: 0.8
       roughness: 0.15
       specular: 0.04
-    inputs: [input, hdr, semantic, layout, sun]
   - id: new_sun
     kind: sun_change
     params: { elevation_deg: 35, azimuth_deg: 60 }
-    inputs: [input, hdr, semantic, layout, sun]
   - id: furniture
     kind: insert
     params:
       objects:
         - { mesh: ../shared/data/models/spot.obj, position: [0.0, 1.2], rotation_deg: 30, scale: 0.45 }
         - { mesh: ../shared/data/models/teapot.obj, position: [0.8, 1.0], rotation_deg: -20, scale: 0.12, albedo: [0.7, 0.7, 0.75] }
-    inputs: [input, hdr, semantic, layout, sun]
   - id: albedo
     kind: albedo
-    inputs: [input, hdr, semantic, layout, sun]
 sink:
   dir: ../out/stage
+  stages: [input, semantic, layout, sun, diffuse, ambient, floor, new_sun, furniture, albedo]

@@ -42,6 +42,10 @@ enum Command {
     Serve(commands::pool::ServeArgs),
     /// Submit a pipeline to a running pool.
     Submit(commands::pool::SubmitArgs),
+    /// Cancel a job of a running pool (HTTP pool, or --nats).
+    Cancel(commands::nats::CancelArgs),
+    /// One worker process of a NATS pool (start any number, on any machine).
+    Worker(commands::nats::WorkerArgs),
     /// Render synthetic empty rooms with ground truth.
     Synth(commands::synth::SynthArgs),
     /// Evaluate coarse masks and sun direction on held-out synthetic scenes.
@@ -49,26 +53,13 @@ enum Command {
     /// Train the learned stages (semantic teacher/student, HDR) on synthetic scenes.
     Train(commands::train::TrainArgs),
     /// Evaluate the learned stages on the held-out synthetic split (IoU, HDR log-RMSE).
-    Eval(EvalCmd),
+    Eval(commands::train::EvalArgs),
+    /// Tools for the hand-labelled real development set (annotation grid, overlays).
+    RealLabels(commands::real_labels::RealLabelsArgs),
     /// A static HTML report of a job's output folder (360° viewer per panorama, job tables).
     Report(commands::report::ReportArgs),
     /// Benchmarks (synthetic rendering, ...).
     Bench(BenchArgs),
-}
-
-#[derive(clap::Args)]
-#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
-struct EvalCmd {
-    #[command(subcommand)]
-    what: Option<EvalWhat>,
-    #[command(flatten)]
-    nets: Option<commands::train::EvalArgs>,
-}
-
-#[derive(Subcommand)]
-enum EvalWhat {
-    /// Staging applications against re-rendered synthetic ground truth (PSNR, SSIM).
-    Staging(commands::staging::EvalStagingArgs),
 }
 
 #[derive(clap::Args)]
@@ -109,14 +100,13 @@ fn main() -> ExitCode {
         Command::Cache(args) => commands::run::cache(args),
         Command::Serve(args) => commands::pool::serve(args),
         Command::Submit(args) => commands::pool::submit(args),
+        Command::Cancel(args) => commands::nats::cancel_command(args),
+        Command::Worker(args) => commands::nats::worker(args),
         Command::Synth(args) => commands::synth::run(args),
         Command::EvalLighting(args) => commands::lighting::eval(args),
         Command::Train(a) => commands::train::train(a),
-        Command::Eval(e) => match (e.what, e.nets) {
-            (Some(EvalWhat::Staging(a)), _) => commands::staging::eval(a),
-            (None, Some(a)) => commands::train::eval(a),
-            (None, None) => Err(anyhow::anyhow!("eval needs --data DIR or a subcommand")),
-        },
+        Command::Eval(a) => commands::train::eval(a),
+        Command::RealLabels(a) => commands::real_labels::run(a),
         Command::Report(a) => commands::report::run(a),
         Command::Bench(b) => match b.what {
             None => commands::bench::run(b.engine),
@@ -134,12 +124,16 @@ fn main() -> ExitCode {
     }
 }
 
-/// Logs to stderr, as text or JSON lines; `RUST_LOG` filters (default `warn`).
+/// Logs to stderr, as text or JSON lines; `RUST_LOG` filters (default `warn`). Colour
+/// escapes only when stderr is a terminal (and `NO_COLOR` is unset).
 fn init_logging(format: &str) {
+    use std::io::IsTerminal;
     use tracing_subscriber::EnvFilter;
     let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("warn"));
+    let ansi = std::io::stderr().is_terminal() && std::env::var_os("NO_COLOR").is_none();
     let builder = tracing_subscriber::fmt()
         .with_env_filter(filter)
+        .with_ansi(ansi)
         .with_writer(std::io::stderr);
     let _ = if format == "json" {
         builder.json().try_init()

@@ -1,12 +1,18 @@
 //! One module per CLI command; each parses its own arguments and returns an exit code.
 
 pub mod bench;
+pub mod effects;
 pub mod lighting;
+pub mod nats;
 pub mod nets;
 pub mod pool;
 pub mod progress_display;
+pub mod real_labels;
+pub mod removal_data;
+pub mod removal_eval;
 pub mod report;
 pub mod run;
 pub mod staging;
 pub mod synth;
 pub mod train;
+pub mod train_removal;

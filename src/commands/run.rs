@@ -3,7 +3,6 @@
 use anyhow::Context;
 use panodecomp::job::{self, JobRecord, JobState};
 use panodecomp::pipeline::Pipeline;
-use panodecomp::registry::Registry;
 use panodecomp::runtime::{fair::FairShare, progress::JobProgress};
 use panodecomp::store::Store;
 use std::path::PathBuf;
@@ -49,6 +48,8 @@ pub struct StatusArgs {
     /// Ask a running pool instead of opening the state folder.
     #[arg(long)]
     pub server: bool,
+    #[command(flatten)]
+    pub nats: crate::commands::nats::NatsConn,
 }
 
 #[derive(clap::Args)]
@@ -73,7 +74,7 @@ pub fn load_pipeline(
     input: Option<&PathBuf>,
     out: Option<&PathBuf>,
 ) -> Result<(Pipeline, String), ExitCode> {
-    let registry = Registry::standard();
+    let registry = panodecomp::registry::standard();
     let (mut p, yaml) = match Pipeline::load(path, &registry) {
         Ok(p) => p,
         Err(e) => {
@@ -86,7 +87,10 @@ pub fn load_pipeline(
             eprintln!("--input {}: not a directory", i.display());
             return Err(ExitCode::from(2));
         }
-        p.set_input_dir(i.clone());
+        if let Err(e) = p.set_input_dir(i.clone(), &registry) {
+            eprintln!("{}: --input: {e}", path.display());
+            return Err(ExitCode::from(2));
+        }
     }
     if let Some(o) = out {
         p.sink.dir = o.clone();
@@ -126,7 +130,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         };
     let store = Store::open(&args.state)
         .with_context(|| format!("opening state {}", args.state.display()))?;
-    let registry = Registry::standard();
+    let registry = panodecomp::registry::standard();
     let mut record = JobRecord::new(pipeline, yaml);
     if let Some(old) = store.get_job::<JobRecord>(&record.id)? {
         record.created_ms = old.created_ms;
@@ -182,6 +186,9 @@ fn install_ctrlc(stop: Arc<AtomicBool>) {
 }
 
 pub fn status(args: StatusArgs) -> anyhow::Result<ExitCode> {
+    if args.nats.nats.is_some() {
+        return crate::commands::nats::status(&args.nats, args.job.as_deref(), args.json);
+    }
     if args.server {
         return crate::commands::pool::remote_status(&args.state, args.job.as_deref(), args.json);
     }

@@ -9,15 +9,17 @@
 use anyhow::{bail, Context};
 use pano_core::semantic::NAMES;
 use pano_learn::data::{load_scenes, read_real_hdr, real_hdr_paths};
-use pano_learn::eval::{evaluate, format_iou, EvalModels};
+use pano_learn::eval::{evaluate, format_iou, EvalModels, EvalReport};
 use pano_learn::hdr::{hdr_loss, synthetic_pairs, HdrEstimator, HdrParams};
 use pano_learn::net::{sha256_file, Net, NetSpec};
+use pano_learn::real_labels::load_real_set;
 use pano_learn::segment::Segmenter;
 use pano_learn::train_semantic::{
     class_weights, student_loss, teacher_loss, StudentParams, TeacherParams,
 };
 use pano_learn::trainer::{train as run_training, Progress, TrainRun, TrainSummary};
 use pano_learn::{data::Scene, manifest};
+use pano_nn::precision::{self, Precision};
 use serde_json::{json, Map, Value};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -34,6 +36,12 @@ enum TrainWhat {
     Semantic(SemanticArgs),
     /// HDR estimation (log-space residue U-Net).
     Hdr(HdrArgs),
+    /// Specular removal (diffuse U-Net): the paper's objective, supervised or hybrid.
+    Diffuse(super::train_removal::DiffuseArgs),
+    /// Sunlight removal (semantic-aware inpainting U-Net).
+    Ambient(super::train_removal::AmbientArgs),
+    /// Lighting effects (specular + direct sunlight), the paper's GAN or a variant.
+    Effects(super::effects::TrainEffectsArgs),
 }
 
 #[derive(clap::Args, Clone)]
@@ -64,6 +72,35 @@ struct CommonArgs {
     channels: Vec<usize>,
     #[arg(long, default_value_t = 96)]
     bottleneck: usize,
+    /// Convolution precision: bf16 (bf16 inputs and weights, fp32 accumulation, fp32
+    /// master weights and Adam) or fp32. Default: bf16 where the CPU has a bf16 path.
+    #[arg(long)]
+    precision: Option<Precision>,
+    /// Start from these weights instead of a random initialisation (fine-tuning; the
+    /// architecture must match --channels / --bottleneck). The teacher and HDR phases only:
+    /// the student always starts from the teacher.
+    #[arg(long)]
+    init: Option<PathBuf>,
+}
+
+/// A new network of `spec`, or the `--init` weights (which must have that architecture),
+/// with the sha256 of the weights started from.
+fn initial_net(c: &CommonArgs, spec: NetSpec) -> anyhow::Result<(Net, Option<String>)> {
+    match &c.init {
+        None => Ok((Net::new(spec, c.seed)?, None)),
+        Some(p) => {
+            let net = Net::load(p).with_context(|| format!("loading --init {}", p.display()))?;
+            if net.spec != spec {
+                bail!(
+                    "--init {} has another architecture ({:?}) than asked ({:?})",
+                    p.display(),
+                    net.spec,
+                    spec
+                );
+            }
+            Ok((net, Some(sha256_file(p)?)))
+        }
+    }
 }
 
 #[derive(clap::Args)]
@@ -113,7 +150,7 @@ struct HdrArgs {
     saturated_weight: f32,
 }
 
-fn command_line() -> String {
+pub(crate) fn command_line() -> String {
     std::env::args().collect::<Vec<_>>().join(" ")
 }
 
@@ -146,7 +183,7 @@ fn load_training(c: &CommonArgs, with_hdr: bool) -> anyhow::Result<Vec<Scene>> {
     Ok(scenes)
 }
 
-fn printer(name: &'static str) -> impl FnMut(&Progress) {
+pub(crate) fn printer(name: &'static str) -> impl FnMut(&Progress) {
     move |p: &Progress| {
         if p.step.is_multiple_of(10) || p.step == p.steps {
             eprintln!(
@@ -190,6 +227,7 @@ fn record(
     f.insert("final_loss".into(), json!(s.final_loss));
     f.insert("resumed_from".into(), json!(s.resumed_from));
     f.insert("params".into(), json!(net.num_params()));
+    f.insert("precision".into(), json!(net.precision.name()));
     f.insert("spec".into(), serde_json::to_value(&net.spec)?);
     f.extend(extra);
     manifest::update(&out.join("manifest.json"), name, f)?;
@@ -219,9 +257,20 @@ fn run_for(c: &CommonArgs, name: &str, steps: u64, lr: f64) -> TrainRun {
 
 /// `panodecomp train ...`.
 pub fn train(args: TrainArgs) -> anyhow::Result<ExitCode> {
+    let chosen = match &args.what {
+        TrainWhat::Semantic(a) => a.common.precision,
+        TrainWhat::Hdr(a) => a.common.precision,
+        TrainWhat::Effects(a) => a.precision,
+        TrainWhat::Diffuse(_) | TrainWhat::Ambient(_) => None,
+    };
+    // Every network created from here on (Net::new / Net::load) trains at this precision.
+    precision::set_default(chosen.unwrap_or_else(Precision::best));
     match args.what {
         TrainWhat::Semantic(a) => train_semantic(a),
         TrainWhat::Hdr(a) => train_hdr(a),
+        TrainWhat::Diffuse(a) => super::train_removal::train_diffuse(a),
+        TrainWhat::Ambient(a) => super::train_removal::train_ambient(a),
+        TrainWhat::Effects(a) => super::effects::train(a),
     }
 }
 
@@ -245,7 +294,7 @@ fn train_semantic(a: SemanticArgs) -> anyhow::Result<ExitCode> {
             crop: a.crop,
             class_weights: class_weights(&scenes),
         };
-        let mut net = Net::new(spec.clone(), c.seed)?;
+        let (mut net, init) = initial_net(c, spec.clone())?;
         let run = run_for(c, "semantic_teacher", a.teacher_steps, c.lr);
         let s = run_training(
             &run,
@@ -255,6 +304,7 @@ fn train_semantic(a: SemanticArgs) -> anyhow::Result<ExitCode> {
         )?;
         let mut extra = Map::new();
         extra.insert("teacher_params".into(), serde_json::to_value(&tp)?);
+        extra.insert("initialised_from".into(), json!(init));
         record(&c.out, "semantic_teacher", &s, &scenes, &net, extra)?;
     }
     if a.phase != "teacher" {
@@ -308,7 +358,7 @@ fn train_hdr(a: HdrArgs) -> anyhow::Result<ExitCode> {
         real_fraction: a.real_fraction,
         saturated_weight: a.saturated_weight,
     };
-    let mut net = Net::new(NetSpec::hdr(c.channels.clone(), c.bottleneck), c.seed)?;
+    let (mut net, init) = initial_net(c, NetSpec::hdr(c.channels.clone(), c.bottleneck))?;
     let run = run_for(c, "hdr", a.steps, c.lr);
     let s = run_training(
         &run,
@@ -319,15 +369,20 @@ fn train_hdr(a: HdrArgs) -> anyhow::Result<ExitCode> {
     let mut extra = Map::new();
     extra.insert("hdr_params".into(), serde_json::to_value(&p)?);
     extra.insert("real_hdrs".into(), json!(real.len()));
+    extra.insert("initialised_from".into(), json!(init));
     record(&c.out, "hdr", &s, &scenes, &net, extra)?;
     Ok(ExitCode::SUCCESS)
 }
 
 #[derive(clap::Args)]
+#[command(args_conflicts_with_subcommands = true)]
 pub struct EvalArgs {
-    /// Held-out scene folders (`panodecomp synth --seed 9001 --size 256x512`).
+    #[command(subcommand)]
+    what: Option<EvalWhat>,
+    /// Held-out scene folders (`panodecomp synth --seed 9001 --size 256x512`); required
+    /// unless a subcommand is given.
     #[arg(long)]
-    data: PathBuf,
+    data: Option<PathBuf>,
     #[arg(long, default_value_t = 10_000)]
     limit: usize,
     /// Folder of the weights (semantic_student, semantic_teacher, hdr .safetensors).
@@ -342,6 +397,23 @@ pub struct EvalArgs {
     /// Also write the report as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
+    /// Hand labels of the real development set (`*.json`, see pano_learn::real_labels);
+    /// skipped when absent.
+    #[arg(long, default_value = "data/real_labels")]
+    real_labels: PathBuf,
+    /// Folders searched for the labelled real panoramas.
+    #[arg(long, default_value = "../shared/data/real")]
+    real_images: Vec<PathBuf>,
+}
+
+#[derive(clap::Subcommand)]
+enum EvalWhat {
+    /// The lighting-effects networks: the paper's Table 1 (floor mIoU of spec / sunlight).
+    Effects(super::effects::EvalEffectsArgs),
+    /// Staging applications against re-rendered synthetic ground truth (PSNR, SSIM).
+    Staging(super::staging::EvalStagingArgs),
+    #[command(flatten)]
+    Removal(super::removal_eval::RemovalEvalWhat),
 }
 
 fn optional_net(p: PathBuf) -> anyhow::Result<Option<Net>> {
@@ -355,29 +427,11 @@ fn optional_net(p: PathBuf) -> anyhow::Result<Option<Net>> {
     }
 }
 
-/// `panodecomp eval`.
-pub fn eval(a: EvalArgs) -> anyhow::Result<ExitCode> {
-    let scenes = load_scenes(&a.data, a.limit, true)
-        .with_context(|| format!("loading held-out scenes from {}", a.data.display()))?;
-    let m = EvalModels {
-        student: optional_net(a.models.join("semantic_student.safetensors"))?
-            .map(Segmenter::new)
-            .transpose()?,
-        teacher: optional_net(a.models.join("semantic_teacher.safetensors"))?
-            .map(Segmenter::new)
-            .transpose()?,
-        hdr: optional_net(a.models.join("hdr.safetensors"))?
-            .map(HdrEstimator::new)
-            .transpose()?,
-    };
-    let r = evaluate(&scenes, &m, !a.no_voting)?;
+/// Prints one evaluation's tables.
+fn print_report(title: &str, r: &EvalReport) {
     println!(
-        "held-out split: {} scenes of {}x{} from {} ({:.0} s)",
-        r.scenes,
-        r.size.0,
-        r.size.1,
-        a.data.display(),
-        r.seconds
+        "{title}: {} panoramas of {}x{} ({:.0} s)",
+        r.scenes, r.size.0, r.size.1, r.seconds
     );
     let mut head = format!("{:<22}", "IoU %");
     for n in NAMES {
@@ -389,6 +443,7 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<ExitCode> {
         ("student + post", &r.student_post),
         ("teacher on panorama", &r.teacher_pano),
         ("14-view voting", &r.voting),
+        ("14-view voting + post", &r.voting_post),
     ] {
         if let Some(rep) = rep {
             println!("{}", format_iou(name, rep));
@@ -417,31 +472,106 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<ExitCode> {
             100.0 * c
         );
     }
+}
+
+/// Writes the measures of one split into the manifest entries under `key`.
+fn record_eval(mp: &Path, key: &str, split: Value, r: &EvalReport) -> anyhow::Result<()> {
+    let eval_of = |rep: &Option<pano_learn::metrics::IouReport>| {
+        rep.as_ref().map(serde_json::to_value).transpose()
+    };
+    if r.student.is_some() {
+        let mut f = Map::new();
+        f.insert(key.into(), json!({"split": split, "student": eval_of(&r.student)?, "student_post": eval_of(&r.student_post)?,
+            "layout_wall_distance_error": r.layout_wall_distance_error, "layout_ceiling_error": r.layout_ceiling_error}));
+        manifest::update(mp, "semantic_student", f)?;
+    }
+    if r.teacher_pano.is_some() {
+        let mut f = Map::new();
+        f.insert(key.into(), json!({"split": split, "teacher_on_panorama": eval_of(&r.teacher_pano)?, "voting_14_views": eval_of(&r.voting)?,
+            "voting_14_views_post": eval_of(&r.voting_post)?}));
+        manifest::update(mp, "semantic_teacher", f)?;
+    }
+    if let Some(h) = &r.hdr {
+        let mut f = Map::new();
+        f.insert(key.into(), json!({"split": split, "hdr": h}));
+        manifest::update(mp, "hdr", f)?;
+    }
+    Ok(())
+}
+
+/// `panodecomp eval`.
+pub fn eval(a: EvalArgs) -> anyhow::Result<ExitCode> {
+    match a.what {
+        Some(EvalWhat::Effects(e)) => return super::effects::eval(e),
+        Some(EvalWhat::Removal(w)) => return super::removal_eval::eval(w),
+        Some(EvalWhat::Staging(s)) => return super::staging::eval(s),
+        None => {}
+    }
+    let Some(data) = a.data.clone() else {
+        bail!("--data is required (held-out scene folders)");
+    };
+    let scenes = load_scenes(&data, a.limit, true)
+        .with_context(|| format!("loading held-out scenes from {}", data.display()))?;
+    let m = EvalModels {
+        student: optional_net(a.models.join("semantic_student.safetensors"))?
+            .map(Segmenter::new)
+            .transpose()?,
+        teacher: optional_net(a.models.join("semantic_teacher.safetensors"))?
+            .map(Segmenter::new)
+            .transpose()?,
+        hdr: optional_net(a.models.join("hdr.safetensors"))?
+            .map(HdrEstimator::new)
+            .transpose()?,
+    };
+    let r = evaluate(&scenes, &m, !a.no_voting)?;
+    print_report(&format!("held-out split {}", data.display()), &r);
+    // The hand-labelled real development set, at the size of the held-out split.
+    let real = if a.real_labels.is_dir() {
+        let (real_scenes, missing) =
+            load_real_set(&a.real_labels, &a.real_images, r.size.0, r.size.1)
+                .with_context(|| format!("loading {}", a.real_labels.display()))?;
+        for m in &missing {
+            eprintln!(
+                "real dev set: {m} not found in {:?}: skipped",
+                a.real_images
+            );
+        }
+        if real_scenes.is_empty() {
+            eprintln!("real dev set: no labelled image found: skipped");
+            None
+        } else {
+            let rr = evaluate(&real_scenes, &m, !a.no_voting)?;
+            print_report(
+                &format!(
+                    "real development set {} (hand labels)",
+                    a.real_labels.display()
+                ),
+                &rr,
+            );
+            Some(rr)
+        }
+    } else {
+        eprintln!(
+            "{} absent: real development set skipped",
+            a.real_labels.display()
+        );
+        None
+    };
     if let Some(p) = &a.json {
-        std::fs::write(p, serde_json::to_string_pretty(&r)?)
-            .with_context(|| format!("writing {}", p.display()))?;
+        std::fs::write(
+            p,
+            serde_json::to_string_pretty(&json!({"synthetic": r, "real_dev": real}))?,
+        )
+        .with_context(|| format!("writing {}", p.display()))?;
     }
     if a.update_manifest {
         let mp = a.models.join("manifest.json");
-        let eval_of = |rep: &Option<pano_learn::metrics::IouReport>| {
-            rep.as_ref().map(serde_json::to_value).transpose()
-        };
-        let split = json!({"data": a.data.display().to_string(), "scenes": r.scenes, "size": format!("{}x{}", r.size.0, r.size.1)});
-        if r.student.is_some() {
-            let mut f = Map::new();
-            f.insert("eval".into(), json!({"split": split, "student": eval_of(&r.student)?, "student_post": eval_of(&r.student_post)?,
-                "layout_wall_distance_error": r.layout_wall_distance_error, "layout_ceiling_error": r.layout_ceiling_error}));
-            manifest::update(&mp, "semantic_student", f)?;
-        }
-        if r.teacher_pano.is_some() {
-            let mut f = Map::new();
-            f.insert("eval".into(), json!({"split": split, "teacher_on_panorama": eval_of(&r.teacher_pano)?, "voting_14_views": eval_of(&r.voting)?}));
-            manifest::update(&mp, "semantic_teacher", f)?;
-        }
-        if let Some(h) = &r.hdr {
-            let mut f = Map::new();
-            f.insert("eval".into(), json!({"split": split, "hdr": h}));
-            manifest::update(&mp, "hdr", f)?;
+        let split = json!({"data": data.display().to_string(), "scenes": r.scenes, "size": format!("{}x{}", r.size.0, r.size.1)});
+        record_eval(&mp, "eval", split, &r)?;
+        if let Some(rr) = &real {
+            let split = json!({"labels": a.real_labels.display().to_string(), "panoramas": rr.scenes,
+                "size": format!("{}x{}", rr.size.0, rr.size.1), "note": "hand-labelled real development set; the HDR network trains on these HDRs, so its real figures are not held out"});
+            record_eval(&mp, "eval_real", split, rr)?;
         }
         eprintln!("metrics written to {}", mp.display());
     }

@@ -19,6 +19,7 @@ pub mod floor;
 pub mod ggx;
 pub mod insert;
 pub mod irradiance;
+pub mod kinds;
 pub mod mesh;
 pub mod metrics;
 pub mod room;

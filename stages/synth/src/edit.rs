@@ -288,6 +288,10 @@ impl Inserter<'_> {
             Surface::Floor => self.lm.floor.sample(hit.p.x, hit.p.y),
             Surface::Ceiling => self.lm.ceiling.sample(hit.p.x, hit.p.y),
             Surface::Wall(k) => self.lm.walls[k].sample(hit.uv.x, hit.uv.y),
+            Surface::Object(i, f) => {
+                let ob = &self.desc.objects[i];
+                self.lm.objects[i].sample(ob, f, ob.to_local(hit.p))
+            }
         }
     }
 

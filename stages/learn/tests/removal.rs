@@ -1,0 +1,161 @@
+//! The committed removal models on held-out synthetic rooms (seed 9001, rendered here with
+//! light sampling; their ground truth is exact all the same), from the inputs the pipeline
+//! gives them (the committed effects network's specular and sunlight, the student's
+//! post-processed semantics):
+//! - the shipped diffuse network beats the naive `I - I_spec` by a stated PSNR margin;
+//! - the ambient network beats the naive `I_diff - I_sunl` inside the sunlit region;
+//! - the guided high-resolution components beat bicubic upsampling against the ground
+//!   truth rendered at the high resolution.
+
+use pano_core::resize::resize_area;
+use pano_core::{color, Image};
+use pano_learn::ambient::AmbientNet;
+use pano_learn::components::{additive_8bit, component_mask, subtract, Components};
+use pano_learn::diffuse::DiffuseNet;
+use pano_learn::effects::EffectsNet;
+use pano_learn::hires::{bicubic, upsample_components, HiresParams};
+use pano_learn::image_metrics::psnr;
+use pano_learn::net::Net;
+use pano_learn::postprocess::{postprocess, PostParams};
+use pano_learn::segment::Segmenter;
+use std::path::Path;
+
+mod common;
+
+/// Margin (dB, mean over rooms) by which the shipped diffuse model beats naive subtraction.
+const DIFFUSE_MARGIN_DB: f64 = 0.3;
+
+fn model(name: &str) -> Net {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../models")
+        .join(name);
+    Net::load(&p).unwrap_or_else(|e| panic!("committed model {}: {e}", p.display()))
+}
+
+struct Models {
+    effects: EffectsNet,
+    student: Segmenter,
+    diffuse: DiffuseNet,
+    ambient: AmbientNet,
+}
+
+fn models() -> Models {
+    Models {
+        effects: EffectsNet::new(model("effects.safetensors")).expect("effects"),
+        student: Segmenter::new(model("semantic_student.safetensors")).expect("student"),
+        diffuse: DiffuseNet::new(model("diffuse.safetensors")).expect("diffuse"),
+        ambient: AmbientNet::new(model("ambient.safetensors")).expect("ambient"),
+    }
+}
+
+fn components(s: &pano_synth::Scene) -> Components {
+    Components {
+        diffuse: s.diffuse.clone(),
+        ambient: s.ambient.clone(),
+        spec: s.spec.clone(),
+        sunlight: s.sunlight.clone(),
+    }
+}
+
+/// (diffuse, ambient, predicted spec, predicted sunlight) of a working-size photo.
+fn decompose(m: &Models, rgb: &Image) -> (Image, Image, Image, Image) {
+    // As the pipeline runs it: `effects` at height 128 (decompose.yaml).
+    let e = m.effects.predict_at(rgb, Some(128)).expect("effects");
+    let (sem, _) = m.student.segment_pano(rgb).expect("semantics");
+    let sem = postprocess(&sem, None, &PostParams::default());
+    let d = m.diffuse.remove(rgb, &e.spec).expect("diffuse");
+    // The coarse sunlight mask of the `coarse_masks` stage widens the region, as in the
+    // pipeline.
+    let hint = pano_lighting::SunSearch::new(&sem).ok().and_then(|search| {
+        let c = search
+            .coarse(rgb, &pano_lighting::CoarseParams::default())
+            .ok()?;
+        Some(search.sunlight_mask(&c, &pano_lighting::SunMaskParams::default()))
+    });
+    let (a, _) = m
+        .ambient
+        .remove(&d, &e.sunlight, &sem, hint.as_ref())
+        .expect("ambient");
+    (d, a, e.spec, e.sunlight)
+}
+
+#[test]
+fn removal_models_beat_naive_subtraction_on_held_out_rooms() {
+    let m = models();
+    let rooms = common::render(9001, 6, 256, 2);
+    let (mut naive_d, mut net_d) = (0.0, 0.0);
+    let (mut naive_a, mut net_a, mut sunlit) = (0.0, 0.0, 0);
+    for s in &rooms {
+        let (d, a, spec, sun) = decompose(&m, &s.rgb);
+        naive_d += psnr(&subtract(&s.rgb, &spec), &s.diffuse, None).expect("psnr");
+        net_d += psnr(&d, &s.diffuse, None).expect("psnr");
+        let region = component_mask(&s.sunlight, 4.0 / 255.0, 0);
+        if let Some(n) = psnr(&subtract(&d, &sun), &s.ambient, Some(&region)) {
+            naive_a += n;
+            net_a += psnr(&a, &s.ambient, Some(&region)).expect("psnr");
+            sunlit += 1;
+        }
+    }
+    let k = rooms.len() as f64;
+    eprintln!(
+        "diffuse PSNR: naive {:.2}, shipped {:.2}; ambient PSNR in the sunlit region ({sunlit} rooms): naive {:.2}, network {:.2}",
+        naive_d / k,
+        net_d / k,
+        naive_a / sunlit.max(1) as f64,
+        net_a / sunlit.max(1) as f64
+    );
+    assert!(
+        net_d / k >= naive_d / k + DIFFUSE_MARGIN_DB,
+        "diffuse {:.2} dB vs naive {:.2} dB",
+        net_d / k,
+        naive_d / k
+    );
+    assert!(sunlit >= 2, "only {sunlit} held-out rooms have sunlight");
+    assert!(
+        net_a > naive_a,
+        "ambient {net_a:.2} vs naive {naive_a:.2} (sum over rooms)"
+    );
+}
+
+#[test]
+fn guided_hires_components_beat_bicubic() {
+    let m = models();
+    // Two held-out rooms at 512x1024 (their own ground truth at that size); the pipeline
+    // works at 256x512 from the photo area-resized in linear light, as `decode` does.
+    let rooms = common::render(9001, 2, 512, 2);
+    let (mut guided, mut cubic) = ([0.0f64; 2], [0.0f64; 2]);
+    for s in &rooms {
+        let lin = s.rgb.map(color::srgb_to_linear);
+        let rgb = resize_area(&lin, 256, 512).map(|v| color::quantize8(color::linear_to_srgb(v)));
+        let (d, a, _, _) = decompose(&m, &rgb);
+        let hi = upsample_components(&s.rgb, &rgb, &d, &a, &HiresParams::default());
+        let bc = bicubic(&s.rgb, &additive_8bit(&rgb, &d, &a));
+        let gt = components(s);
+        for (k, (x, y, g)) in [
+            (&hi.c.diffuse, &bc.diffuse, &gt.diffuse),
+            (&hi.c.ambient, &bc.ambient, &gt.ambient),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            guided[k] += psnr(x, g, None).expect("psnr");
+            cubic[k] += psnr(y, g, None).expect("psnr");
+        }
+        let sum =
+            hi.c.diffuse
+                .data
+                .iter()
+                .zip(&hi.c.spec.data)
+                .zip(&s.rgb.data)
+                .map(|((d, sp), i)| (d + sp - i).abs())
+                .sum::<f32>();
+        assert!(
+            sum / (s.rgb.data.len() as f32) < 0.5 / 255.0,
+            "not additive"
+        );
+    }
+    eprintln!(
+        "hires PSNR diffuse / ambient: guided {guided:?}, bicubic {cubic:?} (sums over 2 rooms)"
+    );
+    assert!(guided[0] > cubic[0] && guided[1] > cubic[1]);
+}
