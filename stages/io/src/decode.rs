@@ -6,27 +6,19 @@
 //! down to at most 1024x2048, for the `hires` stage (internal, never written by the sink).
 
 use pano_contract::{
-    artifacts::encode_image, failed, parse_size, ArtifactType, Artifacts, Kind, Locator, Port,
-    Role, Stage, StageError, StageInput,
+    artifacts::encode_image, failed, ArtifactType, Artifacts, Kind, Locator, PanoSize, Port, Role,
+    Stage, StageError, StageInput,
 };
 use pano_core::color;
 use pano_core::io::{self, Encoding, ReadOptions};
 use pano_core::resize;
 use serde::{Deserialize, Serialize};
 
-#[derive(Clone, Debug, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct DecodeParams {
     /// Working size `HxW`.
-    pub size: String,
-}
-
-impl Default for DecodeParams {
-    fn default() -> Self {
-        DecodeParams {
-            size: "256x512".into(),
-        }
-    }
+    pub size: PanoSize,
 }
 
 /// The `decode` kind.
@@ -55,12 +47,11 @@ impl Kind for Decode {
             Port::new("image_full", ArtifactType::Image),
         ]
     }
-    fn check(&self, p: &DecodeParams) -> Result<(), String> {
-        parse_size(&p.size).map(|_| ())
-    }
     fn instantiate(&self, p: &DecodeParams) -> Result<Box<dyn Stage>, StageError> {
-        let (height, width) = parse_size(&p.size).map_err(StageError::Failed)?;
-        Ok(Box::new(DecodeStage { height, width }))
+        Ok(Box::new(DecodeStage {
+            height: p.size.height,
+            width: p.size.width,
+        }))
     }
 }
 
@@ -106,15 +97,9 @@ impl Stage for DecodeStage {
         };
         let to_srgb =
             |img: &pano_core::Image| img.map(|v| color::quantize8(color::linear_to_srgb(v)));
-        let srgb = if (linear.height, linear.width) == (self.height, self.width)
-            && decoded.encoding == Encoding::Srgb8
-        {
-            // Already 8-bit at the working size: keep the pixels exactly (no round trip
-            // through linear light), so a rendered rgb.png reads back as it was rendered.
-            decoded.image
-        } else {
-            to_srgb(&resize::resize_area(&linear, self.height, self.width))
-        };
+        // An 8-bit input already at the working size comes back exactly: the sRGB curve's
+        // round trip errs by far less than half a code, which quantize8 rounds away.
+        let srgb = to_srgb(&resize::resize_area(&linear, self.height, self.width));
         let png = io::encode_png8(&srgb).map_err(failed)?;
         let mut a = Artifacts::new()
             .with("@image", encode_image(&srgb))
