@@ -25,9 +25,18 @@ fn staged_images_approach_the_rerendered_room() {
         return;
     }
     let synth = Synth::new(SynthConfig::new(64, 128)).unwrap();
-    // Scene 0 of the held-out split has a sun.
-    let first = synth.render(9001, 0).unwrap();
-    assert!(first.sun.present);
+    // The first held-out scene whose ground-truth sun mask covers at least 2% of the image:
+    // in rooms where blinds or a small window let in only a sliver of sun, moving the sun
+    // changes the room mostly through the sky's glow seen by the windows (the renderer moves
+    // it with the sun), which the application does not model and the test does not measure.
+    let (index, first) = (0..20u64)
+        .map(|i| (i, synth.render(9001, i).unwrap()))
+        .find(|(_, s)| s.sun.present && s.sun.sunlit_pixels * 50 >= 64 * 128)
+        .expect("a sunny held-out scene among the first 20");
+    eprintln!(
+        "held-out scene {index}: {} sunlit pixels",
+        first.sun.sunlit_pixels
+    );
     let dec = Decomposition {
         input: first.rgb.clone(),
         diffuse: first.diffuse.clone(),
@@ -79,7 +88,7 @@ fn staged_images_approach_the_rerendered_room() {
             ..Default::default()
         },
     ];
-    let (scene, gts) = synth.render_edits(9001, 0, &specs).unwrap();
+    let (scene, gts) = synth.render_edits(9001, index, &specs).unwrap();
     let gt: Vec<_> = gts.iter().map(clean_rgb).collect();
     let tex = load_texture(&floor).unwrap();
     let staged = [

@@ -71,41 +71,66 @@ impl CameraFx {
         f / x
     }
 
-    /// Applies the gains to every pixel of `lin` (an `h x w` render); `exposure_target` is
-    /// the camera's median exposure (the tone curve pivots there).
-    pub fn apply(&self, lin: &mut LinearRender, h: usize, w: usize, exposure_target: f32) {
-        if self.is_identity() {
-            return;
-        }
-        let total: Vec<f32> = (0..h * w)
-            .map(|p| {
-                let t = lin.ambient[p] + lin.sun[p] + lin.spec[p];
-                0.2126 * t.x + 0.7152 * t.y + 0.0722 * t.z
-            })
+    /// The scale `e` that takes the median luminance of `lin` to `exposure_target`: the
+    /// tone curve pivots there. Edited re-renders of a room keep the original's pivot.
+    pub fn pivot(&self, lin: &LinearRender, exposure_target: f32) -> f32 {
+        let mut lum: Vec<f32> = (0..lin.ambient.len())
+            .map(|p| luminance(lin.ambient[p] + lin.sun[p] + lin.spec[p]))
+            .filter(|v| v.is_finite())
             .collect();
-        let mut sorted: Vec<f32> = total.iter().copied().filter(|v| v.is_finite()).collect();
-        let k = (sorted.len().max(1) - 1) / 2;
-        let med = if sorted.is_empty() {
+        let k = (lum.len().max(1) - 1) / 2;
+        let med = if lum.is_empty() {
             0.0
         } else {
-            *sorted.select_nth_unstable_by(k, |a, b| a.total_cmp(b)).1
+            *lum.select_nth_unstable_by(k, |a, b| a.total_cmp(b)).1
         };
-        let e = if med > 1e-8 {
+        if med > 1e-8 {
             exposure_target / med
         } else {
             1.0
-        };
+        }
+    }
+
+    /// The gain (lens and tone curve) of pixel `(i, j)` of an `h x w` panorama whose linear
+    /// radiance is `total`, with the tone curve's pivot `e` ([`CameraFx::pivot`]).
+    pub fn pixel_gain(
+        &self,
+        (i, j, h, w): (usize, usize, usize, usize),
+        total: Rgb,
+        e: f32,
+        exposure_target: f32,
+    ) -> Rgb {
+        if self.is_identity() {
+            return Rgb::ONE;
+        }
+        let d = pixel_dir(i as f64 + 0.5, j as f64 + 0.5, h, w);
+        self.lens_gain(d) * self.tone_gain(e * luminance(total), exposure_target)
+    }
+
+    /// Applies the gains to every pixel of `lin` (an `h x w` render); `exposure_target` is
+    /// the camera's median exposure (the tone curve pivots there). Returns the pivot.
+    pub fn apply(&self, lin: &mut LinearRender, h: usize, w: usize, exposure_target: f32) -> f32 {
+        let e = self.pivot(lin, exposure_target);
+        if self.is_identity() {
+            return e;
+        }
         for i in 0..h {
             for j in 0..w {
                 let p = i * w + j;
-                let d = pixel_dir(i as f64 + 0.5, j as f64 + 0.5, h, w);
-                let g = self.lens_gain(d) * self.tone_gain(e * total[p], exposure_target);
+                let t = lin.ambient[p] + lin.sun[p] + lin.spec[p];
+                let g = self.pixel_gain((i, j, h, w), t, e, exposure_target);
                 lin.ambient[p] *= g;
                 lin.sun[p] *= g;
                 lin.spec[p] *= g;
             }
         }
+        e
     }
+}
+
+/// Rec. 709 luminance.
+fn luminance(t: Rgb) -> f32 {
+    0.2126 * t.x + 0.7152 * t.y + 0.0722 * t.z
 }
 
 #[cfg(test)]

@@ -15,7 +15,7 @@ use crate::error::SynthError;
 use crate::lightmap::Lightmaps;
 use crate::materials::{schlick, FloorMaterial, FloorPattern};
 use crate::math::{angles_to_dir, basis, pixel_dir, rot_z, DVec2, DVec3, PI};
-use crate::render::{hit_radiance, sample_vndf, smith_g1};
+use crate::render::{hit_radiance, sample_vndf, smith_g1, LinearRender};
 use crate::rng::{hash, unit};
 use crate::scene::{Rgb, SceneDesc, Surface};
 use crate::texture::Texture;
@@ -103,21 +103,19 @@ fn apply_sun(desc: &mut SceneDesc, el_deg: f64, az_deg: f64) {
 impl Synth {
     /// Renders scene `(seed, index)` once and the same room after each edit; returns the
     /// original scene (with all its ground truth) and each edited clean-camera HDR image
-    /// (camera units, the original exposure).
+    /// (camera units: the original's exposure, and its camera look with the original's
+    /// tone-curve pivot, so that an edit that changes nothing reproduces `image_hdr`).
     pub fn render_edits(
         &self,
         seed: u64,
         index: u64,
         edits: &[EditSpec],
     ) -> Result<(Scene, Vec<Image>), SynthError> {
-        let orig = self.render(seed, index)?;
+        let mut orig_lin = None;
+        let (orig, pivot) = self.render_parts(seed, index, |l| orig_lin = Some(l.clone()))?;
+        let orig_lin = orig_lin
+            .ok_or_else(|| SynthError::BadConfig("the render kept no linear components".into()))?;
         let (h, w) = (self.cfg.height, self.cfg.width);
-        let prm = render::RenderParams {
-            height: h,
-            width: w,
-            ss: self.cfg.supersampling,
-            spec_samples: self.cfg.spec_samples,
-        };
         let mut out = Vec::with_capacity(edits.len());
         for edit in edits {
             let relight = edit.floor.is_some() || edit.sun.is_some();
@@ -134,22 +132,30 @@ impl Synth {
                     apply_sun(d, el, az);
                 }
             });
-            let gain = desc.camera_params.white_balance * orig.info.exposure;
-            let hdr = if let Some(obj) = edit.objects {
-                let comps = (&orig.ambient_hdr, &orig.sunlight_hdr, &orig.spec_hdr);
-                insert_objects(&desc, &lm, obj, gain, comps, h, w)
-            } else if relight {
-                let lin = render::render(&desc, &lm, &prm);
-                let mut data = Vec::with_capacity(h * w * 3);
-                for k in 0..h * w {
-                    let v = (lin.ambient[k] + lin.sun[k] + lin.spec[k]) * gain;
-                    data.extend_from_slice(&[v.x, v.y, v.z]);
-                }
-                Image::from_vec(h, w, 3, data)
+            let total: Vec<Rgb> = if let Some(obj) = edit.objects {
+                insert_objects(&desc, &lm, obj, &orig_lin, h, w)
             } else {
-                orig.image_hdr.clone()
+                let lin = if relight {
+                    render::render(&desc, &lm, &self.render_params())
+                } else {
+                    orig_lin.clone()
+                };
+                (0..h * w)
+                    .map(|k| lin.ambient[k] + lin.sun[k] + lin.spec[k])
+                    .collect()
             };
-            out.push(hdr);
+            // The same camera: look (lens, tone curve about the original pivot), exposure.
+            let gain = desc.camera_params.white_balance * orig.info.exposure;
+            let target = desc.camera_params.exposure_target;
+            let mut data = Vec::with_capacity(h * w * 3);
+            for (k, t) in total.iter().enumerate() {
+                let g = desc
+                    .camera_fx
+                    .pixel_gain((k / w, k % w, h, w), *t, pivot, target);
+                let v = *t * g * gain;
+                data.extend_from_slice(&[v.x, v.y, v.z]);
+            }
+            out.push(Image::from_vec(h, w, 3, data));
         }
         Ok((orig, out))
     }
@@ -297,7 +303,7 @@ impl Inserter<'_> {
 
     /// Edited radiance (camera units) of a room pixel whose original components are
     /// `(amb, sun, spec)`, hit at `hit` along room direction `d`.
-    fn room_pixel(&self, hit: &Hit, d: DVec3, comps: [Rgb; 3], gain: Rgb, key: u64) -> Rgb {
+    fn room_pixel(&self, hit: &Hit, d: DVec3, comps: [Rgb; 3], key: u64) -> Rgb {
         let [mut amb, mut sun, mut spec] = comps;
         let n = self.desc.normal(hit.surface);
         let p = hit.p + n * 1e-5;
@@ -349,23 +355,22 @@ impl Inserter<'_> {
                     let wgt = schlick(f0, vh.max(0.0)) * smith_g1(l, alpha) / k_n as f64;
                     ds += (lobj - behind) * wgt as f32;
                 }
-                spec = (spec + ds * gain).max(Rgb::ZERO);
+                spec = (spec + ds).max(Rgb::ZERO);
             }
         }
         amb + sun + spec
     }
 }
 
-/// The original render's components (camera units) with the objects inserted.
+/// The original linear render (before the camera) with the objects inserted.
 fn insert_objects(
     desc: &SceneDesc,
     lm: &Lightmaps,
     obj: &dyn Occluder,
-    gain: Rgb,
-    (amb, sun, spec): (&Image, &Image, &Image),
+    lin: &LinearRender,
     h: usize,
     w: usize,
-) -> Image {
+) -> Vec<Rgb> {
     let cz = desc.camera.z;
     let (c, r) = obj.bounds();
     let ins = Inserter {
@@ -376,17 +381,16 @@ fn insert_objects(
         center: desc.camera + rot_z(c * cz, desc.yaw),
         radius: r * cz,
     };
-    let px =
-        |img: &Image, k: usize| Rgb::new(img.data[3 * k], img.data[3 * k + 1], img.data[3 * k + 2]);
-    let rows: Vec<Vec<f32>> = (0..h)
+    let rows: Vec<Vec<Rgb>> = (0..h)
         .into_par_iter()
         .map(|i| {
-            let mut out = Vec::with_capacity(3 * w);
+            let mut out = Vec::with_capacity(w);
             for j in 0..w {
                 let k = i * w + j;
                 let key = hash(&[desc.salt, 0xED17, k as u64]);
                 let d = rot_z(pixel_dir(i as f64 + 0.5, j as f64 + 0.5, h, w), desc.yaw);
-                let orig = px(amb, k) + px(sun, k) + px(spec, k);
+                let comps = [lin.ambient[k], lin.sun[k], lin.spec[k]];
+                let orig = comps[0] + comps[1] + comps[2];
                 let near = ins.may_hit(desc.camera, d, 2.0 * PI / w as f64);
                 let mut v = orig;
                 let hit = desc.trace(desc.camera, d);
@@ -395,13 +399,7 @@ fn insert_objects(
                     let n = desc.normal(hit.surface);
                     let affected = (ins.center - hit.p).dot(n) > -ins.radius;
                     if affected {
-                        v = ins.room_pixel(
-                            hit,
-                            d,
-                            [px(amb, k), px(sun, k), px(spec, k)],
-                            gain,
-                            key,
-                        );
+                        v = ins.room_pixel(hit, d, comps, key);
                     }
                 }
                 if near {
@@ -420,7 +418,7 @@ fn insert_objects(
                                 a,
                                 48,
                                 hash(&[key, s]),
-                            ) * gain;
+                            );
                             covered += 1;
                         }
                     }
@@ -428,10 +426,10 @@ fn insert_objects(
                         v = (acc + v * (4 - covered) as f32) / 4.0;
                     }
                 }
-                out.extend_from_slice(&[v.x, v.y, v.z]);
+                out.push(v);
             }
             out
         })
         .collect();
-    Image::from_vec(h, w, 3, rows.concat())
+    rows.concat()
 }

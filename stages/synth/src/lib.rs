@@ -319,16 +319,24 @@ impl Synth {
 
     /// Renders scene `index` of run `seed`.
     pub fn render(&self, seed: u64, index: u64) -> Result<Scene, SynthError> {
+        self.render_parts(seed, index, |_| {}).map(|r| r.0)
+    }
+
+    /// [`Synth::render`], also returning what an edited re-render of the room needs to be
+    /// photographed by the same camera: `keep_linear` receives the linear render before the
+    /// camera's look is applied, and the look's tone-curve pivot is returned.
+    pub(crate) fn render_parts(
+        &self,
+        seed: u64,
+        index: u64,
+        keep_linear: impl FnOnce(&render::LinearRender),
+    ) -> Result<(Scene, f32), SynthError> {
         let (h, w) = (self.cfg.height, self.cfg.width);
         let (desc, rad, lm) = self.prepare(seed, index);
-        let prm = render::RenderParams {
-            height: h,
-            width: w,
-            ss: self.cfg.supersampling,
-            spec_samples: self.cfg.spec_samples,
-        };
-        let mut lin = render::render(&desc, &lm, &prm);
-        desc.camera_fx
+        let mut lin = render::render(&desc, &lm, &self.render_params());
+        keep_linear(&lin);
+        let pivot = desc
+            .camera_fx
             .apply(&mut lin, h, w, desc.camera_params.exposure_target);
         let ex = camera::expose(&lin, &desc.camera_params, h, w);
         let i8c = camera::codes(&ex.image);
@@ -414,7 +422,7 @@ impl Synth {
             wall_texture: format!("{:?}", desc.wall_finish.texture),
             clipped_fraction: clipped,
         };
-        Ok(Scene {
+        let scene = Scene {
             id,
             rgb,
             semantic: Grid::from_vec(h, w, lin.semantic),
@@ -444,7 +452,17 @@ impl Synth {
                 })
                 .collect(),
             info,
-        })
+        };
+        Ok((scene, pivot))
+    }
+
+    pub(crate) fn render_params(&self) -> render::RenderParams {
+        render::RenderParams {
+            height: self.cfg.height,
+            width: self.cfg.width,
+            ss: self.cfg.supersampling,
+            spec_samples: self.cfg.spec_samples,
+        }
     }
 }
 

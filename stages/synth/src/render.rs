@@ -26,6 +26,7 @@ pub struct RenderParams {
 }
 
 /// The linear render, in scene radiance units, one value per pixel.
+#[derive(Clone)]
 pub struct LinearRender {
     pub ambient: Vec<Rgb>,
     pub sun: Vec<Rgb>,
