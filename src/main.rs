@@ -56,6 +56,8 @@ enum Command {
     Eval(commands::train::EvalArgs),
     /// Tools for the hand-labelled real development set (annotation grid, overlays).
     RealLabels(commands::real_labels::RealLabelsArgs),
+    /// A static HTML report of a job's output folder (360° viewer per panorama, job tables).
+    Report(commands::report::ReportArgs),
     /// Benchmarks (synthetic rendering, ...).
     Bench(BenchArgs),
 }
@@ -74,6 +76,8 @@ enum BenchWhat {
     Synth(commands::synth::SynthBenchArgs),
     /// Network forward/training-step benchmark.
     Nets(commands::nets::NetsBenchArgs),
+    /// Inserting two meshes into a 1024x2048 panorama.
+    Staging(commands::staging::BenchStagingArgs),
 }
 
 fn main() -> ExitCode {
@@ -103,10 +107,12 @@ fn main() -> ExitCode {
         Command::Train(a) => commands::train::train(a),
         Command::Eval(a) => commands::train::eval(a),
         Command::RealLabels(a) => commands::real_labels::run(a),
+        Command::Report(a) => commands::report::run(a),
         Command::Bench(b) => match b.what {
             None => commands::bench::run(b.engine),
             Some(BenchWhat::Synth(args)) => commands::synth::bench(args),
             Some(BenchWhat::Nets(args)) => commands::nets::bench(args),
+            Some(BenchWhat::Staging(args)) => commands::staging::bench(args),
         },
     };
     match result {

@@ -362,6 +362,8 @@ pub struct EvalArgs {
 enum EvalWhat {
     /// The lighting-effects networks: the paper's Table 1 (floor mIoU of spec / sunlight).
     Effects(super::effects::EvalEffectsArgs),
+    /// Staging applications against re-rendered synthetic ground truth (PSNR, SSIM).
+    Staging(super::staging::EvalStagingArgs),
     #[command(flatten)]
     Removal(super::removal_eval::RemovalEvalWhat),
 }
@@ -454,6 +456,7 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<ExitCode> {
     match a.what {
         Some(EvalWhat::Effects(e)) => return super::effects::eval(e),
         Some(EvalWhat::Removal(w)) => return super::removal_eval::eval(w),
+        Some(EvalWhat::Staging(s)) => return super::staging::eval(s),
         None => {}
     }
     let Some(data) = a.data.clone() else {
