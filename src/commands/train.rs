@@ -78,8 +78,9 @@ struct CommonArgs {
     #[arg(long)]
     precision: Option<Precision>,
     /// Start from these weights instead of a random initialisation (fine-tuning; the
-    /// architecture must match --channels / --bottleneck). The teacher and HDR phases only:
-    /// the student always starts from the teacher.
+    /// architecture must match --channels / --bottleneck): the teacher (phases teacher and
+    /// both), the HDR network, or, with `--phase student`, the student (which otherwise
+    /// starts from the teacher).
     #[arg(long)]
     init: Option<PathBuf>,
 }
@@ -262,8 +263,12 @@ fn train_semantic(a: SemanticArgs) -> anyhow::Result<ExitCode> {
     if a.phase != "teacher" {
         let teacher = Net::load(&teacher_path)
             .with_context(|| format!("loading the teacher {}", teacher_path.display()))?;
-        // The student starts from the teacher's weights.
-        let mut student = Net::load(&teacher_path)?;
+        // The student starts from the teacher's weights, or, in the student phase alone,
+        // from `--init` (continuing an earlier student).
+        let (mut student, start_sha) = match (&c.init, a.phase.as_str()) {
+            (Some(p), "student") => load_init(p, &spec)?,
+            _ => (Net::load(&teacher_path)?, sha256_file(&teacher_path)?),
+        };
         let sp = StudentParams {
             batch: a.pano_batch,
             views: a.views,
@@ -280,10 +285,8 @@ fn train_semantic(a: SemanticArgs) -> anyhow::Result<ExitCode> {
         )?;
         let mut extra = Map::new();
         extra.insert("student_params".into(), serde_json::to_value(&sp)?);
-        extra.insert(
-            "initialised_from".into(),
-            json!(sha256_file(&teacher_path)?),
-        );
+        extra.insert("initialised_from".into(), json!(start_sha));
+        extra.insert("teacher".into(), json!(sha256_file(&teacher_path)?));
         record(&c.out, "semantic_student", &s, &scenes, &student, extra)?;
     }
     Ok(ExitCode::SUCCESS)
