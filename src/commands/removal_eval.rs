@@ -257,24 +257,30 @@ fn print_ambient(r: &AmbientRow) {
 fn eval_ambient(a: AmbientEvalArgs) -> anyhow::Result<ExitCode> {
     let c = &a.common;
     let (_, samples) = held_out(c)?;
-    let (dnet, anet) = load_shipped(&c.models)?;
+    let (dnet, mut anet) = load_shipped(&c.models)?;
+    let ratio = anet.ratio.take();
     let mut diffuse = Vec::new();
     let mut naive = Vec::new();
     let mut net_pred = Vec::new();
+    let mut net_only = Vec::new();
     let mut net = Vec::new();
     for s in &samples {
         let d = dnet.remove(&s.rgb, &s.spec)?;
         naive.push(subtract(&d, &s.sunlight));
         net_pred.push(anet.remove(&d, &s.sunlight, &s.semantic, None)?.0);
         let hint = coarse_hint(&s.rgb, &s.semantic);
+        net_only.push(anet.remove(&d, &s.sunlight, &s.semantic, hint.as_ref())?.0);
+        anet.ratio = ratio;
         net.push(anet.remove(&d, &s.sunlight, &s.semantic, hint.as_ref())?.0);
+        anet.ratio = None;
         diffuse.push(d);
     }
     let gts: Vec<&Components> = samples.iter().map(gt).collect::<anyhow::Result<_>>()?;
     let rows = [
         ambient_row("naive I_diff - I_sunl", &naive, &gts),
         ambient_row("network, predicted region", &net_pred, &gts),
-        ambient_row("network, + coarse region", &net, &gts),
+        ambient_row("network, + coarse region", &net_only, &gts),
+        ambient_row("+ shading ratio (shipped)", &net, &gts),
     ];
     println!(
         "held-out split: {} scenes, {} with a sunlit region; inputs: shipped diffuse, predicted sunlight and semantics",
@@ -307,10 +313,11 @@ fn eval_ambient(a: AmbientEvalArgs) -> anyhow::Result<ExitCode> {
                 &format!("{} diffuse", samples[k].id),
             ));
             panels.push(panel(&naive[k], ph, "naive diffuse - sunlight"));
-            panels.push(panel(&net[k], ph, "inpainting network"));
+            panels.push(panel(&net_only[k], ph, "inpainting network"));
+            panels.push(panel(&net[k], ph, "+ shading ratio (shipped)"));
             panels.push(panel(&gts[k].ambient, ph, "ground truth ambient"));
         }
-        pano_core::io::write_png8(p, &tile(&panels, 4))?;
+        pano_core::io::write_png8(p, &tile(&panels, 5))?;
         eprintln!("pictures: {}", p.display());
     }
     let report = json!({"split": {"data": c.data.display().to_string(), "scenes": samples.len()}, "rows": rows});

@@ -13,6 +13,7 @@ use crate::components::{
 };
 use crate::error::{LearnError, Result};
 use crate::net::{Net, NetSpec};
+use crate::shading_ratio::{apply_shading_ratio, RatioParams};
 use candle_core::Tensor;
 use pano_core::semantic::NUM_CLASSES;
 use pano_core::{Grid, Image};
@@ -88,9 +89,12 @@ pub fn ambient_forward(net: &Net, x: &Tensor) -> Result<Tensor> {
     Ok((naive + net.forward(x)?.broadcast_mul(&mask)?)?)
 }
 
-/// The ambient network ready for inference.
+/// The ambient network ready for inference, with the shading-ratio estimate
+/// ([`crate::shading_ratio`]) that replaces its output on the unsaturated sunlit pixels
+/// (`None`: the network alone).
 pub struct AmbientNet {
     pub net: Net,
+    pub ratio: Option<RatioParams>,
 }
 
 impl AmbientNet {
@@ -102,7 +106,10 @@ impl AmbientNet {
                 "not an ambient network ({INPUTS} -> 3 channels)"
             )));
         }
-        Ok(AmbientNet { net })
+        Ok(AmbientNet {
+            net,
+            ratio: Some(RatioParams::default()),
+        })
     }
 
     /// The ambient image (in `[0, I_diff]`) of a diffuse image given the predicted
@@ -143,6 +150,9 @@ impl AmbientNet {
                     out.data[i] = (out.data[i] + delta.data[i]).clamp(0.0, diffuse.data[i]);
                 }
             }
+        }
+        if let Some(p) = &self.ratio {
+            apply_shading_ratio(&mut out, diffuse, sunlight, semantic, &region, p);
         }
         Ok((out, region))
     }

@@ -48,6 +48,7 @@ pub mod plot;
 pub mod postprocess;
 pub mod real_labels;
 pub mod segment;
+pub mod shading_ratio;
 pub mod train_effects;
 pub mod train_removal;
 pub mod train_semantic;

@@ -22,6 +22,9 @@ pub struct AmbientParams {
     /// Also re-paint the coarse sunlight mask of the `coarse_masks` stage (predicted
     /// semantics and coarse sun direction) when it is wired.
     pub coarse_region: bool,
+    /// Replace the network's output by the shading-ratio estimate on the unsaturated
+    /// sunlit pixels (`pano_learn::shading_ratio`).
+    pub shading_ratio: bool,
     /// Precision of the network's convolutions (part of the cache key).
     pub precision: Precision,
 }
@@ -31,6 +34,7 @@ impl Default for AmbientParams {
         AmbientParams {
             model: "models/ambient.safetensors".into(),
             coarse_region: true,
+            shading_ratio: true,
             precision: Precision::default(),
         }
     }
@@ -45,10 +49,10 @@ impl Kind for AmbientKind {
         "ambient"
     }
     fn version(&self) -> u32 {
-        1
+        2
     }
     fn description(&self) -> &'static str {
-        "sunlight removal by semantic-aware inpainting of the sunlit region: ambient.png, sunlight.png"
+        "sunlight removal: semantic-aware inpainting of the sunlit region, shading ratio on its unsaturated pixels: ambient.png, sunlight.png"
     }
     fn inputs(&self) -> Vec<Port> {
         vec![
@@ -71,8 +75,12 @@ impl Kind for AmbientKind {
         let net = Net::load(&p.model)
             .map_err(failed)?
             .with_precision(p.precision);
+        let mut ambient = AmbientNet::new(net).map_err(failed)?;
+        if !p.shading_ratio {
+            ambient.ratio = None;
+        }
         Ok(Box::new(AmbientStage {
-            net: AmbientNet::new(net).map_err(failed)?,
+            net: ambient,
             coarse_region: p.coarse_region,
         }))
     }
