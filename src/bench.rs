@@ -202,8 +202,13 @@ pub struct RealFigures {
 #[derive(Debug, Serialize)]
 pub struct StageShare {
     pub stage: String,
+    /// Wall time computing, per item (inflated when other processes load the cores).
     pub ms_per_item: f64,
     pub share: f64,
+    /// CPU time of the computing thread per item (exact with 1 thread per worker, as
+    /// here, and robust to load).
+    pub cpu_ms_per_item: f64,
+    pub cpu_share: f64,
 }
 
 #[derive(Debug, Serialize)]
@@ -364,6 +369,7 @@ pub fn run_bench(
                 })?;
             let snap = progress.snapshot();
             let busy: f64 = snap.stages.iter().map(|st| st.busy_ms).sum();
+            let cpu: f64 = snap.stages.iter().map(|st| st.cpu_ms).sum();
             real.push(RealFigures {
                 pipeline: format!(
                     "{} ({}), synthetic source, 1 thread per worker",
@@ -385,6 +391,8 @@ pub fn run_bench(
                         stage: st.stage.clone(),
                         ms_per_item: st.busy_ms / real_items as f64,
                         share: if busy > 0.0 { st.busy_ms / busy } else { 0.0 },
+                        cpu_ms_per_item: st.cpu_ms / real_items as f64,
+                        cpu_share: if cpu > 0.0 { st.cpu_ms / cpu } else { 0.0 },
                     })
                     .collect(),
             });

@@ -85,12 +85,21 @@ pub fn run(args: EngineBenchArgs) -> anyhow::Result<ExitCode> {
         );
         for sh in &r.stage_share {
             println!(
-                "  stage {:<12} {:>8.1} ms/item  {:>5.1}% of compute",
+                "  stage {:<12} {:>8.1} ms/item  {:>5.1}% of compute  {:>8.1} CPU ms/item  {:>5.1}% of CPU",
                 sh.stage,
                 sh.ms_per_item,
-                sh.share * 100.0
+                sh.share * 100.0,
+                sh.cpu_ms_per_item,
+                sh.cpu_share * 100.0
             );
         }
+        let past_ingest: f64 = r
+            .stage_share
+            .iter()
+            .filter(|s| s.stage != panodecomp::pipeline::INPUT_STAGE)
+            .map(|s| s.cpu_ms_per_item)
+            .sum();
+        println!("  every stage past the ingest: {past_ingest:.0} CPU ms per panorama");
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -646,12 +646,26 @@ impl Engine {
                     ports: &upstream,
                 };
                 let inst = instance.as_mut().expect("instantiated above");
+                // The CPU time of the thread that runs the stage (a pool thread under
+                // `install`), measured on that thread.
+                let timed = |inst: &mut Box<dyn Stage>| {
+                    let c0 = cpu_time::ThreadTime::now();
+                    let r = inst.process(&input);
+                    (r, c0.elapsed())
+                };
                 let run = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| match pool {
-                    Some(p) => p.install(|| inst.process(&input)),
-                    None => inst.process(&input),
+                    Some(p) => p.install(|| timed(inst)),
+                    None => timed(inst),
                 }));
                 match run {
-                    Ok(r) => r.map(|a| (a, false)),
+                    Ok((r, cpu)) => {
+                        if r.is_ok() {
+                            st.counters
+                                .cpu_us
+                                .fetch_add(cpu.as_micros() as u64, Ordering::Relaxed);
+                        }
+                        r.map(|a| (a, false))
+                    }
                     Err(p) => {
                         // The instance may hold broken state after a panic: make a new one.
                         *instance = None;

@@ -17,6 +17,10 @@ pub struct StageCounters {
     pub backpressure_us: AtomicU64,
     /// Time spent computing (cache misses), microseconds.
     pub busy_us: AtomicU64,
+    /// CPU time of the thread that ran each computation (cache misses), microseconds:
+    /// all of the stage's CPU time when it runs with `threads: 1`, and unlike `busy_us`
+    /// not inflated by other processes competing for the cores.
+    pub cpu_us: AtomicU64,
 }
 
 /// Counters of one job.
@@ -43,6 +47,9 @@ pub struct StageSnapshot {
     /// Time spent computing (cache misses), milliseconds.
     #[serde(default)]
     pub busy_ms: f64,
+    /// CPU time of the computing thread (cache misses), milliseconds.
+    #[serde(default)]
+    pub cpu_ms: f64,
     pub items_per_s: f64,
 }
 
@@ -123,6 +130,7 @@ impl JobProgress {
                     failed: c.failed.load(Ordering::Relaxed),
                     backpressure_ms: c.backpressure_us.load(Ordering::Relaxed) as f64 / 1e3,
                     busy_ms: c.busy_us.load(Ordering::Relaxed) as f64 / 1e3,
+                    cpu_ms: c.cpu_us.load(Ordering::Relaxed) as f64 / 1e3,
                     items_per_s: done as f64 / elapsed,
                 }
             })
