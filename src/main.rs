@@ -74,6 +74,8 @@ enum BenchWhat {
     Synth(commands::synth::SynthBenchArgs),
     /// Network forward/training-step benchmark.
     Nets(commands::nets::NetsBenchArgs),
+    /// The `hires` stage's work on one full-resolution panorama.
+    Hires(commands::hires_bench::HiresBenchArgs),
 }
 
 fn main() -> ExitCode {
@@ -107,6 +109,7 @@ fn main() -> ExitCode {
             None => commands::bench::run(b.engine),
             Some(BenchWhat::Synth(args)) => commands::synth::bench(args),
             Some(BenchWhat::Nets(args)) => commands::nets::bench(args),
+            Some(BenchWhat::Hires(args)) => commands::hires_bench::bench(args),
         },
     };
     match result {

@@ -2,6 +2,7 @@
 
 pub mod bench;
 pub mod effects;
+pub mod hires_bench;
 pub mod lighting;
 pub mod nats;
 pub mod nets;
