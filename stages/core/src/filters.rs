@@ -99,32 +99,40 @@ pub fn erode(mask: &Grid<bool>, radius: usize, shape: Structure) -> Grid<bool> {
 
 /// Separable 1-D filter over a multi-channel image: horizontal with wrap, vertical clamped.
 fn separable(img: &Image, kernel: &[f32]) -> Image {
+    use rayon::prelude::*;
     let (h, w, c) = (img.height, img.width, img.channels);
     let r = (kernel.len() / 2) as isize;
+    let row = (w * c).max(1);
+    // Both passes are independent per output row: parallel over rows.
     let mut tmp = Image::new(h, w, c);
-    for i in 0..h {
-        for j in 0..w {
-            let o = tmp.index(i, j);
-            for (k, &kv) in kernel.iter().enumerate() {
-                let jj = (j as isize + k as isize - r).rem_euclid(w as isize) as usize;
-                let s = img.index(i, jj);
-                for ch in 0..c {
-                    tmp.data[o + ch] += kv * img.data[s + ch];
+    tmp.data
+        .par_chunks_mut(row)
+        .enumerate()
+        .for_each(|(i, dst)| {
+            for j in 0..w {
+                let o = j * c;
+                for (k, &kv) in kernel.iter().enumerate() {
+                    let jj = (j as isize + k as isize - r).rem_euclid(w as isize) as usize;
+                    let s = img.index(i, jj);
+                    for ch in 0..c {
+                        dst[o + ch] += kv * img.data[s + ch];
+                    }
                 }
             }
-        }
-    }
+        });
     let mut out = Image::new(h, w, c);
-    for i in 0..h {
-        for (k, &kv) in kernel.iter().enumerate() {
-            let ii = (i as isize + k as isize - r).clamp(0, h as isize - 1) as usize;
-            let src = &tmp.data[ii * w * c..(ii + 1) * w * c];
-            let dst = &mut out.data[i * w * c..(i + 1) * w * c];
-            for (d, s) in dst.iter_mut().zip(src) {
-                *d += kv * s;
+    out.data
+        .par_chunks_mut(row)
+        .enumerate()
+        .for_each(|(i, dst)| {
+            for (k, &kv) in kernel.iter().enumerate() {
+                let ii = (i as isize + k as isize - r).clamp(0, h as isize - 1) as usize;
+                let src = &tmp.data[ii * w * c..(ii + 1) * w * c];
+                for (d, s) in dst.iter_mut().zip(src) {
+                    *d += kv * s;
+                }
             }
-        }
-    }
+        });
     out
 }
 

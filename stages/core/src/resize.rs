@@ -3,6 +3,7 @@
 //! 2:1 size to the working size 256x512.
 
 use crate::image::Image;
+use rayon::prelude::*;
 
 /// For each output index, the list of (input index, weight) covering it; weights sum to 1.
 fn footprints(n_in: usize, n_out: usize) -> Vec<Vec<(usize, f32)>> {
@@ -34,31 +35,35 @@ pub fn resize_area(img: &Image, height: usize, width: usize) -> Image {
     let c = img.channels;
     let fx = footprints(img.width, width);
     let fy = footprints(img.height, height);
-    // Horizontal pass.
+    // Both passes are independent per output row: parallel over rows.
+    let row = (width * c).max(1);
     let mut tmp = Image::new(img.height, width, c);
-    for i in 0..img.height {
-        for (j, fp) in fx.iter().enumerate() {
-            let o = tmp.index(i, j);
-            for &(k, wt) in fp {
-                let s = img.index(i, k);
-                for ch in 0..c {
-                    tmp.data[o + ch] += wt * img.data[s + ch];
+    tmp.data
+        .par_chunks_mut(row)
+        .enumerate()
+        .for_each(|(i, dst)| {
+            for (j, fp) in fx.iter().enumerate() {
+                let o = j * c;
+                for &(k, wt) in fp {
+                    let s = img.index(i, k);
+                    for ch in 0..c {
+                        dst[o + ch] += wt * img.data[s + ch];
+                    }
                 }
             }
-        }
-    }
-    // Vertical pass.
+        });
     let mut out = Image::new(height, width, c);
-    let row_len = width * c;
-    for (i, fp) in fy.iter().enumerate() {
-        let dst = &mut out.data[i * row_len..(i + 1) * row_len];
-        for &(k, wt) in fp {
-            let src = &tmp.data[k * row_len..(k + 1) * row_len];
-            for (d, s) in dst.iter_mut().zip(src) {
-                *d += wt * s;
+    out.data
+        .par_chunks_mut(row)
+        .zip(fy.par_iter())
+        .for_each(|(dst, fp)| {
+            for &(k, wt) in fp {
+                let src = &tmp.data[k * row..(k + 1) * row];
+                for (d, s) in dst.iter_mut().zip(src) {
+                    *d += wt * s;
+                }
             }
-        }
-    }
+        });
     out
 }
 

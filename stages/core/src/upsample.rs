@@ -74,16 +74,11 @@ fn taps(n_in: usize, n_out: usize, kernel: Kernel, wrap: bool) -> Vec<Vec<(usize
         .collect()
 }
 
-/// Resamples a panorama to `height x width` with `kernel` (columns wrap, rows clamp).
-/// Meant for upsampling; downsampling should use [`crate::resize::resize_area`].
-pub fn resample(img: &Image, height: usize, width: usize, kernel: Kernel) -> Image {
-    if (img.height, img.width) == (height, width) {
-        return img.clone();
-    }
+/// The horizontal pass of [`resample`]: every row of `img` to `width` columns (wrapping),
+/// as row-major values.
+fn resample_rows(img: &Image, width: usize, kernel: Kernel) -> Vec<f32> {
     let c = img.channels;
     let tx = taps(img.width, width, kernel, true);
-    let ty = taps(img.height, height, kernel, false);
-    // Horizontal pass: every input row to the output width.
     let mut tmp = vec![0f32; img.height * width * c];
     tmp.par_chunks_mut(width * c)
         .enumerate()
@@ -98,6 +93,18 @@ pub fn resample(img: &Image, height: usize, width: usize, kernel: Kernel) -> Ima
                 }
             }
         });
+    tmp
+}
+
+/// Resamples a panorama to `height x width` with `kernel` (columns wrap, rows clamp).
+/// Meant for upsampling; downsampling should use [`crate::resize::resize_area`].
+pub fn resample(img: &Image, height: usize, width: usize, kernel: Kernel) -> Image {
+    if (img.height, img.width) == (height, width) {
+        return img.clone();
+    }
+    let c = img.channels;
+    let tmp = resample_rows(img, width, kernel);
+    let ty = taps(img.height, height, kernel, false);
     // Vertical pass.
     let row_len = width * c;
     let mut out = Image::new(height, width, c);
@@ -156,6 +163,24 @@ pub fn guided_upsample(
     guide_hi: &Image,
     p: &GuidedParams,
 ) -> Image {
+    guided_upsample_map(guide_lo, target_lo, guide_hi, p, |_, v| v)
+}
+
+/// [`guided_upsample`] with `finish(k, v)` applied to each output value `v` (flat index
+/// `k`) in the same pass: clamping or blending at full resolution costs no extra pass
+/// over the image.
+///
+/// Only the low-resolution rows are resampled horizontally (`a` and `b` at the output
+/// width); each output row then takes its two vertical taps of both and the guide in
+/// one pass, in the order [`resample`] sums them, so the result is exactly that of
+/// resampling `a` and `b` to full size first.
+pub fn guided_upsample_map(
+    guide_lo: &Image,
+    target_lo: &Image,
+    guide_hi: &Image,
+    p: &GuidedParams,
+    finish: impl Fn(usize, f32) -> f32 + Sync,
+) -> Image {
     assert_eq!(
         (guide_lo.height, guide_lo.width, guide_lo.channels),
         (target_lo.height, target_lo.width, target_lo.channels),
@@ -177,13 +202,35 @@ pub fn guided_upsample(
         a.data[k] = cov / (var + p.eps);
         b.data[k] = mt - a.data[k] * mg;
     }
-    let (h, w) = (guide_hi.height, guide_hi.width);
-    let a_hi = resample(&box_blur(&a, r), h, w, Kernel::Bilinear);
-    let mut out = resample(&box_blur(&b, r), h, w, Kernel::Bilinear);
+    let (h, w, c) = (guide_hi.height, guide_hi.width, guide_hi.channels);
+    let mut out = Image::new(h, w, c);
+    if (a.height, a.width) == (h, w) {
+        // Same size: resample would be the identity.
+        let (a, b) = (box_blur(&a, r), box_blur(&b, r));
+        out.data.par_iter_mut().enumerate().for_each(|(k, o)| {
+            *o = finish(k, b.data[k] + a.data[k] * guide_hi.data[k]);
+        });
+        return out;
+    }
+    let a_rows = resample_rows(&box_blur(&a, r), w, Kernel::Bilinear);
+    let b_rows = resample_rows(&box_blur(&b, r), w, Kernel::Bilinear);
+    let ty = taps(a.height, h, Kernel::Bilinear, false);
+    let row_len = w * c;
     out.data
-        .par_iter_mut()
-        .zip(a_hi.data.par_iter().zip(guide_hi.data.par_iter()))
-        .for_each(|(o, (a, g))| *o += a * g);
+        .par_chunks_mut(row_len)
+        .zip(ty.par_iter())
+        .enumerate()
+        .for_each(|(i, (dst, ti))| {
+            let g = &guide_hi.data[i * row_len..(i + 1) * row_len];
+            for (j, (d, &gv)) in dst.iter_mut().zip(g).enumerate() {
+                let (mut av, mut bv) = (0.0f32, 0.0f32);
+                for &(k, wt) in ti {
+                    av += wt * a_rows[k * row_len + j];
+                    bv += wt * b_rows[k * row_len + j];
+                }
+                *d = finish(i * row_len + j, bv + av * gv);
+            }
+        });
     out
 }
 

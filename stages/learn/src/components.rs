@@ -85,11 +85,31 @@ pub fn mask_dilation(height: usize) -> usize {
 /// `sunlight = diffuse - ambient` (all on 8-bit codes, so the PNGs add up exactly).
 /// `rgb` must already hold 8-bit values (the ingest stage's `@image`).
 pub fn additive_8bit(rgb: &Image, diffuse: &Image, ambient: &Image) -> Components {
+    use rayon::prelude::*;
     let q = color::quantize8;
-    let diffuse = zip_map(rgb, diffuse, |i, d| q(d.clamp(0.0, i.max(0.0))));
-    let ambient = zip_map(&diffuse, ambient, |d, a| q(a.clamp(0.0, d)));
-    let spec = zip_map(rgb, &diffuse, |i, d| q((i - d).max(0.0)));
-    let sunlight = zip_map(&diffuse, &ambient, |d, a| q((d - a).max(0.0)));
+    let (h, w, c) = (rgb.height, rgb.width, rgb.channels);
+    let mut out = [(); 4].map(|_| Image::new(h, w, c));
+    let [od, oa, os, ou] = &mut out;
+    // One pass over the pixels, parallel over rows (full-resolution images).
+    let row = (w * c).max(1);
+    od.data
+        .par_chunks_mut(row)
+        .zip(oa.data.par_chunks_mut(row))
+        .zip(os.data.par_chunks_mut(row).zip(ou.data.par_chunks_mut(row)))
+        .enumerate()
+        .for_each(|(r, ((dd, da), (ds, du)))| {
+            let at = r * row;
+            for k in 0..dd.len() {
+                let i = rgb.data[at + k];
+                let d = q(diffuse.data[at + k].clamp(0.0, i.max(0.0)));
+                let a = q(ambient.data[at + k].clamp(0.0, d));
+                dd[k] = d;
+                da[k] = a;
+                ds[k] = q((i - d).max(0.0));
+                du[k] = q((d - a).max(0.0));
+            }
+        });
+    let [diffuse, ambient, spec, sunlight] = out;
     Components {
         diffuse,
         ambient,

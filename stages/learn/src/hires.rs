@@ -15,7 +15,7 @@
 
 use crate::components::{additive_8bit, mask_image, Components};
 use pano_core::resize::resize_area;
-use pano_core::upsample::{guided_upsample, resample, GuidedParams, Kernel};
+use pano_core::upsample::{guided_upsample_map, resample, GuidedParams, Kernel};
 use pano_core::{Grid, Image};
 use serde::{Deserialize, Serialize};
 
@@ -76,34 +76,28 @@ pub fn upsample_components(
     };
     // The guide at the working size is the photo as the working size sees it.
     let guide_lo = resize_area(full, rgb.height, rgb.width);
-    let diffuse_hi = guided_upsample(&guide_lo, diffuse, full, &gp)
-        .data
-        .iter()
-        .zip(&full.data)
-        .map(|(d, i)| d.clamp(0.0, *i))
-        .collect::<Vec<_>>();
-    let diffuse_hi = Image::from_vec(full.height, full.width, 3, diffuse_hi);
+    let diffuse_hi = guided_upsample_map(&guide_lo, diffuse, full, &gp, |k, d| {
+        d.clamp(0.0, full.data[k])
+    });
     let region = repainted(diffuse, ambient);
     let ambient_hi = if region.count() == 0 {
         diffuse_hi.clone()
     } else {
-        let a = guided_upsample(diffuse, ambient, &diffuse_hi, &gp);
         let w = resample(
             &mask_image(&region),
             full.height,
             full.width,
             Kernel::Bilinear,
         );
-        let mut out = diffuse_hi.clone();
-        for (k, &wt) in w.data.iter().enumerate() {
+        // Pasted inside the (upsampled) region, blended at its border.
+        guided_upsample_map(diffuse, ambient, &diffuse_hi, &gp, |k, a| {
+            let (wt, d) = (w.data[k / 3], diffuse_hi.data[k]);
             if wt > 0.0 {
-                for c in 0..3 {
-                    let i = 3 * k + c;
-                    out.data[i] = wt * a.data[i] + (1.0 - wt) * out.data[i];
-                }
+                wt * a + (1.0 - wt) * d
+            } else {
+                d
             }
-        }
-        out
+        })
     };
     Hires {
         rgb: full.clone(),
