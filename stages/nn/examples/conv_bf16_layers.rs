@@ -6,33 +6,11 @@
 
 mod common;
 
-use common::cpu_ns;
+use common::median_ms;
 use pano_nn::kernels::conv::{self, ConvShape, Padding};
 use pano_nn::kernels::conv_bf16;
 use pano_nn::kernels::{Act, Isa};
 use pano_nn::precision::Bf16Path;
-use std::time::Instant;
-
-fn median_ms(mut f: impl FnMut(), reps: usize) -> f64 {
-    let cpu = std::env::var("PANO_NN_CPU_TIME").is_ok_and(|v| v == "1");
-    if reps == 0 {
-        return 0.0;
-    }
-    f();
-    let mut t: Vec<f64> = (0..reps.max(1))
-        .map(|_| {
-            let (s, c) = (Instant::now(), cpu_ns());
-            f();
-            if cpu {
-                (cpu_ns() - c) as f64 / 1e6
-            } else {
-                s.elapsed().as_secs_f64() * 1e3
-            }
-        })
-        .collect();
-    t.sort_by(|a, b| a.total_cmp(b));
-    t[t.len() / 2]
-}
 
 fn main() -> pano_nn::Result<()> {
     let isa = Isa::detect();

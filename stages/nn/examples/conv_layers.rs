@@ -5,29 +5,9 @@
 
 mod common;
 
-use common::cpu_ns;
+use common::median_ms;
 use pano_nn::kernels::conv::{self, ConvShape, Padding};
 use pano_nn::kernels::{Act, Isa};
-use std::time::Instant;
-
-/// Median wall ms, or CPU ms with `PANO_NN_CPU_TIME=1` (set RAYON_NUM_THREADS=1 then).
-fn median_ms(mut f: impl FnMut(), reps: usize) -> f64 {
-    let cpu = std::env::var("PANO_NN_CPU_TIME").is_ok_and(|v| v == "1");
-    f();
-    let mut t: Vec<f64> = (0..reps)
-        .map(|_| {
-            let (s, c) = (Instant::now(), cpu_ns());
-            f();
-            if cpu {
-                (cpu_ns() - c) as f64 / 1e6
-            } else {
-                s.elapsed().as_secs_f64() * 1e3
-            }
-        })
-        .collect();
-    t.sort_by(|a, b| a.total_cmp(b));
-    t[t.len() / 2]
-}
 
 fn main() -> pano_nn::Result<()> {
     let isa = Isa::detect();

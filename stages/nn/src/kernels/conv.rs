@@ -170,7 +170,7 @@ pub fn pad_input(x: &[f32], s: &ConvShape, pad: Padding, xp: &mut [f32]) {
 
 /// The source column of each of the `wp2` columns of an image of width `w` padded by `p`
 /// with `mode` (`None`: zero, also beyond the padded width `w + 2p`).
-fn col_sources(mode: PadMode, p: usize, w: usize, wp2: usize) -> Vec<Option<usize>> {
+pub(super) fn col_sources(mode: PadMode, p: usize, w: usize, wp2: usize) -> Vec<Option<usize>> {
     (0..wp2)
         .map(|c| {
             if c < w + 2 * p {
@@ -267,6 +267,30 @@ pub(super) fn add_vecs<T: Copy + std::ops::AddAssign>(mut a: Vec<T>, b: Vec<T>) 
 /// Splits `total` items into about `parts` contiguous chunks of at least `min` items.
 pub(super) fn chunk_len(total: usize, parts: usize, min: usize) -> usize {
     total.div_ceil(parts.max(1)).max(min).max(1)
+}
+
+/// The weight-gradient reduction over output rows: `rows` split into blocks of about
+/// 1 MiB of operands (`row_bytes` per row) and enough of them to feed every thread; each
+/// thread folds its blocks into its own `acc_len` accumulator with `f(acc, r0, r1)`, and
+/// the accumulators are summed.
+pub(super) fn fold_row_blocks(
+    rows: usize,
+    row_bytes: usize,
+    acc_len: usize,
+    f: impl Fn(&mut [f32], usize, usize) + Sync,
+) -> Vec<f32> {
+    let brows = ((1 << 20) / row_bytes.max(1)).clamp(1, rows.div_ceil(2 * threads()).max(1));
+    (0..rows.div_ceil(brows))
+        .into_par_iter()
+        .fold(
+            || vec![0.0f32; acc_len],
+            |mut acc, blk| {
+                f(&mut acc, blk * brows, ((blk + 1) * brows).min(rows));
+                acc
+            },
+        )
+        .reduce_with(add_vecs)
+        .unwrap_or_else(|| vec![0.0; acc_len])
 }
 
 /// GEMM B panels `[panel][tap][row][nr]` of a weight with `kk` taps, `rows` reduction
@@ -667,51 +691,43 @@ pub fn weight_grad_direct(
         .map(|r| (((r / ho) * hp + (r % ho) * st) * wp * s.cin) as isize)
         .collect();
     let taps = tap_offsets(s.k, wp, s.cin);
-    // Row blocks of about 1 MiB of A and B, and enough of them to feed every thread.
-    let row_bytes = 4 * (wo * ldy + wp * s.cin * st);
-    let brows = (1 << 20) / row_bytes.max(1);
-    let brows = brows.clamp(1, rows.div_ceil(2 * threads()).max(1));
     let acc_len = kk * s.cin * cpad;
-    let total = (0..rows.div_ceil(brows))
-        .into_par_iter()
-        .fold(
-            || vec![0.0f32; acc_len],
-            |mut acc, blk| {
-                let (r0, r1) = (blk * brows, ((blk + 1) * brows).min(rows));
-                for (tap, &toff) in taps.iter().enumerate() {
-                    let mut ci0 = 0;
-                    while ci0 < s.cin {
-                        let m = mr.min(s.cin - ci0);
-                        for panel in 0..npanel {
-                            let t = TileArgs {
-                                k: wo,
-                                nseg: r1 - r0,
-                                seg_a: seg[r0..].as_ptr(),
-                                a: xp[toff as usize + ci0..].as_ptr(),
-                                rsa: 1,
-                                csa: st * s.cin,
-                                b: dyb[r0 * wo * ldy + panel * nr..].as_ptr(),
-                                ldb: ldy,
-                                c: acc[(tap * s.cin + ci0) * cpad + panel * nr..].as_mut_ptr(),
-                                ldc: cpad,
-                                mr: m,
-                                ncols: nr,
-                                accumulate: true,
-                                bias: std::ptr::null(),
-                                act: Act::Identity,
-                            };
-                            // SAFETY: A = channels ci0..ci0+m of padded pixels inside xp,
-                            // B = rows of dY (nr readable values each), C inside acc.
-                            unsafe { microkernel::run(isa, &t) };
-                        }
-                        ci0 += m;
+    let total = fold_row_blocks(
+        rows,
+        4 * (wo * ldy + wp * s.cin * st),
+        acc_len,
+        |acc, r0, r1| {
+            for (tap, &toff) in taps.iter().enumerate() {
+                let mut ci0 = 0;
+                while ci0 < s.cin {
+                    let m = mr.min(s.cin - ci0);
+                    for panel in 0..npanel {
+                        let t = TileArgs {
+                            k: wo,
+                            nseg: r1 - r0,
+                            seg_a: seg[r0..].as_ptr(),
+                            a: xp[toff as usize + ci0..].as_ptr(),
+                            rsa: 1,
+                            csa: st * s.cin,
+                            b: dyb[r0 * wo * ldy + panel * nr..].as_ptr(),
+                            ldb: ldy,
+                            c: acc[(tap * s.cin + ci0) * cpad + panel * nr..].as_mut_ptr(),
+                            ldc: cpad,
+                            mr: m,
+                            ncols: nr,
+                            accumulate: true,
+                            bias: std::ptr::null(),
+                            act: Act::Identity,
+                        };
+                        // SAFETY: A = channels ci0..ci0+m of padded pixels inside xp,
+                        // B = rows of dY (nr readable values each), C inside acc.
+                        unsafe { microkernel::run(isa, &t) };
                     }
+                    ci0 += m;
                 }
-                acc
-            },
-        )
-        .reduce_with(add_vecs)
-        .unwrap_or_else(|| vec![0.0; acc_len]);
+            }
+        },
+    );
     dw.par_chunks_mut(s.cin * kk)
         .enumerate()
         .for_each(|(co, dst)| {
@@ -807,8 +823,11 @@ pub(crate) mod tests {
             / scale
     }
 
-    fn shapes() -> Vec<(ConvShape, Padding)> {
-        let mk = |n, h, w, cin, cout, k, stride| ConvShape {
+    /// A geometry of the test tables.
+    pub(crate) fn shape(
+        (n, h, w, cin, cout, k, stride): (usize, usize, usize, usize, usize, usize, usize),
+    ) -> ConvShape {
+        ConvShape {
             n,
             h,
             w,
@@ -816,21 +835,51 @@ pub(crate) mod tests {
             cout,
             k,
             stride,
-        };
-        vec![
-            (mk(2, 5, 9, 3, 5, 3, 1), Padding::PANORAMA),
-            (mk(1, 6, 17, 20, 37, 3, 1), Padding::ZERO),
-            (mk(2, 5, 11, 16, 18, 3, 1), Padding::PANORAMA),
-            (mk(2, 7, 10, 5, 33, 3, 2), Padding::PANORAMA),
-            (mk(1, 4, 6, 17, 3, 1, 1), Padding::PANORAMA),
-            (
-                mk(1, 3, 4, 2, 2, 5, 1),
-                Padding {
-                    rows: PadMode::Replicate,
-                    cols: PadMode::Zero,
-                },
-            ),
+        }
+    }
+
+    /// Random operands of `s`: input, weight, bias and output gradient, from `seed`.
+    pub(crate) fn operands(s: &ConvShape, seed: u64) -> [Vec<f32>; 4] {
+        [
+            rand_vec(s.in_len(), seed),
+            rand_vec(s.weight_len(), seed + 1),
+            rand_vec(s.cout, seed + 2),
+            rand_vec(s.out_len(), seed + 3),
         ]
+    }
+
+    /// The test geometries: few and many channels (below and above the bf16 driver's
+    /// fp32 fallback), whole and ragged 32-pixel blocks, stride 2, 1x1 and 5x5, every
+    /// padding.
+    pub(crate) fn shapes() -> Vec<(ConvShape, Padding)> {
+        let rep_zero = Padding {
+            rows: PadMode::Replicate,
+            cols: PadMode::Zero,
+        };
+        [
+            ((2, 5, 9, 3, 5, 3, 1), Padding::PANORAMA),
+            ((1, 6, 17, 20, 37, 3, 1), Padding::ZERO),
+            ((2, 5, 11, 16, 18, 3, 1), Padding::PANORAMA),
+            ((2, 7, 10, 5, 33, 3, 2), Padding::PANORAMA),
+            ((1, 4, 6, 17, 3, 1, 1), Padding::PANORAMA),
+            ((1, 3, 4, 2, 2, 5, 1), rep_zero),
+            ((2, 6, 40, 32, 48, 3, 1), Padding::PANORAMA),
+            ((1, 7, 37, 20, 37, 3, 1), Padding::ZERO),
+            ((2, 8, 34, 24, 16, 3, 2), Padding::PANORAMA),
+            ((1, 7, 11, 5, 33, 3, 2), Padding::ZERO),
+            ((1, 4, 35, 48, 7, 1, 1), Padding::PANORAMA),
+            ((2, 6, 12, 17, 20, 1, 2), Padding::PANORAMA),
+            ((1, 5, 8, 16, 16, 5, 1), rep_zero),
+        ]
+        .into_iter()
+        .map(|(g, p)| (shape(g), p))
+        .collect()
+    }
+
+    /// Multiply-adds of the entry-by-entry gradient checks below (one direct convolution
+    /// per checked entry): they run where this stays small.
+    fn exact_check_macs(s: &ConvShape) -> u64 {
+        s.macs() * (s.in_len() / 7 + s.weight_len() / 5) as u64
     }
 
     /// Forward, input and weight gradient against the direct definitions, on every
@@ -838,10 +887,11 @@ pub(crate) mod tests {
     #[test]
     fn drivers_match_direct_definitions() {
         for isa in Isa::available() {
-            for (i, (s, pad)) in shapes().into_iter().enumerate() {
-                let x = rand_vec(s.in_len(), 1 + i as u64);
-                let w = rand_vec(s.weight_len(), 100 + i as u64);
-                let b = rand_vec(s.cout, 200 + i as u64);
+            let small = shapes()
+                .into_iter()
+                .filter(|(s, _)| exact_check_macs(s) < 400_000_000);
+            for (i, (s, pad)) in small.enumerate() {
+                let [x, w, b, dy] = operands(&s, 10 * i as u64);
                 let mut out = vec![0.0; s.out_len()];
                 forward(isa, &x, &s, pad, &w, Some(&b), Act::Identity, &mut out).unwrap();
                 let want = naive_forward(&x, &s, pad, &w, &b);
@@ -852,7 +902,6 @@ pub(crate) mod tests {
                     );
                 }
                 // Gradients by linearity: <dy, conv(x)> = <dx, x> = <dw, w> + <db, b>.
-                let dy = rand_vec(s.out_len(), 300 + i as u64);
                 let mut dx = vec![0.0; s.in_len()];
                 input_grad(isa, &dy, &s, pad, &w, &mut dx).unwrap();
                 let mut dx_direct = vec![0.0; s.in_len()];
@@ -929,10 +978,7 @@ pub(crate) mod tests {
                 ),
             ] {
                 assert!(winograd::suits(s.cin, s.cout, s.n * s.h * s.w));
-                let x = rand_vec(s.in_len(), 1);
-                let w = rand_vec(s.weight_len(), 2);
-                let b = rand_vec(s.cout, 3);
-                let dy = rand_vec(s.out_len(), 4);
+                let [x, w, b, dy] = operands(&s, 1);
                 let act = Act::LeakyRelu(0.2);
                 let (mut y1, mut y2) = (vec![0.0; s.out_len()], vec![0.0; s.out_len()]);
                 forward(isa, &x, &s, pad, &w, Some(&b), act, &mut y1).unwrap();

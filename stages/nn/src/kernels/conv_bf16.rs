@@ -15,7 +15,7 @@
 //! - weight gradient: `dW_tap (cin x cout) = Xᵀ (cin x pixels) · dY (pixels x cout)`, with
 //!   the padded input transposed per row and column phase and `dY` in VNNI pixel pairs.
 
-use super::conv::{self, ConvShape, PadMode, Padding};
+use super::conv::{self, ConvShape, Padding};
 use super::microkernel::{Act, Isa};
 use super::scratch::{Scratch, SharedMut};
 use super::threads;
@@ -217,7 +217,7 @@ pub fn forward(
         (s.n, s.h, s.w, s.cin),
         (hp, wp),
         |r| pad.rows.map(r as isize - p as isize, s.h),
-        &col_map(pad.cols, p, s.w, wp),
+        &conv::col_sources(pad.cols, p, s.w, wp),
         cz,
         slack(s.stride, cz),
     );
@@ -246,19 +246,6 @@ pub fn forward(
         },
     );
     Ok(())
-}
-
-/// The source column of each of `wz` columns of an image of width `w` padded by `p`.
-fn col_map(mode: PadMode, p: usize, w: usize, wz: usize) -> Vec<Option<usize>> {
-    (0..wz)
-        .map(|c| {
-            if c < w + 2 * p {
-                mode.map(c as isize - p as isize, w)
-            } else {
-                None
-            }
-        })
-        .collect()
 }
 
 /// Input gradient at bf16 on `path` ([`conv::input_grad`]'s contract: `dy` is the
@@ -370,7 +357,7 @@ pub fn weight_grad(
     let wq = nq * 32 + (k - 1) / st + 1;
 
     // XT[n][r][phase][ci][jc] = xpad[n][r][jc*st + phase][ci].
-    let col_src = col_map(pad.cols, p, s.w, wp);
+    let col_src = conv::col_sources(pad.cols, p, s.w, wp);
     let plane = cz * wq;
     let mut xt = Bf16Buf::take(s.n * hp * st * plane);
     xt.as_mut_slice()
@@ -430,55 +417,45 @@ pub fn weight_grad(
             }
         });
     let rows = s.n * ho;
-    let row_bytes = 2 * (row_len + k * plane * st);
-    let brows = ((1 << 20) / row_bytes.max(1)).clamp(1, rows.div_ceil(2 * threads()).max(1));
     let acc_len = kk * cz * coutp;
     let (xt, dyp) = (xt.as_slice(), dyp.as_slice());
-    let total = (0..rows.div_ceil(brows))
-        .into_par_iter()
-        .fold(
-            || vec![0.0f32; acc_len],
-            |mut acc, blk| {
-                let (r0, r1) = (blk * brows, ((blk + 1) * brows).min(rows));
-                let seg_b: Vec<isize> = (r0..r1).map(|r| (r * row_len) as isize).collect();
-                for tap in 0..kk {
-                    let (ky, kx) = (tap / k, tap % k);
-                    let seg_a: Vec<isize> = (r0..r1)
-                        .map(|row| {
-                            let (nn, oh) = (row / ho, row % ho);
-                            let r = oh * st + ky;
-                            ((((nn * hp + r) * st + kx % st) * plane) + kx / st) as isize
-                        })
-                        .collect();
-                    for ci0 in (0..cz).step_by(32) {
-                        for jb in (0..nbco).step_by(2) {
-                            let blk = Block {
-                                a: xt[ci0 * wq..].as_ptr(),
-                                lda: wq,
-                                b: dyp[jb * BLOCK_B..].as_ptr(),
-                                nseg: r1 - r0,
-                                seg_a: seg_a.as_ptr(),
-                                seg_b: seg_b.as_ptr(),
-                                kc: nq,
-                                a_chunk: 32,
-                                b_chunk: nbco * BLOCK_B,
-                                nt: 2.min(nbco - jb),
-                                c: acc[(tap * cz + ci0) * coutp + 16 * jb..].as_mut_ptr(),
-                                ldc: coutp,
-                                accumulate: true,
-                            };
-                            // SAFETY: A = 32 channel rows of a transposed padded row, read
-                            // to column nq*32 + (k-1)/st < wq; B = nq chunks of dYp rows;
-                            // C = 32 rows of this fold's accumulator.
-                            unsafe { tilegemm::run(path, &blk) };
-                        }
-                    }
+    let row_bytes = 2 * (row_len + k * plane * st);
+    let total = conv::fold_row_blocks(rows, row_bytes, acc_len, |acc, r0, r1| {
+        let seg_b: Vec<isize> = (r0..r1).map(|r| (r * row_len) as isize).collect();
+        for tap in 0..kk {
+            let (ky, kx) = (tap / k, tap % k);
+            let seg_a: Vec<isize> = (r0..r1)
+                .map(|row| {
+                    let (nn, oh) = (row / ho, row % ho);
+                    let r = oh * st + ky;
+                    ((((nn * hp + r) * st + kx % st) * plane) + kx / st) as isize
+                })
+                .collect();
+            for ci0 in (0..cz).step_by(32) {
+                for jb in (0..nbco).step_by(2) {
+                    let blk = Block {
+                        a: xt[ci0 * wq..].as_ptr(),
+                        lda: wq,
+                        b: dyp[jb * BLOCK_B..].as_ptr(),
+                        nseg: r1 - r0,
+                        seg_a: seg_a.as_ptr(),
+                        seg_b: seg_b.as_ptr(),
+                        kc: nq,
+                        a_chunk: 32,
+                        b_chunk: nbco * BLOCK_B,
+                        nt: 2.min(nbco - jb),
+                        c: acc[(tap * cz + ci0) * coutp + 16 * jb..].as_mut_ptr(),
+                        ldc: coutp,
+                        accumulate: true,
+                    };
+                    // SAFETY: A = 32 channel rows of a transposed padded row, read
+                    // to column nq*32 + (k-1)/st < wq; B = nq chunks of dYp rows;
+                    // C = 32 rows of this fold's accumulator.
+                    unsafe { tilegemm::run(path, &blk) };
                 }
-                acc
-            },
-        )
-        .reduce_with(conv::add_vecs)
-        .unwrap_or_else(|| vec![0.0; acc_len]);
+            }
+        }
+    });
     // OIHW from [tap][ci][co]: for each input channel the kk accumulator rows stay in L1
     // while every output channel's kk taps are written together.
     for ci in 0..s.cin {
@@ -498,7 +475,7 @@ pub fn weight_grad(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::kernels::conv::tests::{rand_vec, rel_err};
+    use crate::kernels::conv::tests::{operands, rel_err};
 
     fn paths() -> Vec<Bf16Path> {
         let v: Vec<_> = Bf16Path::available()
@@ -518,34 +495,6 @@ mod tests {
     /// (those give errors of order 1).
     const TOL: f32 = 8.0 / 256.0;
 
-    fn shapes() -> Vec<(ConvShape, Padding)> {
-        let mk = |n, h, w, cin, cout, k, stride| ConvShape {
-            n,
-            h,
-            w,
-            cin,
-            cout,
-            k,
-            stride,
-        };
-        vec![
-            (mk(2, 6, 40, 32, 48, 3, 1), Padding::PANORAMA),
-            (mk(1, 5, 9, 3, 5, 3, 1), Padding::PANORAMA),
-            (mk(1, 7, 37, 20, 37, 3, 1), Padding::ZERO),
-            (mk(2, 8, 34, 24, 16, 3, 2), Padding::PANORAMA),
-            (mk(1, 7, 11, 5, 33, 3, 2), Padding::ZERO),
-            (mk(1, 4, 35, 48, 7, 1, 1), Padding::PANORAMA),
-            (mk(2, 6, 12, 17, 20, 1, 2), Padding::PANORAMA),
-            (
-                mk(1, 5, 8, 16, 16, 5, 1),
-                Padding {
-                    rows: PadMode::Replicate,
-                    cols: PadMode::Zero,
-                },
-            ),
-        ]
-    }
-
     /// Every pass on every bf16 path against the fp32 drivers (themselves checked against
     /// the definitions in `conv`'s tests): 3x3 and 1x1, stride 1 and 2, few and many
     /// channels, ragged widths.
@@ -553,11 +502,8 @@ mod tests {
     fn bf16_passes_match_fp32() {
         let isa = Isa::detect();
         for path in paths() {
-            for (i, (s, pad)) in shapes().into_iter().enumerate() {
-                let x = rand_vec(s.in_len(), 10 + i as u64);
-                let w = rand_vec(s.weight_len(), 20 + i as u64);
-                let b = rand_vec(s.cout, 30 + i as u64);
-                let dy = rand_vec(s.out_len(), 40 + i as u64);
+            for (i, (s, pad)) in conv::tests::shapes().into_iter().enumerate() {
+                let [x, w, b, dy] = operands(&s, 10 * i as u64);
                 let act = Act::LeakyRelu(0.1);
                 let (mut y16, mut y32) = (vec![0.0; s.out_len()], vec![0.0; s.out_len()]);
                 forward(path, &x, &s, pad, &w, Some(&b), act, &mut y16).unwrap();

@@ -22,14 +22,16 @@ struct GroupNorm {
     act: Activation,
 }
 
-/// Per-channel sums over the pixels of one image (`hw x c`): (sum of `f(i, v)`) for two
-/// functions at once, in f64.
-fn channel_sums(
+/// Per-channel sums over the pixels of one image (`hw x c`): (sum of `f(p, v, o)`) for
+/// two functions at once, in f64, with `p` the channel's entry of `params` and `o` the
+/// value of `other` at the same place (0 without it).
+fn channel_sums<P: Copy + Sync>(
     img: &[f32],
     other: Option<&[f32]>,
-    c: usize,
-    f: impl Fn(usize, f32, f32) -> (f32, f32) + Sync,
+    params: &[P],
+    f: impl Fn(P, f32, f32) -> (f32, f32) + Sync,
 ) -> (Vec<f64>, Vec<f64>) {
+    let c = params.len();
     let zero = || (vec![0.0f64; c], vec![0.0f64; c]);
     let chunks = img.len().div_ceil(PIX * c);
     (0..chunks)
@@ -38,13 +40,33 @@ fn channel_sums(
             let a = &img[k * PIX * c..((k + 1) * PIX * c).min(img.len())];
             let b = other.map(|o| &o[k * PIX * c..((k + 1) * PIX * c).min(o.len())]);
             let (mut s1, mut s2) = (vec![0.0f32; c], vec![0.0f32; c]);
-            for (p, px) in a.chunks_exact(c).enumerate() {
-                let py = b.map(|b| &b[p * c..(p + 1) * c]);
-                for ch in 0..c {
-                    let (u, v) = f(ch, px[ch], py.map_or(0.0, |y| y[ch]));
-                    s1[ch] += u;
-                    s2[ch] += v;
+            // Zipped iterators (no index bounds checks) so the channel loop vectorises;
+            // the same additions in the same order as an indexed loop.
+            let mut add = |px: &[f32], py: Option<&[f32]>| {
+                let sums = s1.iter_mut().zip(s2.iter_mut()).zip(params);
+                match py {
+                    None => {
+                        for (((s1, s2), &p), &x) in sums.zip(px) {
+                            let (u, v) = f(p, x, 0.0);
+                            *s1 += u;
+                            *s2 += v;
+                        }
+                    }
+                    Some(py) => {
+                        for (((s1, s2), &p), (&x, &y)) in sums.zip(px.iter().zip(py)) {
+                            let (u, v) = f(p, x, y);
+                            *s1 += u;
+                            *s2 += v;
+                        }
+                    }
                 }
+            };
+            match b {
+                None => a.chunks_exact(c).for_each(|px| add(px, None)),
+                Some(b) => a
+                    .chunks_exact(c)
+                    .zip(b.chunks_exact(c))
+                    .for_each(|(px, py)| add(px, Some(py))),
             }
             (
                 s1.iter().map(|&v| v as f64).collect::<Vec<_>>(),
@@ -70,8 +92,8 @@ fn stats(x: &[f32], n: usize, hw: usize, c: usize, g: usize, eps: f64) -> Vec<(f
             .map(|gi| img[gi * cg..(gi + 1) * cg].iter().sum::<f32>() / cg as f32)
             .collect();
         let shift_c: Vec<f32> = (0..c).map(|ch| shift[ch / cg]).collect();
-        let (s1, s2) = channel_sums(img, None, c, |ch, v, _| {
-            let d = v - shift_c[ch];
+        let (s1, s2) = channel_sums(img, None, &shift_c, |sh, v, _| {
+            let d = v - sh;
             (d, d * d)
         });
         for (gi, &sh) in shift.iter().enumerate() {
@@ -115,31 +137,53 @@ impl CustomOp3 for GroupNorm {
         let (x, gamma, beta) = (slice(s1, l1)?, slice(s2, l2)?, slice(s3, l3)?);
         let (g, hw) = (self.groups, h * w);
         let cg = c / g;
+        if x.is_empty() {
+            return Ok((CpuStorage::F32(Vec::new()), l1.shape().clone()));
+        }
         let st = stats(x, n, hw, c, g, self.eps);
         // y = (x - mean[n][c]) * a[n][c] + beta[c] (subtracting first keeps precision when
-        // the mean is large).
-        let mut coef = vec![(0.0f32, 0.0f32, 0.0f32); n * c];
+        // the mean is large), per image from three per-channel coefficient rows.
+        let mut coef = vec![0.0f32; 3 * n * c];
         for nn in 0..n {
+            let row = &mut coef[3 * nn * c..3 * (nn + 1) * c];
+            let (mean, rest) = row.split_at_mut(c);
+            let (scale, shift) = rest.split_at_mut(c);
             for ch in 0..c {
-                let (mean, istd) = st[nn * g + ch / cg];
-                coef[nn * c + ch] = (mean, istd * gamma[ch], beta[ch]);
+                let (m, istd) = st[nn * g + ch / cg];
+                mean[ch] = m;
+                scale[ch] = istd * gamma[ch];
+                shift[ch] = beta[ch];
             }
         }
         let slope = act_slope(self.act);
         let mut out = vec![0.0f32; x.len()];
-        out.par_chunks_mut(PIX * c)
-            .zip(x.par_chunks(PIX * c))
+        // Chunks of whole pixels within one image, so each has one coefficient row.
+        out.par_chunks_mut(hw * c)
+            .zip(x.par_chunks(hw * c))
             .enumerate()
-            .for_each(|(k, (o, xs))| {
-                for (p, (o, xp)) in o.chunks_exact_mut(c).zip(xs.chunks_exact(c)).enumerate() {
-                    let nn = (k * PIX + p) / hw;
-                    let cf = &coef[nn * c..(nn + 1) * c];
-                    for ((o, &v), &(mean, a, b)) in o.iter_mut().zip(xp).zip(cf) {
-                        let y = (v - mean) * a + b;
-                        *o = match slope {
-                            Some(s) if y <= 0.0 => y * s,
-                            _ => y,
-                        };
+            .flat_map(|(nn, (o, xs))| {
+                o.par_chunks_mut(PIX * c)
+                    .zip(xs.par_chunks(PIX * c))
+                    .map(move |pair| (nn, pair))
+            })
+            .for_each(|(nn, (o, xs))| {
+                let row = &coef[3 * nn * c..3 * (nn + 1) * c];
+                let (mean, rest) = row.split_at(c);
+                let (scale, shift) = rest.split_at(c);
+                for (o, xp) in o.chunks_exact_mut(c).zip(xs.chunks_exact(c)) {
+                    let it = o.iter_mut().zip(xp).zip(mean.iter().zip(scale).zip(shift));
+                    match slope {
+                        None => {
+                            for ((o, &v), ((&m, &a), &b)) in it {
+                                *o = (v - m) * a + b;
+                            }
+                        }
+                        Some(s) => {
+                            for ((o, &v), ((&m, &a), &b)) in it {
+                                let y = (v - m) * a + b;
+                                *o = if y <= 0.0 { y * s } else { y };
+                            }
+                        }
                     }
                 }
             });
@@ -185,8 +229,7 @@ impl CustomOp3 for GroupNorm {
                             let ds = &dy[nn * hw * c..][..hw * c];
                             let stc: Vec<(f32, f32)> =
                                 (0..c).map(|ch| st[nn * g + ch / cg]).collect();
-                            let (a, b) = channel_sums(xs, Some(ds), c, |ch, xv, d| {
-                                let (mean, istd) = stc[ch];
+                            let (a, b) = channel_sums(xs, Some(ds), &stc, |(mean, istd), xv, d| {
                                 (d * (xv - mean) * istd, d)
                             });
                             s_dyx[nn * c..(nn + 1) * c].copy_from_slice(&a);
