@@ -1,13 +1,15 @@
 //! `panodecomp bench hires`: the time of the `hires` stage's work on one full-resolution
 //! panorama (default 1024x2048): the guided upsampling of the components
 //! ([`pano_learn::hires::upsample_components`]) and the encoding of its five PNG files,
-//! median of `--reps` runs after a warm-up, with the load average beside it.
+//! median of `--reps` runs after a warm-up, wall and CPU seconds (all threads), with the
+//! load average beside them.
 //!
 //! The working-size inputs stand in for the removal stages' outputs: the photo
 //! area-resized to 256x512, a diffuse image 8% below it, and an ambient image that
 //! darkens a sunlit patch of the floor (so the ambient pass runs, as on a sunny room).
 
 use anyhow::Context;
+use cpu_time::ProcessTime;
 use pano_core::resize::resize_area;
 use pano_core::{color, Image};
 use pano_learn::hires::{upsample_components, HiresParams};
@@ -107,42 +109,42 @@ pub fn bench(args: HiresBenchArgs) -> anyhow::Result<ExitCode> {
         .build()?;
     let p = HiresParams::default();
     let load_start = load_avg();
-    let (up, enc, threads) = pool.install(|| -> anyhow::Result<(Vec<f64>, Vec<f64>, usize)> {
+    // Wall seconds and CPU seconds (all threads of the process: robust to other load).
+    let (t_up, t_enc, threads) = pool.install(|| -> anyhow::Result<_> {
         let (mut up, mut enc) = (Vec::new(), Vec::new());
         for rep in 0..=args.reps {
-            let t = Instant::now();
+            let (t, c) = (Instant::now(), ProcessTime::now());
             let hi = upsample_components(&full, &rgb, &diffuse, &ambient, &p);
-            let t_up = t.elapsed().as_secs_f64();
-            let t = Instant::now();
+            let t_up = (t.elapsed().as_secs_f64(), c.elapsed().as_secs_f64());
+            let (t, c) = (Instant::now(), ProcessTime::now());
             let mut bytes = 0;
-            for img in [
-                &hi.rgb,
-                &hi.c.spec,
-                &hi.c.sunlight,
-                &hi.c.diffuse,
-                &hi.c.ambient,
-            ] {
+            for img in [&full, &hi.spec, &hi.sunlight, &hi.diffuse, &hi.ambient] {
                 bytes += pano_core::io::encode_png8(img)?.len();
             }
             std::hint::black_box(bytes);
             if rep > 0 {
                 up.push(t_up);
-                enc.push(t.elapsed().as_secs_f64());
+                enc.push((t.elapsed().as_secs_f64(), c.elapsed().as_secs_f64()));
             }
         }
         Ok((up, enc, rayon::current_num_threads()))
     })?;
-    let (up, enc) = (median(up), median(enc));
+    let med = |v: &[(f64, f64)], cpu: bool| {
+        median(v.iter().map(|t| if cpu { t.1 } else { t.0 }).collect())
+    };
+    let (up, enc) = (med(&t_up, false), med(&t_enc, false));
+    let (up_cpu, enc_cpu) = (med(&t_up, true), med(&t_enc, true));
     let load_end = load_avg();
     if args.json {
         let r = json!({"size": format!("{}x{}", full.height, full.width), "threads": threads,
             "reps": args.reps, "upsample_s": up, "png_encode_s": enc, "stage_s": up + enc,
+            "upsample_cpu_s": up_cpu, "png_encode_cpu_s": enc_cpu, "stage_cpu_s": up_cpu + enc_cpu,
             "load_avg_start": load_start, "load_avg_end": load_end});
         println!("{}", serde_json::to_string_pretty(&r)?);
     } else {
         println!(
-            "hires {}x{} ({} threads, median of {}; load {load_start} -> {load_end}): guided upsampling {:.3} s + 5 PNGs {:.3} s = {:.3} s per panorama",
-            full.height, full.width, threads, args.reps, up, enc, up + enc
+            "hires {}x{} ({} threads, median of {}; load {load_start} -> {load_end}): guided upsampling {:.3} s + 5 PNGs {:.3} s = {:.3} s per panorama (CPU {:.3} + {:.3} = {:.3} s)",
+            full.height, full.width, threads, args.reps, up, enc, up + enc, up_cpu, enc_cpu, up_cpu + enc_cpu
         );
     }
     Ok(ExitCode::SUCCESS)

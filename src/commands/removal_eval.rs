@@ -368,9 +368,9 @@ fn eval_hires(a: RemovalEvalCommon) -> anyhow::Result<ExitCode> {
             if src == 0 {
                 times.push(t.elapsed().as_secs_f64());
             }
-            let lo = pano_learn::components::additive_8bit(&rgb, dl, al);
+            let lo = pano_learn::components::additive_8bit(&rgb, dl.clone(), al.clone());
             let bc = bicubic(&full, &lo);
-            for (m, c) in [(0, &hi.c), (1, &bc)] {
+            for (m, c) in [(0, &hi), (1, &bc)] {
                 let comps = [&c.spec, &c.sunlight, &c.diffuse, &c.ambient];
                 let gts = [&g.spec, &g.sunlight, &g.diffuse, &g.ambient];
                 for k in 0..4 {

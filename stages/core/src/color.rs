@@ -38,10 +38,26 @@ pub fn srgb_to_linear_with(x: f32, powf: impl Fn(f32, f32) -> f32) -> f32 {
     }
 }
 
+/// `v.round()` (halves away from zero) for `v` in `[0, 2^24]` or NaN, without the libm
+/// call `f32::round` compiles to on the baseline x86-64 target (it was 13% of the
+/// `hires` stage, and a loop of it does not vectorise): the truncation is one
+/// instruction and `v - trunc(v)` is exact, so the result is `v.round()` to the bit.
+#[inline]
+pub fn round_unsigned(v: f32) -> f32 {
+    let t = v as u32 as f32;
+    if v - t >= 0.5 {
+        t + 1.0
+    } else if v.is_nan() {
+        v
+    } else {
+        t
+    }
+}
+
 /// Rounds a [0,1] value to the nearest of 256 levels and returns it as a float.
 #[inline]
 pub fn quantize8(x: f32) -> f32 {
-    (x.clamp(0.0, 1.0) * 255.0).round() / 255.0
+    round_unsigned(x.clamp(0.0, 1.0) * 255.0) / 255.0
 }
 
 /// Tone-maps a linear HDR image like a camera: multiply by `exposure`, clip, sRGB-encode.

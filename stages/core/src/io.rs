@@ -296,11 +296,11 @@ pub fn read_gray8(path: &Path) -> Result<Grid<u8>, ImageError> {
 }
 
 fn to_u8(v: f32) -> u8 {
-    (v.clamp(0.0, 1.0) * 255.0).round() as u8
+    crate::color::round_unsigned(v.clamp(0.0, 1.0) * 255.0) as u8
 }
 
 fn to_u16(v: f32) -> u16 {
-    (v.clamp(0.0, 1.0) * 65535.0).round() as u16
+    crate::color::round_unsigned(v.clamp(0.0, 1.0) * 65535.0) as u16
 }
 
 fn encode_err(item: &str, format: &'static str, e: impl std::fmt::Display) -> ImageError {

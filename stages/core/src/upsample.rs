@@ -163,12 +163,12 @@ pub fn guided_upsample(
     guide_hi: &Image,
     p: &GuidedParams,
 ) -> Image {
-    guided_upsample_map(guide_lo, target_lo, guide_hi, p, |_, v| v)
+    guided_upsample_map(guide_lo, target_lo, guide_hi, p, |_, _| {})
 }
 
-/// [`guided_upsample`] with `finish(k, v)` applied to each output value `v` (flat index
-/// `k`) in the same pass: clamping or blending at full resolution costs no extra pass
-/// over the image.
+/// [`guided_upsample`] with `finish(i, row)` applied to each output row `i` (its
+/// interleaved values) as soon as it is computed: clamping or blending at full
+/// resolution costs no extra pass over the image.
 ///
 /// Only the low-resolution rows are resampled horizontally (`a` and `b` at the output
 /// width); each output row then takes its two vertical taps of both and the guide in
@@ -179,7 +179,7 @@ pub fn guided_upsample_map(
     target_lo: &Image,
     guide_hi: &Image,
     p: &GuidedParams,
-    finish: impl Fn(usize, f32) -> f32 + Sync,
+    finish: impl Fn(usize, &mut [f32]) + Sync,
 ) -> Image {
     assert_eq!(
         (guide_lo.height, guide_lo.width, guide_lo.channels),
@@ -207,31 +207,65 @@ pub fn guided_upsample_map(
     if (a.height, a.width) == (h, w) {
         // Same size: resample would be the identity.
         let (a, b) = (box_blur(&a, r), box_blur(&b, r));
-        out.data.par_iter_mut().enumerate().for_each(|(k, o)| {
-            *o = finish(k, b.data[k] + a.data[k] * guide_hi.data[k]);
-        });
+        let row_len = (w * c).max(1);
+        out.data
+            .par_chunks_mut(row_len)
+            .enumerate()
+            .for_each(|(i, dst)| {
+                let at = i * row_len;
+                for (k, d) in dst.iter_mut().enumerate() {
+                    *d = b.data[at + k] + a.data[at + k] * guide_hi.data[at + k];
+                }
+                finish(i, dst);
+            });
         return out;
     }
     let a_rows = resample_rows(&box_blur(&a, r), w, Kernel::Bilinear);
     let b_rows = resample_rows(&box_blur(&b, r), w, Kernel::Bilinear);
     let ty = taps(a.height, h, Kernel::Bilinear, false);
-    let row_len = w * c;
+    let row_len = (w * c).max(1);
     out.data
         .par_chunks_mut(row_len)
         .zip(ty.par_iter())
         .enumerate()
         .for_each(|(i, (dst, ti))| {
             let g = &guide_hi.data[i * row_len..(i + 1) * row_len];
-            for (j, (d, &gv)) in dst.iter_mut().zip(g).enumerate() {
-                let (mut av, mut bv) = (0.0f32, 0.0f32);
-                for &(k, wt) in ti {
-                    av += wt * a_rows[k * row_len + j];
-                    bv += wt * b_rows[k * row_len + j];
+            match ti[..] {
+                // Bilinear upsampling: two taps (zipped rows, vectorised).
+                [(k0, w0), (k1, w1)] => {
+                    let ab = row_of(&a_rows, k0, row_len)
+                        .iter()
+                        .zip(row_of(&a_rows, k1, row_len))
+                        .zip(
+                            row_of(&b_rows, k0, row_len)
+                                .iter()
+                                .zip(row_of(&b_rows, k1, row_len)),
+                        );
+                    for ((d, &gv), ((&a0, &a1), (&b0, &b1))) in dst.iter_mut().zip(g).zip(ab) {
+                        let av = 0.0 + w0 * a0 + w1 * a1;
+                        let bv = 0.0 + w0 * b0 + w1 * b1;
+                        *d = bv + av * gv;
+                    }
                 }
-                *d = finish(i * row_len + j, bv + av * gv);
+                _ => {
+                    for (j, (d, &gv)) in dst.iter_mut().zip(g).enumerate() {
+                        let (mut av, mut bv) = (0.0f32, 0.0f32);
+                        for &(k, wt) in ti {
+                            av += wt * a_rows[k * row_len + j];
+                            bv += wt * b_rows[k * row_len + j];
+                        }
+                        *d = bv + av * gv;
+                    }
+                }
             }
+            finish(i, dst);
         });
     out
+}
+
+/// Row `k` of `len` values of a row-major buffer.
+fn row_of(v: &[f32], k: usize, len: usize) -> &[f32] {
+    &v[k * len..(k + 1) * len]
 }
 
 /// The largest high-resolution size (rows; columns = 2 x rows) of the `hires/` outputs.
@@ -289,6 +323,48 @@ mod tests {
                 .sum::<f32>()
         };
         assert!(e(Kernel::Bicubic) < e(Kernel::Bilinear));
+    }
+
+    #[test]
+    fn guided_upsampling_is_the_resampled_linear_model() {
+        // The one-pass upsampling against its definition: a and b of the local linear
+        // model, each box-averaged and resampled to full size, then a * guide + b.
+        let hi = pattern(64, 128);
+        let (glo, tlo) = (
+            resize_area(&hi, 16, 32),
+            resize_area(&hi.map(|v| v * v), 16, 32),
+        );
+        let p = GuidedParams::default();
+        let (mg, mt) = (box_blur(&glo, 2), box_blur(&tlo, 2));
+        let cgt = box_blur(&zip_map(&glo, &tlo, |g, t| g * t), 2);
+        let cgg = box_blur(&glo.map(|g| g * g), 2);
+        let mut a = glo.clone();
+        let mut b = glo.clone();
+        for k in 0..a.data.len() {
+            let var = (cgg.data[k] - mg.data[k] * mg.data[k]).max(0.0);
+            a.data[k] = (cgt.data[k] - mg.data[k] * mt.data[k]) / (var + p.eps);
+            b.data[k] = mt.data[k] - a.data[k] * mg.data[k];
+        }
+        let a_hi = resample(&box_blur(&a, 2), 64, 128, Kernel::Bilinear);
+        let b_hi = resample(&box_blur(&b, 2), 64, 128, Kernel::Bilinear);
+        let got = guided_upsample(&glo, &tlo, &hi, &p);
+        for k in 0..got.data.len() {
+            assert_eq!(
+                got.data[k],
+                b_hi.data[k] + a_hi.data[k] * hi.data[k],
+                "value {k}"
+            );
+        }
+        // `finish` sees each row with its index.
+        let row = 128 * 3;
+        let clamped = guided_upsample_map(&glo, &tlo, &hi, &p, |i, r| {
+            for (v, g) in r.iter_mut().zip(&hi.data[i * row..]) {
+                *v = v.min(*g);
+            }
+        });
+        for k in 0..got.data.len() {
+            assert_eq!(clamped.data[k], got.data[k].min(hi.data[k]));
+        }
     }
 
     #[test]

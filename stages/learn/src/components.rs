@@ -83,33 +83,41 @@ pub fn mask_dilation(height: usize) -> usize {
 /// The 8-bit files of a decomposition, made exactly additive: `diffuse` is clamped to
 /// `[0, I]` and quantised, `spec = I - diffuse`; `ambient` is clamped to `[0, diffuse]`,
 /// `sunlight = diffuse - ambient` (all on 8-bit codes, so the PNGs add up exactly).
-/// `rgb` must already hold 8-bit values (the ingest stage's `@image`).
-pub fn additive_8bit(rgb: &Image, diffuse: &Image, ambient: &Image) -> Components {
+/// `rgb` must already hold 8-bit values (the ingest stage's `@image`). `diffuse` and
+/// `ambient` (of `rgb`'s size) are rewritten in place: at full resolution every fresh
+/// image costs its page faults.
+pub fn additive_8bit(rgb: &Image, mut diffuse: Image, mut ambient: Image) -> Components {
     use rayon::prelude::*;
     let q = color::quantize8;
     let (h, w, c) = (rgb.height, rgb.width, rgb.channels);
-    let mut out = [(); 4].map(|_| Image::new(h, w, c));
-    let [od, oa, os, ou] = &mut out;
+    assert_eq!(
+        (diffuse.data.len(), ambient.data.len()),
+        (rgb.data.len(), rgb.data.len()),
+        "components of another size than the image"
+    );
+    let (mut spec, mut sunlight) = (Image::new(h, w, c), Image::new(h, w, c));
     // One pass over the pixels, parallel over rows (full-resolution images).
     let row = (w * c).max(1);
-    od.data
+    diffuse
+        .data
         .par_chunks_mut(row)
-        .zip(oa.data.par_chunks_mut(row))
-        .zip(os.data.par_chunks_mut(row).zip(ou.data.par_chunks_mut(row)))
-        .enumerate()
-        .for_each(|(r, ((dd, da), (ds, du)))| {
-            let at = r * row;
-            for k in 0..dd.len() {
-                let i = rgb.data[at + k];
-                let d = q(diffuse.data[at + k].clamp(0.0, i.max(0.0)));
-                let a = q(ambient.data[at + k].clamp(0.0, d));
-                dd[k] = d;
-                da[k] = a;
-                ds[k] = q((i - d).max(0.0));
-                du[k] = q((d - a).max(0.0));
+        .zip(ambient.data.par_chunks_mut(row))
+        .zip(
+            spec.data
+                .par_chunks_mut(row)
+                .zip(sunlight.data.par_chunks_mut(row)),
+        )
+        .zip(rgb.data.par_chunks(row))
+        .for_each(|(((dd, da), (ds, du)), ri)| {
+            for ((((d, a), s), u), &i) in dd.iter_mut().zip(da).zip(ds).zip(du).zip(ri) {
+                let dq = q(d.clamp(0.0, i.max(0.0)));
+                let aq = q(a.clamp(0.0, dq));
+                *d = dq;
+                *a = aq;
+                *s = q((i - dq).max(0.0));
+                *u = q((dq - aq).max(0.0));
             }
         });
-    let [diffuse, ambient, spec, sunlight] = out;
     Components {
         diffuse,
         ambient,
@@ -177,7 +185,7 @@ mod tests {
         // A diffuse above the image, one below zero, an ambient above the diffuse.
         let diffuse = Image::from_vec(1, 3, 1, vec![0.9, -0.2, 0.5004]);
         let ambient = Image::from_vec(1, 3, 1, vec![0.3, 0.1, 0.9]);
-        let c = additive_8bit(&rgb, &diffuse, &ambient);
+        let c = additive_8bit(&rgb, diffuse.clone(), ambient.clone());
         for k in 0..3 {
             let code = |v: f32| (v * 255.0).round() as i32;
             assert_eq!(

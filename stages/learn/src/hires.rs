@@ -39,13 +39,6 @@ impl Default for HiresParams {
     }
 }
 
-/// The high-resolution decomposition: the original photo and its four components.
-#[derive(Clone, Debug)]
-pub struct Hires {
-    pub rgb: Image,
-    pub c: Components,
-}
-
 /// The working-size pixels where `ambient` differs from `diffuse` (the re-painted region).
 fn repainted(diffuse: &Image, ambient: &Image) -> Grid<bool> {
     let c = diffuse.channels;
@@ -62,22 +55,26 @@ fn repainted(diffuse: &Image, ambient: &Image) -> Grid<bool> {
 }
 
 /// Guided upsampling of the working-size `diffuse` and `ambient` (of the working-size
-/// photo `rgb`) to the size of `full`, the original photo (8-bit values).
+/// photo `rgb`) to the size of `full`, the original photo (8-bit values): the four
+/// components of `full`.
 pub fn upsample_components(
     full: &Image,
     rgb: &Image,
     diffuse: &Image,
     ambient: &Image,
     p: &HiresParams,
-) -> Hires {
+) -> Components {
     let gp = GuidedParams {
         radius: p.radius,
         eps: p.eps,
     };
     // The guide at the working size is the photo as the working size sees it.
     let guide_lo = resize_area(full, rgb.height, rgb.width);
-    let diffuse_hi = guided_upsample_map(&guide_lo, diffuse, full, &gp, |k, d| {
-        d.clamp(0.0, full.data[k])
+    let row = full.width * 3;
+    let diffuse_hi = guided_upsample_map(&guide_lo, diffuse, full, &gp, |i, r| {
+        for (d, &v) in r.iter_mut().zip(&full.data[i * row..]) {
+            *d = d.clamp(0.0, v);
+        }
     });
     let region = repainted(diffuse, ambient);
     let ambient_hi = if region.count() == 0 {
@@ -90,19 +87,21 @@ pub fn upsample_components(
             Kernel::Bilinear,
         );
         // Pasted inside the (upsampled) region, blended at its border.
-        guided_upsample_map(diffuse, ambient, &diffuse_hi, &gp, |k, a| {
-            let (wt, d) = (w.data[k / 3], diffuse_hi.data[k]);
-            if wt > 0.0 {
-                wt * a + (1.0 - wt) * d
-            } else {
-                d
+        guided_upsample_map(diffuse, ambient, &diffuse_hi, &gp, |i, r| {
+            let wts = &w.data[i * full.width..(i + 1) * full.width];
+            let d = &diffuse_hi.data[i * row..(i + 1) * row];
+            for ((px, dp), &wt) in r.chunks_exact_mut(3).zip(d.chunks_exact(3)).zip(wts) {
+                for (a, &d) in px.iter_mut().zip(dp) {
+                    *a = if wt > 0.0 {
+                        wt * *a + (1.0 - wt) * d
+                    } else {
+                        d
+                    };
+                }
             }
         })
     };
-    Hires {
-        rgb: full.clone(),
-        c: additive_8bit(full, &diffuse_hi, &ambient_hi),
-    }
+    additive_8bit(full, diffuse_hi, ambient_hi)
 }
 
 /// The baseline: every component bicubic-upsampled on its own, to `full`'s size.
@@ -144,10 +143,10 @@ mod tests {
         let d_lo = resize_area(&diffuse_true, 16, 32);
         let hi = upsample_components(&full, &rgb, &d_lo, &d_lo, &HiresParams::default());
         for k in 0..full.data.len() {
-            let s = ((hi.c.spec.data[k] + hi.c.diffuse.data[k]) * 255.0).round();
+            let s = ((hi.spec.data[k] + hi.diffuse.data[k]) * 255.0).round();
             assert_eq!(s, (full.data[k] * 255.0).round());
         }
-        assert!(hi.c.sunlight.data.iter().all(|&v| v == 0.0));
+        assert!(hi.sunlight.data.iter().all(|&v| v == 0.0));
         let err = |x: &Image| {
             x.data
                 .iter()
@@ -163,9 +162,9 @@ mod tests {
         };
         let b = bicubic(&full, &lo);
         assert!(
-            err(&hi.c.diffuse) < 0.5 * err(&b.diffuse),
+            err(&hi.diffuse) < 0.5 * err(&b.diffuse),
             "guided {} bicubic {}",
-            err(&hi.c.diffuse),
+            err(&hi.diffuse),
             err(&b.diffuse)
         );
     }

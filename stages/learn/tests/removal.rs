@@ -130,11 +130,11 @@ fn guided_hires_components_beat_bicubic() {
         let rgb = resize_area(&lin, 256, 512).map(|v| color::quantize8(color::linear_to_srgb(v)));
         let (d, a, _, _) = decompose(&m, &rgb);
         let hi = upsample_components(&s.rgb, &rgb, &d, &a, &HiresParams::default());
-        let bc = bicubic(&s.rgb, &additive_8bit(&rgb, &d, &a));
+        let bc = bicubic(&s.rgb, &additive_8bit(&rgb, d.clone(), a.clone()));
         let gt = components(s);
         for (k, (x, y, g)) in [
-            (&hi.c.diffuse, &bc.diffuse, &gt.diffuse),
-            (&hi.c.ambient, &bc.ambient, &gt.ambient),
+            (&hi.diffuse, &bc.diffuse, &gt.diffuse),
+            (&hi.ambient, &bc.ambient, &gt.ambient),
         ]
         .into_iter()
         .enumerate()
@@ -142,14 +142,14 @@ fn guided_hires_components_beat_bicubic() {
             guided[k] += psnr(x, g, None).expect("psnr");
             cubic[k] += psnr(y, g, None).expect("psnr");
         }
-        let sum =
-            hi.c.diffuse
-                .data
-                .iter()
-                .zip(&hi.c.spec.data)
-                .zip(&s.rgb.data)
-                .map(|((d, sp), i)| (d + sp - i).abs())
-                .sum::<f32>();
+        let sum = hi
+            .diffuse
+            .data
+            .iter()
+            .zip(&hi.spec.data)
+            .zip(&s.rgb.data)
+            .map(|((d, sp), i)| (d + sp - i).abs())
+            .sum::<f32>();
         assert!(
             sum / (s.rgb.data.len() as f32) < 0.5 / 255.0,
             "not additive"

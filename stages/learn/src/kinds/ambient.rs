@@ -113,7 +113,7 @@ impl Stage for AmbientStage {
             .net
             .remove(&diffuse, &sun, &sem, hint.as_ref())
             .map_err(failed)?;
-        let c = additive_8bit(&diffuse, &diffuse, &a);
+        let c = additive_8bit(&diffuse, diffuse.clone(), a);
         let png = |i| pano_core::io::encode_png8(i).map_err(failed);
         Ok(Artifacts::new()
             .with("ambient.png", png(&c.ambient)?)

@@ -90,7 +90,7 @@ impl Stage for DiffuseStage {
             .check_size(img.height, img.width)
             .map_err(|e| StageError::BadInput(format!("diffuse network: {e}")))?;
         let d = self.net.remove(&img, &spec).map_err(failed)?;
-        let c = additive_8bit(&img, &d, &d);
+        let c = additive_8bit(&img, d.clone(), d);
         let png = |i| pano_core::io::encode_png8(i).map_err(failed);
         Ok(Artifacts::new()
             .with("diffuse.png", png(&c.diffuse)?)

@@ -95,10 +95,10 @@ impl Stage for HiresStage {
         let hi = upsample_components(&full, &img, &diffuse, &ambient, &self.p);
         let png = |i| pano_core::io::encode_png8(i).map_err(failed);
         Ok(Artifacts::new()
-            .with("hires/rgb.png", png(&hi.rgb)?)
-            .with("hires/spec.png", png(&hi.c.spec)?)
-            .with("hires/sunlight.png", png(&hi.c.sunlight)?)
-            .with("hires/diffuse.png", png(&hi.c.diffuse)?)
-            .with("hires/ambient.png", png(&hi.c.ambient)?))
+            .with("hires/rgb.png", png(&full)?)
+            .with("hires/spec.png", png(&hi.spec)?)
+            .with("hires/sunlight.png", png(&hi.sunlight)?)
+            .with("hires/diffuse.png", png(&hi.diffuse)?)
+            .with("hires/ambient.png", png(&hi.ambient)?))
     }
 }
