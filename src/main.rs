@@ -78,7 +78,22 @@ enum BenchWhat {
     Hires(commands::hires_bench::HiresBenchArgs),
 }
 
+/// Turns transparent huge pages off for this process. The allocator (mimalloc) asks for
+/// them on its arenas, and every page it later purges and reuses faults back in as a
+/// fresh 2 MiB page that the kernel zeroes whole: in the main pipeline that zeroing was
+/// half the CPU time of the `diffuse` and `hdr` stages (perf), and without huge pages
+/// those stages take about 30% less CPU (`panodecomp bench`, README). Best effort: an
+/// old kernel without the option keeps its default.
+fn disable_transparent_huge_pages() {
+    #[cfg(target_os = "linux")]
+    // SAFETY: PR_SET_THP_DISABLE takes plain integer arguments and touches no memory.
+    unsafe {
+        libc::prctl(libc::PR_SET_THP_DISABLE, 1, 0, 0, 0);
+    }
+}
+
 fn main() -> ExitCode {
+    disable_transparent_huge_pages();
     let cli = match Cli::try_parse() {
         Ok(c) => c,
         Err(e) => {
