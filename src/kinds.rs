@@ -18,5 +18,9 @@ pub fn register_all(r: &mut Registry) -> Result<(), RegisterError> {
     r.register(pano_learn::kinds::HiresKind)?;
     r.register(pano_lighting::kinds::CoarseMasksKind)?;
     r.register(pano_lighting::kinds::SunDirectionKind)?;
+    r.register(pano_staging::kinds::FloorMaterialKind)?;
+    r.register(pano_staging::kinds::SunChangeKind)?;
+    r.register(pano_staging::kinds::InsertKind)?;
+    r.register(pano_staging::kinds::AlbedoKind)?;
     Ok(())
 }

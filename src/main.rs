@@ -56,6 +56,8 @@ enum Command {
     Eval(commands::train::EvalArgs),
     /// Tools for the hand-labelled real development set (annotation grid, overlays).
     RealLabels(commands::real_labels::RealLabelsArgs),
+    /// A static HTML report of a job's output folder (360° viewer per panorama, job tables).
+    Report(commands::report::ReportArgs),
     /// Benchmarks (synthetic rendering, ...).
     Bench(BenchArgs),
 }
@@ -76,6 +78,8 @@ enum BenchWhat {
     Nets(commands::nets::NetsBenchArgs),
     /// The `hires` stage's work on one full-resolution panorama.
     Hires(commands::hires_bench::HiresBenchArgs),
+    /// Inserting two meshes into a 1024x2048 panorama.
+    Staging(commands::staging::BenchStagingArgs),
 }
 
 /// Turns transparent huge pages off for this process. The allocator (mimalloc) asks for
@@ -120,11 +124,13 @@ fn main() -> ExitCode {
         Command::Train(a) => commands::train::train(a),
         Command::Eval(a) => commands::train::eval(a),
         Command::RealLabels(a) => commands::real_labels::run(a),
+        Command::Report(a) => commands::report::run(a),
         Command::Bench(b) => match b.what {
             None => commands::bench::run(b.engine),
             Some(BenchWhat::Synth(args)) => commands::synth::bench(args),
             Some(BenchWhat::Nets(args)) => commands::nets::bench(args),
             Some(BenchWhat::Hires(args)) => commands::hires_bench::bench(args),
+            Some(BenchWhat::Staging(args)) => commands::staging::bench(args),
         },
     };
     match result {

@@ -110,8 +110,9 @@ pub trait Stage: Send {
 
 /// A stage kind, written once with its algorithm in its `stages/` crate.
 pub trait Kind: Send + Sync + 'static {
-    /// The typed parameters (`#[serde(default, deny_unknown_fields)]`, with a `Default`).
-    type Params: Serialize + DeserializeOwned + Default + Send + Sync + 'static;
+    /// The typed parameters (`#[serde(deny_unknown_fields)]`; `#[serde(default)]` with a
+    /// `Default` where every parameter has one, `null` parameters parse as `{}`).
+    type Params: Serialize + DeserializeOwned + Send + Sync + 'static;
 
     /// The name a pipeline's `kind:` uses.
     fn name(&self) -> &'static str;
