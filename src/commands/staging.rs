@@ -391,26 +391,39 @@ pub fn bench(a: BenchStagingArgs) -> anyhow::Result<ExitCode> {
             up_axis: UpAxis::Y,
         },
     ];
-    let mut times = Vec::new();
+    // Per run: wall seconds, CPU seconds of the process, phases (mesh, then insert's own).
+    type Phases = Vec<(&'static str, f64)>;
+    let mut runs: Vec<(f64, Option<f64>, Phases)> = Vec::new();
     let mut tris = 0;
     for _ in 0..a.repeats.max(1) {
+        let cpu0 = super::synth::cpu_seconds();
         let t = Instant::now();
         let mesh = Mesh::from_objects(&objs)?;
+        let t_mesh = t.elapsed().as_secs_f64();
         let r = insert(&sc, &mesh, &InsertSettings::default())?;
-        times.push(t.elapsed().as_secs_f64());
+        let wall = t.elapsed().as_secs_f64();
+        let cpu = cpu0.zip(super::synth::cpu_seconds()).map(|(a, b)| b - a);
+        let mut phases = vec![("OBJ load + BVH", t_mesh)];
+        phases.extend(r.phases);
+        runs.push((wall, cpu, phases));
         tris = mesh.triangle_count();
         std::hint::black_box(r.rgb);
     }
-    times.sort_by(f64::total_cmp);
+    runs.sort_by(|x, y| x.0.total_cmp(&y.0));
+    let (wall, cpu, phases) = &runs[runs.len() / 2];
     println!(
-        "insert {} triangles into {}x{} ({} threads): median {:.3} s, min {:.3} s over {} runs (OBJ load + BVH + render)",
+        "insert {} triangles into {}x{} ({} threads): median {:.3} s, min {:.3} s over {} runs (OBJ load + BVH + render); CPU time of the median run {}",
         tris,
         a.size.0,
         a.size.1,
         rayon::current_num_threads(),
-        times[times.len() / 2],
-        times[0],
-        times.len()
+        wall,
+        runs[0].0,
+        runs.len(),
+        cpu.map_or("unknown".to_string(), |c| format!("{c:.3} s")),
     );
+    for (name, secs) in phases {
+        println!("  {name:<18} {secs:>7.3} s");
+    }
     Ok(ExitCode::SUCCESS)
 }

@@ -217,7 +217,7 @@ pub struct SynthBenchArgs {
 
 /// CPU seconds (user + system) used by this process so far, where `/proc` tells (Linux,
 /// 100 ticks per second); used to report a figure that does not depend on machine load.
-fn cpu_seconds() -> Option<f64> {
+pub(crate) fn cpu_seconds() -> Option<f64> {
     let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
     // Fields after the parenthesised command name; utime and stime are fields 14 and 15.
     let rest = stat.rsplit_once(')')?.1;

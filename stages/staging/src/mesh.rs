@@ -24,6 +24,46 @@ pub struct Mesh {
     /// Bounding sphere of everything (centre, radius).
     pub center: Vec3A,
     pub radius: f32,
+    /// Bounding sphere of each object: rays that miss them all skip the BVH (objects set
+    /// apart leave much empty space in the sphere around everything).
+    pub parts: Vec<Sphere>,
+}
+
+/// A bounding sphere.
+#[derive(Clone, Copy, Debug)]
+pub struct Sphere {
+    pub center: Vec3A,
+    pub radius: f32,
+}
+
+impl Sphere {
+    /// A sphere around points: centred on their bounding box, radius to the farthest
+    /// (slightly enlarged so that the points are strictly inside).
+    pub fn around(points: impl Iterator<Item = Vec3A> + Clone) -> Sphere {
+        let (lo, hi) = points.clone().fold(
+            (Vec3A::splat(f32::INFINITY), Vec3A::splat(f32::NEG_INFINITY)),
+            |(lo, hi), v| (lo.min(v), hi.max(v)),
+        );
+        let center = (lo + hi) * 0.5;
+        let radius = points.map(|v| (v - center).length()).fold(0.0, f32::max) * 1.001;
+        Sphere { center, radius }
+    }
+
+    /// Whether the ray `o + t d` (unit `d`) can meet the sphere within `tmax`.
+    #[inline]
+    pub fn may_hit(&self, o: Vec3A, d: Vec3A, tmax: f32) -> bool {
+        let oc = self.center - o;
+        let b = oc.dot(d);
+        let c = oc.length_squared() - self.radius * self.radius;
+        if c <= 0.0 {
+            return true;
+        }
+        if b <= 0.0 {
+            return false;
+        }
+        let disc = b * b - c;
+        disc >= 0.0 && b - disc.sqrt() < tmax
+    }
 }
 
 /// A mesh hit.
@@ -109,22 +149,28 @@ pub fn place(tris: &[[Vec3A; 3]], obj: &ObjectEdit) -> Vec<[Vec3A; 3]> {
 impl Mesh {
     /// Loads and places every object and builds one BVH over them.
     pub fn from_objects(objects: &[ObjectEdit]) -> Result<Mesh, StagingError> {
-        let mut all = Vec::new();
-        let mut alb = Vec::new();
+        let mut parts = Vec::new();
         for o in objects {
             o.validate()?;
-            let placed = place(&load_obj(&o.mesh)?, o);
-            alb.extend(std::iter::repeat_n(Vec3A::from(o.albedo), placed.len()));
-            all.extend(placed);
+            parts.push((place(&load_obj(&o.mesh)?, o), Vec3A::from(o.albedo)));
         }
-        Mesh::new(all, alb)
+        Mesh::new(parts)
     }
 
-    /// A BVH over placed triangles with per-triangle albedo.
-    pub fn new(tris: Vec<[Vec3A; 3]>, albedo: Vec<Vec3A>) -> Result<Mesh, StagingError> {
-        if tris.is_empty() || tris.len() != albedo.len() {
+    /// A BVH over objects given as placed triangles and an albedo each.
+    pub fn new(objects: Vec<(Vec<[Vec3A; 3]>, Vec3A)>) -> Result<Mesh, StagingError> {
+        if objects.iter().any(|o| o.0.is_empty()) || objects.is_empty() {
             return Err(StagingError::Edit("no triangles to insert".into()));
         }
+        let parts: Vec<Sphere> = objects
+            .iter()
+            .map(|(t, _)| Sphere::around(t.iter().flatten().copied()))
+            .collect();
+        let albedo: Vec<Vec3A> = objects
+            .iter()
+            .flat_map(|(t, a)| std::iter::repeat_n(*a, t.len()))
+            .collect();
+        let tris: Vec<[Vec3A; 3]> = objects.into_iter().flat_map(|o| o.0).collect();
         let prims: Vec<Triangle> = tris
             .iter()
             .map(|t| Triangle {
@@ -143,28 +189,15 @@ impl Mesh {
         let tris_o: Vec<Triangle> = order.iter().map(|&i| prims[i]).collect();
         let normals = tris_o.iter().map(|t| t.compute_normal()).collect();
         let albedo = order.iter().map(|&i| albedo[i]).collect();
-        let mut lo = Vec3A::splat(f32::INFINITY);
-        let mut hi = Vec3A::splat(f32::NEG_INFINITY);
-        for t in &tris_o {
-            for v in [t.v0, t.v1, t.v2] {
-                lo = lo.min(v);
-                hi = hi.max(v);
-            }
-        }
-        let center = (lo + hi) * 0.5;
-        let radius = tris_o
-            .iter()
-            .flat_map(|t| [t.v0, t.v1, t.v2])
-            .map(|v| (v - center).length())
-            .fold(0.0, f32::max)
-            * 1.001;
+        let all = Sphere::around(tris.iter().flatten().copied());
         Ok(Mesh {
             tris: tris_o,
             normals,
             albedo,
             bvh,
-            center,
-            radius,
+            center: all.center,
+            radius: all.radius,
+            parts,
         })
     }
 
@@ -173,20 +206,11 @@ impl Mesh {
         self.tris.len()
     }
 
-    /// Whether the ray `o + t d` (unit `d`) can meet the bounding sphere within `tmax`.
+    /// Whether the ray `o + t d` (unit `d`) can meet an object's bounding sphere within
+    /// `tmax`.
     #[inline]
     pub fn may_hit(&self, o: Vec3A, d: Vec3A, tmax: f32) -> bool {
-        let oc = self.center - o;
-        let b = oc.dot(d);
-        let c = oc.length_squared() - self.radius * self.radius;
-        if c <= 0.0 {
-            return true;
-        }
-        if b <= 0.0 {
-            return false;
-        }
-        let disc = b * b - c;
-        disc >= 0.0 && b - disc.sqrt() < tmax
+        self.parts.iter().any(|s| s.may_hit(o, d, tmax))
     }
 
     /// Closest hit of the ray `o + t d`, `t` in `(1e-4, tmax)`.
