@@ -5,6 +5,7 @@
 
 use crate::albedo::albedo;
 use crate::edit::{FloorMaterialEdit, ObjectEdit, SunEdit};
+use crate::error::StagingError;
 use crate::floor::{floor_material, load_texture, FloorSettings};
 use crate::insert::{insert, InsertSettings};
 use crate::mesh::Mesh;
@@ -228,14 +229,27 @@ struct SunChangeStage {
 
 impl Stage for SunChangeStage {
     fn process(&mut self, input: &StageInput<'_>) -> Result<Artifacts, StageError> {
-        let sc = decomposition(input)?.scene().map_err(bad)?;
+        let dec = decomposition(input)?;
+        let sc = dec.scene().map_err(bad)?;
         let edit = SunEdit {
             elevation_deg: self.p.elevation_deg,
             azimuth_deg: self.p.azimuth_deg,
         };
-        let r =
-            sun_change(&sc, glam::Vec3A::from(edit.dir()), &SunSettings::default()).map_err(bad)?;
-        staged(&self.p.name, &r.rgb, &serde_json::json!({ "sun": edit }))
+        match sun_change(&sc, glam::Vec3A::from(edit.dir()), &SunSettings::default()) {
+            Ok(r) => staged(
+                &self.p.name,
+                &r.rgb,
+                &serde_json::json!({ "sun": edit, "applied": true }),
+            ),
+            // A room without sunlight has none to move: the staged image is the input, and
+            // edit.json says that the edit was not applied and why.
+            Err(StagingError::NoSun(reason)) => staged(
+                &self.p.name,
+                &dec.input,
+                &serde_json::json!({ "sun": edit, "applied": false, "reason": reason }),
+            ),
+            Err(e) => Err(bad(e)),
+        }
     }
 }
 
