@@ -1,6 +1,7 @@
-//! The NATS backend against a real nats-server the tests start themselves: credentials,
-//! outputs byte-identical to `run`, kill -9 of a worker mid-job, a nats-server restart
-//! mid-job, a poison item that kills its workers, and two pools on one server.
+//! The NATS backend against a real nats-server the tests start themselves: credentials
+//! (user/password and nkey), outputs byte-identical to `run`, kill -9 of a worker mid-job,
+//! nats-server restarts mid-job, a poison item that kills its workers, two pools on one
+//! server, and the pool's caps.
 
 mod common;
 
@@ -64,6 +65,61 @@ fn clients_without_credentials_are_refused() {
 }
 
 #[test]
+fn nkey_credentials_from_a_file_are_accepted_and_a_wrong_seed_is_refused() {
+    if !available() {
+        return;
+    }
+    use panodecomp::distributed::server::{Auth, LocalServer};
+    use panodecomp::distributed::{connect, Credentials};
+    let dir = tmpdir("nats-nkey");
+    let server = LocalServer::start_with(&dir.join("nats"), Auth::NKey).expect("nats-server");
+    let rt = tokio::runtime::Runtime::new().expect("rt");
+    let good = Credentials::from_file(&server.creds).expect("creds file");
+    assert!(
+        matches!(&good, Credentials::NKey { seed } if seed.starts_with("SU")),
+        "the file holds an nkey user seed: {good:?}"
+    );
+    let url = server.url();
+    assert!(rt.block_on(connect(&url, Some(&good), "t")).is_ok());
+    assert!(
+        rt.block_on(connect(&url, None, "t")).is_err(),
+        "a client without credentials must be refused"
+    );
+    let other = nkeys::KeyPair::new_user().seed().expect("seed");
+    let wrong = Credentials::NKey {
+        seed: other.clone(),
+    };
+    assert!(
+        rt.block_on(connect(&url, Some(&wrong), "t")).is_err(),
+        "another user's seed must be refused"
+    );
+    // The CLI reads the seed file: let in (the job is unknown: exit 2), or refused.
+    let status = |creds: &Path| {
+        std::process::Command::new(common::bin())
+            .args(["status", "no-such-job", "--nats", &url, "--creds"])
+            .arg(creds)
+            .output()
+            .expect("status")
+    };
+    let o = status(&server.creds);
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let wrong_file = dir.join("wrong.creds");
+    std::fs::write(&wrong_file, format!("{other}\n")).expect("write");
+    let o = status(&wrong_file);
+    assert!(!o.status.success());
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("uthoriz"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+#[test]
 fn kill_9_of_a_worker_mid_job_loses_nothing_and_matches_run() {
     if !available() {
         return;
@@ -108,7 +164,6 @@ fn kill_9_of_a_worker_mid_job_loses_nothing_and_matches_run() {
 }
 
 #[test]
-#[ignore = "intermittent: passed in one full run, and in the next the workers stopped receiving after the server restart (14 of 40 items done, 40 pending, pool alive) until the 240 s timeout; the pull consumers' recovery after a restart is not robust yet (issue 14)"]
 fn restarting_nats_server_mid_job_finishes_the_job() {
     if !available() {
         return;
@@ -126,17 +181,32 @@ fn restarting_nats_server_mid_job_finishes_the_job() {
     c.worker("pr", "w2", &[]);
     let out = dir.join("out-nats");
     let job = c.submit("pr", &yaml, &input, &out);
-    let s = c.wait_for("pr", &job, LONG, |s| count(s, "done") >= 3);
-    assert_eq!(
-        s["state"], "running",
-        "the restart must come mid-job: {s:#}"
-    );
-    c.server.kill();
-    std::thread::sleep(Duration::from_millis(1500));
-    c.server.restart().expect("restart nats-server");
+    // Three crashes at different points of the job (each may catch workers mid-request:
+    // a fetch lost with the server must not hang a worker).
+    // Each crash comes once the job made progress since the previous one (the job may
+    // finish before the later ones: the pool counts events in batches).
+    let mut last = 1;
+    for k in 0..3 {
+        let ended =
+            |s: &serde_json::Value| !matches!(s["state"].as_str(), Some("queued" | "running"));
+        let s = c.wait_for("pr", &job, LONG, |s| count(s, "done") > last || ended(s));
+        if k > 0 && ended(&s) {
+            break;
+        }
+        assert_eq!(
+            s["state"], "running",
+            "the first restart must come mid-job: {s:#}"
+        );
+        last = count(&s, "done");
+        c.server.kill();
+        std::thread::sleep(Duration::from_millis(300 + 600 * k));
+        c.server.restart().expect("restart nats-server");
+    }
     let s = c.wait_end("pr", &job, LONG);
     assert_eq!(s["state"], "done", "{s:#}\n{}", c.logs());
     assert_eq!(count(&s, "done"), 40, "{s:#}");
+    assert_eq!(count(&s, "settled"), 40, "each item settled once: {s:#}");
+    assert_eq!(count(&s, "failed"), 0, "{s:#}");
     assert!(
         tree(&dir.join("out-run")) == tree(&out),
         "outputs differ from `run`"

@@ -34,9 +34,26 @@ pub struct EngineBenchArgs {
     /// With --nats: the main pipeline.
     #[arg(long, default_value = "pipelines/decompose.yaml")]
     pub nats_pipeline: std::path::PathBuf,
-    /// With --nats: items of the memory run with 2 workers (0 skips it).
+    /// With --nats: items of the memory run's manifest (1,000,000 for the full check; 0
+    /// skips it).
     #[arg(long, default_value_t = 0)]
     pub nats_memory_items: u64,
+    /// With --nats: worker processes of the memory run.
+    #[arg(long, default_value_t = 2)]
+    pub nats_memory_workers: usize,
+    /// With --nats: slots of each worker of the memory run.
+    #[arg(long, default_value_t = 2)]
+    pub nats_memory_slots: usize,
+    /// With --nats: stop the memory run after this many seconds when its manifest has not
+    /// gone through by then (0: no limit); the report says how far it got.
+    #[arg(long, default_value_t = 0)]
+    pub nats_memory_seconds: u64,
+    /// With --nats: items settled before the memory run's reference (warm) sample.
+    #[arg(long, default_value_t = 20_000)]
+    pub nats_memory_warmup: u64,
+    /// With --nats: seconds between memory samples.
+    #[arg(long, default_value_t = 5.0)]
+    pub nats_memory_every_s: f64,
 }
 
 pub fn run(args: EngineBenchArgs) -> anyhow::Result<ExitCode> {
@@ -97,7 +114,7 @@ pub fn run(args: EngineBenchArgs) -> anyhow::Result<ExitCode> {
 
 /// `bench --nats`: the scaling table of the NATS backend.
 fn nats(args: &EngineBenchArgs) -> anyhow::Result<ExitCode> {
-    use panodecomp::distributed::bench::{run_nats_bench, NatsBenchOptions};
+    use panodecomp::distributed::bench::{run_nats_bench, MemoryRun, NatsBenchOptions};
     let scratch =
         std::env::temp_dir().join(format!("panodecomp-bench-nats-{}", std::process::id()));
     let o = NatsBenchOptions {
@@ -107,7 +124,15 @@ fn nats(args: &EngineBenchArgs) -> anyhow::Result<ExitCode> {
         real_items: args.nats_real_items,
         real_pipeline: args.nats_pipeline.clone(),
         workers: args.nats_workers.clone(),
-        memory_items: args.nats_memory_items,
+        memory: (args.nats_memory_items > 0).then(|| MemoryRun {
+            items: args.nats_memory_items,
+            workers: args.nats_memory_workers.max(1),
+            slots: args.nats_memory_slots.max(1),
+            limit: (args.nats_memory_seconds > 0)
+                .then(|| std::time::Duration::from_secs(args.nats_memory_seconds)),
+            warmup_items: args.nats_memory_warmup.min(args.nats_memory_items / 2),
+            every: std::time::Duration::from_secs_f64(args.nats_memory_every_s.max(0.1)),
+        }),
     };
     let report = run_nats_bench(&o).map_err(|e| anyhow::anyhow!("{e}"));
     let _ = std::fs::remove_dir_all(&scratch);
@@ -132,15 +157,42 @@ fn nats(args: &EngineBenchArgs) -> anyhow::Result<ExitCode> {
     }
     if let Some(m) = &report.memory {
         println!(
-            "memory over {} items ({:.0} s), RSS MiB at 10% / max / growth:",
-            m.items, m.seconds
+            "memory run: {} of a {}-item manifest settled in {:.0} s ({:.1} items/s, {} worker(s) x {} slot(s)){}; warm-up sample at {} items",
+            m.settled,
+            m.items,
+            m.seconds,
+            m.items_per_s,
+            m.workers,
+            m.slots,
+            if m.finished { "" } else { ", stopped by the time limit" },
+            m.warmup_items
         );
+        println!("| process | RSS at warm-up MiB | max after MiB | end MiB | growth MiB | MiB per 100k items |");
+        println!("|---|---|---|---|---|---|");
         for p in &m.processes {
             println!(
-                "  {:<12} {:>7.1} {:>7.1} {:>6.1}",
-                p.process, p.warm_mib, p.max_mib, p.growth_after_warmup_mib
+                "| {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.2} |",
+                p.process,
+                p.warm_mib,
+                p.max_mib,
+                p.end_mib,
+                p.growth_after_warmup_mib,
+                p.mib_per_100k_items
             );
         }
+        let curve: Vec<String> = m
+            .samples
+            .iter()
+            .step_by((m.samples.len() / 12).max(1))
+            .map(|s| {
+                let rss: Vec<String> = s.rss_mib.iter().map(|r| format!("{r:.0}")).collect();
+                format!("{}:{}", s.settled, rss.join("/"))
+            })
+            .collect();
+        println!(
+            "  samples (items settled: RSS MiB of each process, in the table's order): {}",
+            curve.join(" ")
+        );
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -80,6 +80,10 @@ pub struct WorkerArgs {
     /// Items computed at once.
     #[arg(long, default_value_t = 1)]
     pub slots: usize,
+    /// Most rayon threads one stage may use on this worker (default: as many as the
+    /// pipeline's `threads:` asks for).
+    #[arg(long)]
+    pub max_threads: Option<usize>,
     /// This worker's local cache folder (one per worker process).
     #[arg(long, default_value = ".panodecomp-worker")]
     pub state: PathBuf,
@@ -113,6 +117,7 @@ pub fn worker(args: WorkerArgs) -> anyhow::Result<ExitCode> {
         WorkerOptions {
             stages: args.stages,
             slots: args.slots,
+            max_threads: args.max_threads,
             state: args.state,
             registry,
             stop: stop_on_signal(),
@@ -130,6 +135,7 @@ pub fn worker(args: WorkerArgs) -> anyhow::Result<ExitCode> {
 pub fn serve(
     conn: &NatsConn,
     max_in_flight: u64,
+    limits: panodecomp::pool::Limits,
     state: &std::path::Path,
     addr: &str,
     roots: Vec<PathBuf>,
@@ -164,6 +170,7 @@ pub fn serve(
             roots,
             read_roots,
             registry: panodecomp::registry::standard(),
+            limits: limits.clone(),
         });
         let http = tokio::spawn(async move {
             axum::serve(listener, panodecomp::distributed::http::router(api)).await
@@ -172,6 +179,7 @@ pub fn serve(
             pool,
             CoordinatorOptions {
                 max_in_flight,
+                limits,
                 stop,
             },
         )

@@ -39,9 +39,10 @@ pub struct ServeArgs {
     /// Most jobs running or queued at once; more submissions get 429.
     #[arg(long, default_value_t = pool::Limits::default().max_jobs)]
     pub max_jobs: usize,
-    /// With --nats: items of one job in flight at most (fed but not ended).
-    #[arg(long, default_value_t = 4096)]
-    pub max_in_flight: u64,
+    /// With --nats: items of one job in flight at most (fed but not ended) [default: 4096].
+    /// Refused without --nats (the one-machine pool bounds its queues itself).
+    #[arg(long)]
+    pub max_in_flight: Option<u64>,
     #[command(flatten)]
     pub nats: super::nats::NatsConn,
 }
@@ -94,7 +95,18 @@ fn canonical_dirs(
 }
 
 pub fn serve(args: ServeArgs) -> anyhow::Result<ExitCode> {
+    let limits = pool::Limits {
+        max_workers: args.max_workers.max(1),
+        max_threads: args.max_threads.max(1),
+        max_height: args.max_height.max(16),
+        max_jobs: args.max_jobs.max(1),
+    };
     if args.nats.nats.is_some() {
+        if let Some(n) = args.workers {
+            bail!(
+                "serve --nats computes nothing itself, so --workers {n} has no meaning there: start `panodecomp worker --nats URL --slots N` processes instead"
+            );
+        }
         std::fs::create_dir_all(&args.state)
             .with_context(|| format!("creating state {}", args.state.display()))?;
         let roots = canonical_dirs(&args.roots, Some(Path::new(".")), "data root")?;
@@ -106,7 +118,8 @@ pub fn serve(args: ServeArgs) -> anyhow::Result<ExitCode> {
         )?;
         return super::nats::serve(
             &args.nats,
-            args.max_in_flight,
+            args.max_in_flight.unwrap_or(4096),
+            limits,
             &args.state,
             &args.addr,
             roots,
@@ -131,12 +144,9 @@ pub fn serve(args: ServeArgs) -> anyhow::Result<ExitCode> {
         models_default.is_dir().then_some(models_default),
         "models folder",
     )?;
-    let limits = pool::Limits {
-        max_workers: args.max_workers.max(1),
-        max_threads: args.max_threads.max(1),
-        max_height: args.max_height.max(16),
-        max_jobs: args.max_jobs.max(1),
-    };
+    if args.max_in_flight.is_some() {
+        bail!("--max-in-flight applies to serve --nats only (the one-machine pool bounds its queues itself)");
+    }
     let pool = Pool::new(store, roots.clone(), read_roots, workers, limits, handle)?;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)

@@ -5,7 +5,7 @@
 //! (`pipelines/decompose.yaml` on its synthetic source). Optionally a long manifest run
 //! samples the memory of every process (nats-server, pool, workers).
 
-use super::coordinator::{job_status, submit_job};
+use super::coordinator::{cancel_job, job_status, submit_job};
 use super::server::{rss_mib_of, LocalServer};
 use super::{connect, Credentials, Delivery, Layout, PoolHandles};
 use crate::job::JobState;
@@ -27,8 +27,25 @@ pub struct NatsBenchOptions {
     /// The main pipeline file.
     pub real_pipeline: PathBuf,
     pub workers: Vec<usize>,
-    /// Items of the memory run (0 skips it), with 2 workers.
-    pub memory_items: u64,
+    /// The memory run (skipped when `None`).
+    pub memory: Option<MemoryRun>,
+}
+
+/// A long manifest through the trivial pipeline, sampling the resident memory of every
+/// process (nats-server, the pool, each worker).
+#[derive(Clone, Debug)]
+pub struct MemoryRun {
+    /// Items of the manifest.
+    pub items: u64,
+    /// Worker processes, and slots of each.
+    pub workers: usize,
+    pub slots: usize,
+    /// Stop (cancel the job) after this long, when it has not ended by then.
+    pub limit: Option<Duration>,
+    /// Items settled before memory counts as warmed up (the reference sample).
+    pub warmup_items: u64,
+    /// Time between samples.
+    pub every: Duration,
 }
 
 #[derive(Debug, Serialize)]
@@ -43,20 +60,45 @@ pub struct NatsRow {
     pub ms_per_item_per_stage: f64,
 }
 
+/// One process's resident memory over the memory run.
 #[derive(Debug, Serialize)]
 pub struct ProcessMemory {
     pub process: String,
-    /// RSS once 10% of the items ended.
+    /// RSS at the warm-up sample.
     pub warm_mib: f64,
+    /// Highest RSS after warm-up.
     pub max_mib: f64,
+    /// RSS at the last sample.
+    pub end_mib: f64,
     pub growth_after_warmup_mib: f64,
+    /// Least-squares slope of RSS over items settled after warm-up.
+    pub mib_per_100k_items: f64,
+}
+
+/// One memory sample: seconds since submission, items settled, RSS (MiB) per process.
+#[derive(Debug, Serialize)]
+pub struct MemorySample {
+    pub seconds: f64,
+    pub settled: u64,
+    pub rss_mib: Vec<f64>,
 }
 
 #[derive(Debug, Serialize)]
 pub struct NatsMemory {
+    /// Items of the manifest.
     pub items: u64,
+    /// Items that ended before the job finished or the time limit stopped it.
+    pub settled: u64,
+    /// Whether the whole manifest went through (else the time limit stopped it).
+    pub finished: bool,
+    pub workers: usize,
+    pub slots: usize,
     pub seconds: f64,
+    pub items_per_s: f64,
+    /// Items settled at the warm-up sample.
+    pub warmup_items: u64,
     pub processes: Vec<ProcessMemory>,
+    pub samples: Vec<MemorySample>,
 }
 
 #[derive(Debug, Serialize)]
@@ -93,14 +135,14 @@ fn spawn(bin: &Path, args: &[String], log: &Path) -> std::io::Result<Child> {
 
 type BoxError = Box<dyn std::error::Error>;
 
-/// One job on a fresh server with `workers` worker processes; returns its wall time and,
-/// when `sample` is set, the memory samples of every process.
+/// One job on a fresh server with `workers` worker processes of `slots` slots; returns its
+/// wall time and, with `memory`, the memory figures of every process.
 fn run_case(
     o: &NatsBenchOptions,
     name: &str,
     pipeline: Pipeline,
-    workers: usize,
-    sample: bool,
+    (workers, slots): (usize, usize),
+    memory: Option<&MemoryRun>,
 ) -> Result<(f64, Option<NatsMemory>), BoxError> {
     let dir = o.scratch.join(name);
     let _ = std::fs::remove_dir_all(&dir);
@@ -132,6 +174,8 @@ fn run_case(
         let mut args = vec!["worker".to_string(), "--bench-kinds".into()];
         args.extend(conn.clone());
         args.extend([
+            "--slots".into(),
+            slots.to_string(),
             "--state".into(),
             dir.join(format!("cache-{k}")).display().to_string(),
         ]);
@@ -149,73 +193,119 @@ fn run_case(
         let client = connect(&server.url(), Some(&creds), "bench").await?;
         PoolHandles::open(client, Layout::new("bench")?, Delivery::default()).await
     })?;
-    let total = match &pipeline.source {
-        SourceSpec::Synth(s) => s.count,
-        _ => 0,
-    };
     let yaml = String::new();
     let artifacts = dir.join("artifacts");
     let t0 = Instant::now();
     let (id, _) = rt.block_on(submit_job(&pool, pipeline, yaml, artifacts))?;
-    let mut samples: Vec<(f64, Vec<f64>)> = Vec::new();
-    let mut next = 0.0;
-    loop {
-        std::thread::sleep(Duration::from_millis(if sample { 250 } else { 20 }));
+    let mut samples: Vec<MemorySample> = Vec::new();
+    let mut next_sample = Duration::ZERO;
+    let (settled, finished) = loop {
+        std::thread::sleep(Duration::from_millis(20));
         let Some(s) = rt.block_on(job_status(&pool, &id))? else {
             return Err("job disappeared".into());
         };
-        if sample {
-            let n = if total > 0 { total } else { o.memory_items };
-            let f = s.settled as f64 / n.max(1) as f64;
-            if f >= next {
+        if let Some(m) = memory {
+            if t0.elapsed() >= next_sample {
                 let mut rss = vec![server.rss_mib()];
                 rss.extend(procs.0.iter().map(|(_, c)| rss_mib_of(c.id())));
-                samples.push((f, rss));
-                next += 0.05;
+                samples.push(MemorySample {
+                    seconds: t0.elapsed().as_secs_f64(),
+                    settled: s.settled,
+                    rss_mib: rss,
+                });
+                next_sample += m.every;
+            }
+            if m.limit.is_some_and(|l| t0.elapsed() >= l) {
+                rt.block_on(cancel_job(&pool, &id))?;
+                break (s.settled, false);
             }
         }
         if !s.state.resumable() {
             if s.state != JobState::Done {
                 return Err(format!("bench job ended {:?}: {:?}", s.state, s.dead_letters).into());
             }
-            break;
+            break (s.settled, true);
         }
-        if t0.elapsed() > Duration::from_secs(3600) {
+        if memory.is_none() && t0.elapsed() > Duration::from_secs(3600) {
             return Err("bench job did not finish within an hour".into());
         }
-    }
+    };
     let secs = t0.elapsed().as_secs_f64();
-    let memory = sample.then(|| {
+    let memory = memory.map(|m| {
         let mut names = vec!["nats-server".to_string()];
         names.extend(procs.0.iter().map(|(n, _)| n.clone()));
-        let processes = names
-            .into_iter()
-            .enumerate()
-            .map(|(k, process)| {
-                let warm = samples
-                    .iter()
-                    .find(|(f, _)| *f >= 0.1)
-                    .map(|s| s.1[k])
-                    .unwrap_or(0.0);
-                let max = samples.iter().map(|s| s.1[k]).fold(warm, f64::max);
-                ProcessMemory {
-                    process,
-                    warm_mib: warm,
-                    max_mib: max,
-                    growth_after_warmup_mib: max - warm,
-                }
-            })
-            .collect();
-        NatsMemory {
-            items: o.memory_items,
-            seconds: secs,
-            processes,
-        }
+        memory_figures(m, names, samples, settled, finished, secs)
     });
     drop(procs);
     drop(server);
     let _ = std::fs::remove_dir_all(&dir);
     Ok((secs, memory))
+}
+
+/// Memory figures of every process from the samples of a run.
+fn memory_figures(
+    m: &MemoryRun,
+    names: Vec<String>,
+    samples: Vec<MemorySample>,
+    settled: u64,
+    finished: bool,
+    secs: f64,
+) -> NatsMemory {
+    let warm_at = samples
+        .iter()
+        .position(|s| s.settled >= m.warmup_items)
+        .unwrap_or(samples.len().saturating_sub(1));
+    let after = samples.get(warm_at..).unwrap_or_default();
+    let processes = names
+        .into_iter()
+        .enumerate()
+        .map(|(k, process)| {
+            let rss = |s: &MemorySample| s.rss_mib.get(k).copied().unwrap_or(0.0);
+            let warm = after.first().map(rss).unwrap_or(0.0);
+            let max = after.iter().map(rss).fold(warm, f64::max);
+            let points: Vec<(f64, f64)> =
+                after.iter().map(|s| (s.settled as f64, rss(s))).collect();
+            ProcessMemory {
+                process,
+                warm_mib: warm,
+                max_mib: max,
+                end_mib: after.last().map(rss).unwrap_or(0.0),
+                growth_after_warmup_mib: max - warm,
+                mib_per_100k_items: slope(&points) * 1e5,
+            }
+        })
+        .collect();
+    NatsMemory {
+        items: m.items,
+        settled,
+        finished,
+        workers: m.workers,
+        slots: m.slots,
+        seconds: secs,
+        items_per_s: settled as f64 / secs.max(1e-9),
+        warmup_items: after.first().map(|s| s.settled).unwrap_or(0),
+        processes,
+        samples,
+    }
+}
+
+/// Least-squares slope of `y` over `x` (0 with fewer than two distinct `x`).
+fn slope(points: &[(f64, f64)]) -> f64 {
+    let n = points.len() as f64;
+    if n < 2.0 {
+        return 0.0;
+    }
+    let (mx, my) = points
+        .iter()
+        .fold((0.0, 0.0), |(a, b), (x, y)| (a + x / n, b + y / n));
+    let (sxy, sxx) = points.iter().fold((0.0, 0.0), |(a, b), (x, y)| {
+        (a + (x - mx) * (y - my), b + (x - mx) * (x - mx))
+    });
+    if sxx > 0.0 {
+        sxy / sxx
+    } else {
+        0.0
+    }
 }
 
 /// Runs the benchmark.
@@ -234,7 +324,7 @@ pub fn run_nats_bench(o: &NatsBenchOptions) -> Result<NatsBenchReport, BoxError>
     for &w in &o.workers {
         let p = crate::bench::trivial_pipeline(&manifest, &o.scratch.join(format!("out-t{w}")));
         let stages = p.stages.len();
-        let (secs, _) = run_case(o, &format!("trivial-{w}"), p, w, false)?;
+        let (secs, _) = run_case(o, &format!("trivial-{w}"), p, (w, 1), None)?;
         rows.push(NatsRow {
             case: "trivial stages (ingest + 3)".into(),
             workers: w,
@@ -259,7 +349,7 @@ pub fn run_nats_bench(o: &NatsBenchOptions) -> Result<NatsBenchReport, BoxError>
             p.sink.dir = o.scratch.join(format!("out-real-{w}"));
             p.sink.stages = Some(vec![]);
             let stages = p.stages.len();
-            let (secs, _) = run_case(o, &format!("real-{w}"), p, w, false)?;
+            let (secs, _) = run_case(o, &format!("real-{w}"), p, (w, 1), None)?;
             rows.push(NatsRow {
                 case: format!("main pipeline ({})", o.real_pipeline.display()),
                 workers: w,
@@ -271,13 +361,14 @@ pub fn run_nats_bench(o: &NatsBenchOptions) -> Result<NatsBenchReport, BoxError>
             });
         }
     }
-    let memory = if o.memory_items > 0 {
-        let manifest = o.scratch.join("memory.txt");
-        crate::bench::write_manifest(&manifest, o.memory_items)?;
-        let p = crate::bench::trivial_pipeline(&manifest, &o.scratch.join("out-mem"));
-        run_case(o, "memory", p, 2, true)?.1
-    } else {
-        None
+    let memory = match &o.memory {
+        Some(m) => {
+            let manifest = o.scratch.join("memory.txt");
+            crate::bench::write_manifest(&manifest, m.items)?;
+            let p = crate::bench::trivial_pipeline(&manifest, &o.scratch.join("out-mem"));
+            run_case(o, "memory", p, (m.workers, m.slots), Some(m))?.1
+        }
+        None => None,
     };
     Ok(NatsBenchReport {
         in_process_items_per_s: inproc.trivial.items_per_s,

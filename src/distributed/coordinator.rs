@@ -12,6 +12,7 @@ use super::wire::{DistJob, Event, EventKind, WorkMsg};
 use super::{op, NatsError, PoolHandles};
 use crate::job::{JobRecord, JobState};
 use crate::pipeline::{Pipeline, INPUT_STAGE};
+use crate::pool::Limits;
 use crate::registry::Item;
 use crate::runtime::SOURCE_STAGE;
 use crate::store::{now_ms, DeadLetter};
@@ -28,6 +29,11 @@ use std::time::Duration;
 pub struct CoordinatorOptions {
     /// Items of one job between the feed and their end, at most (bounds the work stream).
     pub max_in_flight: u64,
+    /// The pool's caps (`serve --max-*`): a queued job whose pipeline asks for more is
+    /// refused (state `error`, with the reason), and at most `max_jobs` jobs run at once
+    /// (the others wait queued, oldest first). Jobs submitted through NATS directly
+    /// (`submit --nats`) never pass the HTTP API, so the pool applies them here.
+    pub limits: Limits,
     pub stop: Arc<AtomicBool>,
 }
 
@@ -42,9 +48,26 @@ pub async fn run_coordinator(pool: PoolHandles, opts: CoordinatorOptions) -> Res
     let feeding: Arc<Mutex<HashSet<String>>> = Arc::default();
     while !opts.stop.load(Ordering::Relaxed) {
         match pool.jobs().await {
-            Ok(jobs) => {
+            Ok(mut jobs) => {
+                jobs.sort_by_key(|j| j.record.created_ms);
+                let mut running = jobs
+                    .iter()
+                    .filter(|j| j.record.state == JobState::Running)
+                    .count();
                 for j in jobs {
                     let id = j.record.id.clone();
+                    if j.record.state == JobState::Queued {
+                        if let Err(why) = opts.limits.check(&j.record.pipeline) {
+                            if let Err(e) = refuse(&pool, &id, why).await {
+                                tracing::warn!(job = %id, error = %e, "refusing a job");
+                            }
+                            continue;
+                        }
+                        if running >= opts.limits.max_jobs {
+                            continue;
+                        }
+                        running += 1;
+                    }
                     if j.finished() {
                         // The workers' staging folders (empty unless a worker died mid-write).
                         let staging = crate::runtime::staging_dir(&j.record.pipeline.sink.dir, &id);
@@ -75,6 +98,23 @@ pub async fn run_coordinator(pool: PoolHandles, opts: CoordinatorOptions) -> Res
     }
     events.abort();
     advisories.abort();
+    Ok(())
+}
+
+/// Ends a queued job in error: its pipeline asks for more than the pool allows.
+async fn refuse(pool: &PoolHandles, id: &str, why: String) -> Result<(), NatsError> {
+    tracing::warn!(job = %id, %why, "job refused");
+    pool.update_job(id, |j| {
+        let mut j = j?;
+        if j.record.state != JobState::Queued {
+            return None;
+        }
+        j.record.state = JobState::Error;
+        j.record.error = Some(format!("refused by the pool: {why}"));
+        j.record.updated_ms = now_ms();
+        Some(j)
+    })
+    .await?;
     Ok(())
 }
 
@@ -263,8 +303,11 @@ async fn count_events_once(pool: &PoolHandles, stop: &AtomicBool) -> Result<(), 
             .messages()
             .await
             .map_err(op("fetching events"))?;
+        // The server ends the request after 500 ms; a request lost with a server restart
+        // is given up after 2 s here (async-nats itself waits 5 s more than `expires`).
+        let deadline = tokio::time::Instant::now() + Duration::from_secs(2);
         let mut msgs = Vec::new();
-        while let Some(m) = batch.next().await {
+        while let Ok(Some(m)) = tokio::time::timeout_at(deadline, batch.next()).await {
             match m {
                 Ok(m) => msgs.push(m),
                 Err(e) => {
@@ -310,7 +353,7 @@ async fn count_events_once(pool: &PoolHandles, stop: &AtomicBool) -> Result<(), 
 }
 
 fn apply_event(j: &mut DistJob, e: &Event) {
-    if e.epoch == j.epoch {
+    if e.epoch == j.epoch && e.settles {
         j.settled += 1;
         if e.kind == EventKind::Skipped {
             j.skipped += 1;

@@ -1,13 +1,15 @@
 //! The HTTP API of a NATS pool (`serve --nats`), the same routes and bearer token as the
 //! one-machine pool's ([`crate::pool::router`]): `POST /jobs`, `GET /jobs`,
 //! `GET /jobs/{id}`, `POST /jobs/{id}/cancel`, and `/healthz` without a token. Submitted
-//! pipelines are confined to the pool's data roots like the one-machine pool's
-//! ([`crate::pool::confine`]).
+//! pipelines are confined to the pool's data roots and checked against its caps
+//! (`serve --max-*`: 422 above a stage or size cap, 429 at `--max-jobs` jobs queued or
+//! running) like the one-machine pool's ([`crate::pool::confine`], [`Limits`]).
 
 use super::coordinator::{cancel_job, job_status, submit_job};
 use super::PoolHandles;
+use crate::job::JobState;
 use crate::pipeline::Pipeline;
-use crate::pool::{confine, SubmitRequest};
+use crate::pool::{confine, Limits, SubmitRequest};
 use crate::registry::Registry;
 use axum::extract::{Path as AxPath, State};
 use axum::http::{HeaderMap, StatusCode};
@@ -26,6 +28,8 @@ pub struct Api {
     /// Folders stage parameters (models) may read.
     pub read_roots: Vec<PathBuf>,
     pub registry: Registry,
+    /// The pool's caps, checked at submission like the one-machine pool's.
+    pub limits: Limits,
 }
 
 type Shared = Arc<Api>;
@@ -74,6 +78,25 @@ async fn submit_h(State(api): State<Shared>, Json(req): Json<SubmitRequest>) -> 
     }
     if let Some(o) = &req.out {
         p.sink.dir = abs(o);
+    }
+    if let Err(e) = api.limits.check(&p) {
+        return err(StatusCode::UNPROCESSABLE_ENTITY, e);
+    }
+    let active = match api.pool.jobs().await {
+        Ok(jobs) => jobs
+            .iter()
+            .filter(|j| matches!(j.record.state, JobState::Queued | JobState::Running))
+            .count(),
+        Err(e) => return err(StatusCode::SERVICE_UNAVAILABLE, e),
+    };
+    if active >= api.limits.max_jobs {
+        return err(
+            StatusCode::TOO_MANY_REQUESTS,
+            format!(
+                "the pool has {active} jobs queued or running, its limit (serve --max-jobs {}); submit again when one has finished",
+                api.limits.max_jobs
+            ),
+        );
     }
     let cwd = std::env::current_dir().unwrap_or_default();
     if let Err(e) = confine(&mut p, &api.roots, &api.read_roots, &cwd, &api.registry) {

@@ -13,6 +13,10 @@ use serde::{de::DeserializeOwned, Deserialize, Serialize};
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
 pub struct DistLedger {
     pub epoch: u64,
+    /// The feed in which the item last ended (done, failed or skipped): an end repeated in
+    /// the same feed (a redelivery after the event was published) does not settle it again.
+    #[serde(default)]
+    pub settled_epoch: u64,
     #[serde(flatten)]
     pub ledger: ItemLedger,
 }
@@ -174,32 +178,40 @@ impl PoolHandles {
         .await
     }
 
-    /// Records an item's end; returns whether this changed its final record (false when a
-    /// redelivery ends it the same way again) and the record's `done` before.
+    /// Records an item's end in feed `epoch`: its new final record (`None`: skipped, the
+    /// record stays). Compare-and-set, so a redelivery that ends the item again learns that
+    /// it is a repeat ([`End`]).
     pub async fn record_end(
         &self,
         job: &str,
         item: &str,
-        record: ItemRecord,
-    ) -> Result<(bool, Option<bool>), NatsError> {
-        let mut changed = false;
-        let mut prev = None;
+        epoch: u64,
+        record: Option<ItemRecord>,
+    ) -> Result<End, NatsError> {
+        let mut end = End::default();
         self.update_ledger(job, item, |l| {
-            let same = l
-                .ledger
-                .record
-                .as_ref()
-                .is_some_and(|r| r.done == record.done && r.root_hash == record.root_hash);
-            changed = !same;
-            prev = l.ledger.record.as_ref().map(|r| r.done);
-            if same {
+            let same = record.as_ref().is_none_or(|record| {
+                l.ledger
+                    .record
+                    .as_ref()
+                    .is_some_and(|r| r.done == record.done && r.root_hash == record.root_hash)
+            });
+            end = End {
+                changed: !same,
+                prev: l.ledger.record.as_ref().map(|r| r.done),
+                settles: l.settled_epoch != epoch,
+            };
+            if same && !end.settles {
                 return false;
             }
-            l.ledger.record = Some(record.clone());
+            if let (false, Some(r)) = (same, &record) {
+                l.ledger.record = Some(r.clone());
+            }
+            l.settled_epoch = epoch;
             true
         })
         .await?;
-        Ok((changed, prev))
+        Ok(end)
     }
 
     pub async fn put_dead(&self, job: &str, d: &DeadLetter) -> Result<(), NatsError> {
@@ -301,27 +313,32 @@ impl PoolHandles {
             },
         )
         .await?;
-        let (changed, prev) = self
+        let end = self
             .record_end(
                 &m.job,
                 &m.item.id,
-                ItemRecord {
+                m.epoch,
+                Some(ItemRecord {
                     done: false,
                     root_hash: m.root.clone().unwrap_or_default(),
                     finished_ms: now,
                     error: Some(msg),
                     failed_stage: Some(m.stage.clone()),
-                },
+                }),
             )
             .await?;
-        self.publish_event(&Event {
-            job: m.job.clone(),
-            epoch: m.epoch,
-            item: m.item.id.clone(),
-            kind: EventKind::Failed,
-            changed,
-            prev,
-        })
-        .await
+        self.publish_event(&Event::new(m, EventKind::Failed, end))
+            .await
     }
+}
+
+/// What recording an item's end changed.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct End {
+    /// The item's final record changed (first end, or done ↔ failed).
+    pub changed: bool,
+    /// The final record's `done` before.
+    pub prev: Option<bool>,
+    /// The first end of the item in this feed (it settles the item).
+    pub settles: bool,
 }

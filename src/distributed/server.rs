@@ -1,6 +1,6 @@
 //! A local nats-server for tests and `panodecomp bench --nats`: the Debian `nats-server`
 //! binary started with JetStream on, its store in a given folder, a free loopback port,
-//! and a user/password whose credentials file the clients read. It can be killed and
+//! and a user (password or nkey) whose credentials file the clients read. It can be killed and
 //! restarted on the same port and store (the restart fault test).
 
 use std::io::Write;
@@ -24,24 +24,52 @@ pub fn server_binary() -> Option<PathBuf> {
 pub struct LocalServer {
     pub port: u16,
     pub dir: PathBuf,
-    /// The credentials file (`user:password`) clients connect with.
+    /// The credentials file (`user:password` or an nkey seed) clients connect with.
     pub creds: PathBuf,
     config: PathBuf,
     child: Option<Child>,
 }
 
+/// How the clients of a [`LocalServer`] authenticate.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Auth {
+    /// A user with a random password; the credentials file holds `user:password`.
+    UserPassword,
+    /// An nkey user; the credentials file holds its seed (`SU...`), the server's config
+    /// only its public key.
+    NKey,
+}
+
 impl LocalServer {
-    /// Starts a server with its config, store and credentials under `dir`.
+    /// Starts a server with its config, store and user/password credentials under `dir`.
     pub fn start(dir: &Path) -> std::io::Result<LocalServer> {
+        LocalServer::start_with(dir, Auth::UserPassword)
+    }
+
+    /// Starts a server with its config, store and credentials (of kind `auth`) under `dir`.
+    pub fn start_with(dir: &Path, auth: Auth) -> std::io::Result<LocalServer> {
         std::fs::create_dir_all(dir)?;
         let port = free_port()?;
-        let password = format!("{:032x}", rand::random::<u128>());
+        let (secret, user) = match auth {
+            Auth::UserPassword => {
+                let password = format!("{:032x}", rand::random::<u128>());
+                (
+                    format!("panodecomp:{password}"),
+                    format!("{{ user: panodecomp, password: \"{password}\" }}"),
+                )
+            }
+            Auth::NKey => {
+                let kp = nkeys::KeyPair::new_user();
+                let seed = kp.seed().map_err(std::io::Error::other)?;
+                (seed, format!("{{ nkey: \"{}\" }}", kp.public_key()))
+            }
+        };
         let creds = dir.join("client.creds");
-        write_private(&creds, format!("panodecomp:{password}\n").as_bytes())?;
+        write_private(&creds, format!("{secret}\n").as_bytes())?;
         let store = dir.join("jetstream");
         let config = dir.join("nats-server.conf");
         let text = format!(
-            "# written by panodecomp's LocalServer\nlisten: 127.0.0.1:{port}\nserver_name: local\njetstream {{\n  store_dir: \"{}\"\n  max_memory_store: 64MB\n  max_file_store: 4GB\n}}\nauthorization {{\n  users = [ {{ user: panodecomp, password: \"{password}\" }} ]\n}}\n",
+            "# written by panodecomp's LocalServer\nlisten: 127.0.0.1:{port}\nserver_name: local\njetstream {{\n  store_dir: \"{}\"\n  max_memory_store: 64MB\n  max_file_store: 4GB\n}}\nauthorization {{\n  users = [ {user} ]\n}}\n",
             store.display()
         );
         write_private(&config, text.as_bytes())?;

@@ -59,9 +59,26 @@ pub struct Event {
     /// The item's final record before (`Some(true)` done, `Some(false)` failed).
     #[serde(default)]
     pub prev: Option<bool>,
+    /// The item's first end in this feed: the job counts it settled (and skipped) only
+    /// then. The stream's de-duplication window alone cannot ensure that: a server
+    /// restart forgets the ids of events already consumed.
+    pub settles: bool,
 }
 
 impl Event {
+    /// The end event of `m`'s item.
+    pub fn new(m: &WorkMsg, kind: EventKind, end: super::ledger::End) -> Event {
+        Event {
+            job: m.job.clone(),
+            epoch: m.epoch,
+            item: m.item.id.clone(),
+            kind,
+            changed: end.changed,
+            prev: end.prev,
+            settles: end.settles,
+        }
+    }
+
     pub fn msg_id(&self) -> String {
         format!(
             "{}.{}.end",

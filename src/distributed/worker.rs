@@ -53,6 +53,8 @@ pub struct WorkerOptions {
     pub stages: Option<Vec<String>>,
     /// Items computed at once.
     pub slots: usize,
+    /// Most rayon threads of one stage (`None`: the pipeline's `threads:`).
+    pub max_threads: Option<usize>,
     /// The local sled cache.
     pub state: PathBuf,
     pub registry: Registry,
@@ -98,6 +100,7 @@ struct Shared {
     jobs: Mutex<HashMap<String, (Arc<DistJob>, Instant)>>,
     consumers: Mutex<(Vec<ConsumerRef>, Instant)>,
     fixed_stages: Option<Vec<String>>,
+    max_threads: Option<usize>,
     counters: Counters,
     abort_item: Option<String>,
     /// This process's staging folder name (unique across machines).
@@ -134,6 +137,7 @@ pub fn run_worker(
         jobs: Mutex::new(HashMap::new()),
         consumers: Mutex::new((Vec::new(), Instant::now() - CONSUMER_REFRESH * 2)),
         fixed_stages: opts.stages,
+        max_threads: opts.max_threads,
         counters: Counters::default(),
         abort_item: std::env::var(FAULT_ABORT_ENV)
             .ok()
@@ -228,21 +232,36 @@ fn slot_loop(s: &Arc<Shared>) {
     }
 }
 
+/// How long one fetch may take before it is given up and issued again. A fetch is a
+/// request the server answers at once (a message or "none"), but async-nats' `fetch` has no
+/// deadline of its own: a request lost with a server restart (sent to the old connection,
+/// or held by a server that was then killed) is never answered, and without this bound the
+/// slot waited for it for ever while the restarted server held the job's work.
+const FETCH_TIMEOUT: Duration = Duration::from_secs(5);
+
 /// One message if the consumer has one now.
 async fn fetch_one(
     c: &consumer::Consumer<consumer::pull::Config>,
 ) -> Result<Option<jetstream::Message>, NatsError> {
-    let mut batch = c
-        .fetch()
-        .max_messages(1)
-        .messages()
+    let fetch = async {
+        let mut batch = c
+            .fetch()
+            .max_messages(1)
+            .messages()
+            .await
+            .map_err(super::op("fetching work"))?;
+        match batch.next().await {
+            Some(Ok(m)) => Ok(Some(m)),
+            Some(Err(e)) => Err(super::op("fetching work")(e)),
+            None => Ok(None),
+        }
+    };
+    tokio::time::timeout(FETCH_TIMEOUT, fetch)
         .await
-        .map_err(super::op("fetching work"))?;
-    match batch.next().await {
-        Some(Ok(m)) => Ok(Some(m)),
-        Some(Err(e)) => Err(super::op("fetching work")(e)),
-        None => Ok(None),
-    }
+        .map_err(|_| NatsError::Op {
+            what: "fetching work".into(),
+            reason: format!("no answer within {FETCH_TIMEOUT:?} (server restarted?)"),
+        })?
 }
 
 fn parse_key(h: &str) -> Option<[u8; 32]> {
@@ -494,14 +513,14 @@ impl Shared {
                 .as_ref()
                 .is_some_and(|r| r.done && r.root_hash == hex(&root))
             {
-                self.rt.block_on(self.pool.publish_event(&Event {
-                    job: m.job.clone(),
-                    epoch: m.epoch,
-                    item: m.item.id.clone(),
-                    kind: EventKind::Skipped,
-                    changed: false,
-                    prev: Some(true),
-                }))?;
+                let end = self
+                    .rt
+                    .block_on(self.pool.record_end(&m.job, &m.item.id, m.epoch, None))?;
+                self.rt.block_on(self.pool.publish_event(&Event::new(
+                    &m,
+                    EventKind::Skipped,
+                    end,
+                )))?;
                 return self.ack(&msg);
             }
         }
@@ -651,29 +670,26 @@ impl Shared {
                 let e = StageError::Transient(format!("sink: {e}"));
                 return self.retry_or_fail(&msg, &job, &m, delivered, max_attempts, e, &key);
             }
-            let (changed, prev) = self.rt.block_on(self.pool.record_end(
+            let end = self.rt.block_on(self.pool.record_end(
                 &m.job,
                 &m.item.id,
-                ItemRecord {
+                m.epoch,
+                Some(ItemRecord {
                     done: true,
                     root_hash: hex(&root),
                     finished_ms: now_ms(),
                     error: None,
                     failed_stage: None,
-                },
+                }),
             ))?;
-            if prev == Some(false) {
+            if end.prev == Some(false) {
                 self.rt
                     .block_on(self.pool.remove_dead(&m.job, &m.item.id))?;
             }
-            self.rt.block_on(self.pool.publish_event(&Event {
-                job: m.job.clone(),
-                epoch: m.epoch,
-                item: m.item.id.clone(),
-                kind: EventKind::Done,
-                changed,
-                prev,
-            }))?;
+            self.rt.block_on(
+                self.pool
+                    .publish_event(&Event::new(&m, EventKind::Done, end)),
+            )?;
         }
         self.ack(&msg)
     }
@@ -702,7 +718,10 @@ impl Shared {
             bindings,
             params,
             salt,
-            threads: spec.threads.max(1),
+            threads: spec
+                .threads
+                .min(self.max_threads.unwrap_or(usize::MAX))
+                .max(1),
             instance: None,
             pool: None,
         })
