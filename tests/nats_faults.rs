@@ -14,9 +14,15 @@ const LONG: Duration = Duration::from_secs(240);
 
 /// A pipeline of real stages (decode, two previews) over `input`, retrying twice.
 fn pipeline(path: &Path, input: &Path, out: &Path) {
+    pipeline_sized(path, input, out, 128);
+}
+
+/// [`pipeline`] at working height `h`.
+fn pipeline_sized(path: &Path, input: &Path, out: &Path, h: usize) {
     let yaml = format!(
-        "name: nats-it\nsource:\n  dir: {}\n  size: 128x256\nretry: {{ max_attempts: 2, backoff_ms: 10 }}\nstages:\n  - id: preview\n    kind: preview\n    params: {{ width: 96 }}\n  - id: overlay\n    kind: preview\n    params: {{ width: 64, semantic_overlay: 0.5, file: overlay.jpg }}\nsink:\n  dir: {}\n",
+        "name: nats-it\nsource:\n  dir: {}\n  size: {h}x{}\nretry: {{ max_attempts: 2, backoff_ms: 10 }}\nstages:\n  - id: preview\n    kind: preview\n    params: {{ width: 96 }}\n  - id: overlay\n    kind: preview\n    params: {{ width: 64, semantic_overlay: 0.5, file: overlay.jpg }}\nsink:\n  dir: {}\n",
         input.display(),
+        2 * h,
         out.display()
     );
     std::fs::write(path, yaml).expect("pipeline");
@@ -321,4 +327,64 @@ fn two_pools_on_one_server_do_not_mix_their_jobs() {
         s["pending"].as_object().is_none_or(|p| p.is_empty()),
         "{s:#}"
     );
+}
+
+#[test]
+fn the_pool_applies_its_caps_to_jobs_submitted_through_nats() {
+    if !available() {
+        return;
+    }
+    let dir = tmpdir("nats-caps");
+    let mut c = Cluster::start(&dir);
+    // A flag that means nothing to a NATS pool is refused, not ignored.
+    let mut args = vec!["serve".to_string(), "--workers".into(), "2".into()];
+    args.extend(c.conn("pc"));
+    let o = std::process::Command::new(common::bin())
+        .args(&args)
+        .output()
+        .expect("serve");
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("--workers") && err.contains("worker --nats"),
+        "{err}"
+    );
+
+    c.pool_with("pc", &["--max-height", "100", "--max-jobs", "1"]);
+    let (in_a, in_b) = (dir.join("in-a"), dir.join("in-b"));
+    write_panoramas(&in_a, 3, 128);
+    write_panoramas(&in_b, 4, 128);
+    // Above --max-height: refused when the pool picks it up (it never reaches a worker).
+    let big = dir.join("big.yaml");
+    pipeline_sized(&big, &in_a, &dir.join("unused"), 128);
+    let job = c.submit("pc", &big, &in_a, &dir.join("out-big"));
+    let s = c.wait_end("pc", &job, LONG);
+    assert_eq!(s["state"], "error", "{s:#}");
+    let why = s["error"].as_str().unwrap_or("");
+    assert!(
+        why.contains("refused") && why.contains("max-height"),
+        "{why}"
+    );
+    assert!(
+        s["pending"].as_object().is_none_or(|p| p.is_empty()),
+        "{s:#}"
+    );
+    // --max-jobs 1: a second job waits queued until the first one ends.
+    let (ya, yb) = (dir.join("a.yaml"), dir.join("b.yaml"));
+    pipeline_sized(&ya, &in_a, &dir.join("unused"), 64);
+    pipeline_sized(&yb, &in_b, &dir.join("unused"), 64);
+    let job_a = c.submit("pc", &ya, &in_a, &dir.join("out-a"));
+    c.wait_for("pc", &job_a, LONG, |s| s["pending"]["input"] == 3);
+    let job_b = c.submit("pc", &yb, &in_b, &dir.join("out-b"));
+    std::thread::sleep(Duration::from_millis(1500));
+    let sb = c.status("pc", &job_b);
+    assert_eq!(sb["state"], "queued", "{sb:#}");
+    assert!(
+        sb["pending"].as_object().is_none_or(|p| p.is_empty()),
+        "{sb:#}"
+    );
+    let o = c.client("pc", &["cancel", &job_a]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let sb = c.wait_for("pc", &job_b, LONG, |s| s["pending"]["input"] == 4);
+    assert_eq!(sb["state"], "running", "{sb:#}");
 }

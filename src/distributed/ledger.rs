@@ -178,6 +178,39 @@ impl PoolHandles {
         .await
     }
 
+    /// Counts a new attempt at `m`'s stage (a redelivered message about to compute it);
+    /// returns the attempt's number and the last recorded error. The first delivery's
+    /// attempt is not recorded, so a redelivery after it counts as the second.
+    pub async fn begin_attempt(&self, m: &WorkMsg) -> Result<(u32, Option<String>), NatsError> {
+        let mut out = (2, None);
+        self.update_ledger(&m.job, &m.item.id, |l| {
+            if l.epoch != m.epoch {
+                return false;
+            }
+            let e = l
+                .ledger
+                .stages
+                .entry(m.stage.clone())
+                .or_insert_with(|| LedgerEntry {
+                    state: StageState::Pending,
+                    attempts: 0,
+                    error: None,
+                    started_ms: 0,
+                    finished_ms: 0,
+                    duration_ms: 0.0,
+                    cache_key: String::new(),
+                    cached: false,
+                });
+            e.attempts = e.attempts.max(1) + 1;
+            e.state = StageState::Pending;
+            e.started_ms = now_ms();
+            out = (e.attempts, e.error.clone());
+            true
+        })
+        .await?;
+        Ok(out)
+    }
+
     /// Records an item's end in feed `epoch`: its new final record (`None`: skipped, the
     /// record stays). Compare-and-set, so a redelivery that ends the item again learns that
     /// it is a repeat ([`End`]).

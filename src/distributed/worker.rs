@@ -2,14 +2,15 @@
 //! stage consumers it serves and running that stage on that item.
 //!
 //! For one message (an item at a stage), a slot:
-//! 1. drops it when its job is gone or cancelled, or its feed is stale; dead-letters the
-//!    item when the message was delivered more often than the pipeline's
-//!    `retry.max_attempts` (every earlier worker failed on it or died on it);
+//! 1. drops it when its job is gone or cancelled, or its feed is stale;
 //! 2. at the ingest stage, computes the item's root hash (reading the input file) and
 //!    acks items already recorded done with the same content (a `skipped` event);
 //! 3. computes the cache key exactly as `panodecomp run` does and looks the artifact up in
 //!    its local sled cache, then in the shared folder; on a miss it loads the upstream
-//!    artifacts the same way and runs the stage, sending in-progress heartbeats
+//!    artifacts the same way, counts the attempt in the ledger when the message is a
+//!    redelivery (and dead-letters the item past the pipeline's `retry.max_attempts`:
+//!    every earlier attempt failed or its worker died; a redelivery that finds the artifact
+//!    done, as after a server restart, is no attempt), and runs the stage, sending in-progress heartbeats
 //!    (`AckProgress`) every third of the ack wait so a long stage is not redelivered;
 //! 4. writes the artifact to the shared folder (fsynced) and its local cache, records the
 //!    stage done in the item's KV ledger (compare-and-set), publishes work for each
@@ -466,23 +467,6 @@ impl Shared {
             .max_attempts
             .min((self.pool.delivery.max_deliver - 1).max(1) as u32)
             .max(1);
-        if delivered > max_attempts {
-            let ledger = self
-                .rt
-                .block_on(self.pool.item_ledger(&m.job, &m.item.id))?;
-            let error = ledger
-                .ledger
-                .stages
-                .get(&m.stage)
-                .and_then(|e| e.error.clone())
-                .unwrap_or_else(|| {
-                    format!(
-                        "its worker was lost (killed or crashed) during each of {} deliveries, without reporting an error",
-                        delivered - 1
-                    )
-                });
-            return self.dead_letter(&msg, &job, &m, delivered - 1, error);
-        }
         let shared = SharedArtifacts::new(&job.artifacts);
 
         // Root hash (the ingest stage reads the input).
@@ -555,6 +539,8 @@ impl Shared {
         let key = stage_key(&prep.salt, &root, !spec.inputs.is_empty(), &bound);
         let t0 = Instant::now();
         let mut was_cached = true;
+        // This delivery's attempt: the ledger's count when it computes, else the delivery.
+        let mut attempt = delivered;
         let artifacts = match self.artifact(&shared, &root, &key) {
             Some(a) => a,
             None => {
@@ -597,6 +583,21 @@ impl Shared {
                         }
                     }
                 }
+                // A redelivered message starts computing again: count the attempt in the
+                // ledger (deliveries alone also count server restarts and lost acks).
+                if delivered > 1 {
+                    let (n, error) = self.rt.block_on(self.pool.begin_attempt(&m))?;
+                    if n > max_attempts {
+                        let error = error.unwrap_or_else(|| {
+                            format!(
+                                "its worker was lost (killed or crashed) during each of {} attempts, without reporting an error",
+                                n - 1
+                            )
+                        });
+                        return self.dead_letter(&msg, &job, &m, n - 1, error);
+                    }
+                    attempt = n;
+                }
                 if self.abort_item.as_deref() == Some(m.item.id.as_str()) {
                     eprintln!("fault injection: aborting on item {}", m.item.id);
                     std::process::abort();
@@ -607,7 +608,7 @@ impl Shared {
                 match result {
                     Ok(a) => a,
                     Err(e) => {
-                        return self.retry_or_fail(&msg, &job, &m, delivered, max_attempts, e, &key)
+                        return self.retry_or_fail(&msg, &job, &m, attempt, max_attempts, e, &key)
                     }
                 }
             }
@@ -618,7 +619,7 @@ impl Shared {
                     "writing the shared folder {}: {e}",
                     shared.dir().display()
                 ));
-                return self.retry_or_fail(&msg, &job, &m, delivered, max_attempts, e, &key);
+                return self.retry_or_fail(&msg, &job, &m, attempt, max_attempts, e, &key);
             }
             self.cache_locally(&root, &key, &artifacts);
             self.counters.computed.fetch_add(1, Ordering::Relaxed);
@@ -627,7 +628,7 @@ impl Shared {
         }
         let entry = LedgerEntry {
             state: StageState::Done,
-            attempts: if was_cached { delivered - 1 } else { delivered },
+            attempts: if was_cached { 0 } else { attempt },
             error: None,
             started_ms: 0,
             finished_ms: now_ms(),
@@ -668,7 +669,7 @@ impl Shared {
         if pipeline.stages.iter().all(|s| done_key(&s.id).is_some()) {
             if let Err(e) = self.sink(&job, &shared, &root, &m.item.id, &ledger) {
                 let e = StageError::Transient(format!("sink: {e}"));
-                return self.retry_or_fail(&msg, &job, &m, delivered, max_attempts, e, &key);
+                return self.retry_or_fail(&msg, &job, &m, attempt, max_attempts, e, &key);
             }
             let end = self.rt.block_on(self.pool.record_end(
                 &m.job,
@@ -735,16 +736,16 @@ impl Shared {
         msg: &jetstream::Message,
         job: &DistJob,
         m: &WorkMsg,
-        delivered: u32,
+        attempt: u32,
         max_attempts: u32,
         e: StageError,
         key: &[u8; 32],
     ) -> Result<(), NatsError> {
-        if e.retryable() && delivered < max_attempts {
-            tracing::warn!(item = %m.item.id, stage = %m.stage, error = %e, attempt = delivered, "stage failed; retrying");
+        if e.retryable() && attempt < max_attempts {
+            tracing::warn!(item = %m.item.id, stage = %m.stage, error = %e, attempt, "stage failed; retrying");
             let entry = LedgerEntry {
                 state: StageState::Pending,
-                attempts: delivered,
+                attempts: attempt,
                 error: Some(e.to_string()),
                 started_ms: 0,
                 finished_ms: now_ms(),
@@ -758,14 +759,14 @@ impl Shared {
                     .pipeline
                     .retry
                     .backoff_ms
-                    .saturating_mul(1 << (delivered - 1).min(16)),
+                    .saturating_mul(1 << (attempt.max(1) - 1).min(16)),
             );
             return self
                 .rt
                 .block_on(msg.ack_with(AckKind::Nak(Some(delay))))
                 .map_err(super::op("nak"));
         }
-        self.dead_letter(msg, job, m, delivered, e.to_string())
+        self.dead_letter(msg, job, m, attempt, e.to_string())
     }
 }
 

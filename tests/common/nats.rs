@@ -75,7 +75,13 @@ impl Cluster {
 
     /// Starts the pool process of `pool`; returns its handle index.
     pub fn pool(&mut self, pool: &str) -> usize {
+        self.pool_with(pool, &[])
+    }
+
+    /// [`Cluster::pool`] with extra `serve` flags.
+    pub fn pool_with(&mut self, pool: &str, extra: &[&str]) -> usize {
         let mut args = vec!["serve".to_string()];
+        args.extend(extra.iter().map(|a| a.to_string()));
         args.extend(self.conn(pool));
         let state = self.dir.join(format!("pool-{pool}"));
         args.extend([
