@@ -199,9 +199,11 @@ fn run_case(
     let (id, _) = rt.block_on(submit_job(&pool, pipeline, yaml, artifacts))?;
     let mut samples: Vec<MemorySample> = Vec::new();
     let mut next_sample = Duration::ZERO;
+    // The job record alone (one KV read) is polled: a full status lists the dead letters
+    // and counts the waiting work, which would load the server being measured.
     let (settled, finished) = loop {
-        std::thread::sleep(Duration::from_millis(20));
-        let Some(s) = rt.block_on(job_status(&pool, &id))? else {
+        std::thread::sleep(Duration::from_millis(if memory.is_some() { 500 } else { 20 }));
+        let Some(s) = rt.block_on(pool.job(&id))? else {
             return Err("job disappeared".into());
         };
         if let Some(m) = memory {
@@ -220,9 +222,10 @@ fn run_case(
                 break (s.settled, false);
             }
         }
-        if !s.state.resumable() {
-            if s.state != JobState::Done {
-                return Err(format!("bench job ended {:?}: {:?}", s.state, s.dead_letters).into());
+        if !s.record.state.resumable() {
+            if s.record.state != JobState::Done {
+                let status = rt.block_on(job_status(&pool, &id))?;
+                return Err(format!("bench job ended {:?}: {status:?}", s.record.state).into());
             }
             break (s.settled, true);
         }

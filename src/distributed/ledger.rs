@@ -212,7 +212,7 @@ impl PoolHandles {
     }
 
     /// Records an item's end in feed `epoch`: its new final record (`None`: skipped, the
-    /// record stays). Compare-and-set, so a redelivery that ends the item again learns that
+    /// record stays); a done item's stage entries are dropped. Compare-and-set, so a redelivery that ends the item again learns that
     /// it is a repeat ([`End`]).
     pub async fn record_end(
         &self,
@@ -239,6 +239,12 @@ impl PoolHandles {
             }
             if let (false, Some(r)) = (same, &record) {
                 l.ledger.record = Some(r.clone());
+            }
+            if record.as_ref().is_some_and(|r| r.done) {
+                // A done item keeps only its final record (what a resubmission skips by):
+                // its stage entries were for the workers and the sink, both finished, and
+                // the ledger holds one key per item for ever, so it is kept small.
+                l.ledger.stages.clear();
             }
             l.settled_epoch = epoch;
             true

@@ -221,8 +221,11 @@ pub struct PoolHandles {
 }
 
 /// The de-duplication window of both streams: a redelivered message republishes what its
-/// first delivery may already have published, within one ack wait of it.
-const DUPLICATE_WINDOW: Duration = Duration::from_secs(600);
+/// first delivery may already have published, within a few ack waits of it. The server
+/// keeps every message id of the window in memory (~5 per item), so the window is short; a
+/// duplicate past it costs repeated (cached) work, never a wrong count (items settle once,
+/// by their ledger).
+const DUPLICATE_WINDOW: Duration = Duration::from_secs(120);
 
 impl PoolHandles {
     /// Opens (creating when missing) the streams and buckets of a pool.
