@@ -6,6 +6,7 @@
 //! `panodecomp eval`: IoU / mIoU of student, teacher-on-panorama and 14-view voting, HDR
 //! log-RMSE and lamp-mask IoU on the held-out split; `--update-manifest` stores them.
 
+use super::provenance::{data_seeds, load_init, manifest_entry, refuse_held_out, Trained};
 use anyhow::{bail, Context};
 use pano_core::semantic::NAMES;
 use pano_learn::data::{load_scenes, read_real_hdr, real_hdr_paths};
@@ -77,8 +78,9 @@ struct CommonArgs {
     #[arg(long)]
     precision: Option<Precision>,
     /// Start from these weights instead of a random initialisation (fine-tuning; the
-    /// architecture must match --channels / --bottleneck). The teacher and HDR phases only:
-    /// the student always starts from the teacher.
+    /// architecture must match --channels / --bottleneck): the teacher (phases teacher and
+    /// both), the HDR network, or, with `--phase student`, the student (which otherwise
+    /// starts from the teacher).
     #[arg(long)]
     init: Option<PathBuf>,
 }
@@ -88,18 +90,7 @@ struct CommonArgs {
 fn initial_net(c: &CommonArgs, spec: NetSpec) -> anyhow::Result<(Net, Option<String>)> {
     match &c.init {
         None => Ok((Net::new(spec, c.seed)?, None)),
-        Some(p) => {
-            let net = Net::load(p).with_context(|| format!("loading --init {}", p.display()))?;
-            if net.spec != spec {
-                bail!(
-                    "--init {} has another architecture ({:?}) than asked ({:?})",
-                    p.display(),
-                    net.spec,
-                    spec
-                );
-            }
-            Ok((net, Some(sha256_file(p)?)))
-        }
+        Some(p) => load_init(p, &spec).map(|(n, sha)| (n, Some(sha))),
     }
 }
 
@@ -150,36 +141,10 @@ struct HdrArgs {
     saturated_weight: f32,
 }
 
-pub(crate) fn command_line() -> String {
-    std::env::args().collect::<Vec<_>>().join(" ")
-}
-
-/// The synth seeds of the scene ids (`synth_s<seed>_<k>`).
-fn data_seeds(scenes: &[Scene]) -> Vec<u64> {
-    let mut v: Vec<u64> = scenes
-        .iter()
-        .filter_map(|s| {
-            s.id.strip_prefix("synth_s")?
-                .split('_')
-                .next()?
-                .parse()
-                .ok()
-        })
-        .collect();
-    v.sort_unstable();
-    v.dedup();
-    v
-}
-
 fn load_training(c: &CommonArgs, with_hdr: bool) -> anyhow::Result<Vec<Scene>> {
     let scenes = load_scenes(&c.data, c.limit, with_hdr)
         .with_context(|| format!("loading training scenes from {}", c.data.display()))?;
-    if data_seeds(&scenes).contains(&9001) {
-        bail!(
-            "{} holds held-out scenes (seed 9001): refusing to train on them",
-            c.data.display()
-        );
-    }
+    refuse_held_out(scenes.iter().map(|s| s.id.as_str()), &c.data)?;
     Ok(scenes)
 }
 
@@ -202,27 +167,14 @@ fn record(
     net: &Net,
     extra: Map<String, Value>,
 ) -> anyhow::Result<()> {
-    let sha = sha256_file(&s.weights)?;
-    let h = scenes.first().map(|s| s.rgb.height).unwrap_or(0);
-    let mut f = Map::new();
-    f.insert(
-        "file".into(),
-        json!(s
-            .weights
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())),
-    );
-    f.insert("sha256".into(), json!(sha));
-    f.insert("command".into(), json!(command_line()));
-    f.insert("data_seed".into(), json!(data_seeds(scenes)));
-    f.insert("train_scenes".into(), json!(scenes.len()));
-    f.insert("train_resolution".into(), json!(format!("{h}x{}", 2 * h)));
-    f.insert("steps".into(), json!(s.steps));
-    f.insert(
-        "wall_time_s".into(),
-        json!((s.wall_time_s * 10.0).round() / 10.0),
-    );
-    f.insert("threads".into(), json!(rayon::current_num_threads()));
+    let mut f = manifest_entry(&Trained {
+        weights: &s.weights,
+        seeds: data_seeds(scenes.iter().map(|s| s.id.as_str())),
+        scenes: scenes.len(),
+        height: scenes.first().map(|s| s.rgb.height).unwrap_or(0),
+        steps: s.steps,
+        wall_time_s: s.wall_time_s,
+    })?;
     f.insert("first_loss".into(), json!(s.first_loss));
     f.insert("final_loss".into(), json!(s.final_loss));
     f.insert("resumed_from".into(), json!(s.resumed_from));
@@ -230,15 +182,16 @@ fn record(
     f.insert("precision".into(), json!(net.precision.name()));
     f.insert("spec".into(), serde_json::to_value(&net.spec)?);
     f.extend(extra);
-    manifest::update(&out.join("manifest.json"), name, f)?;
     eprintln!(
-        "{name}: {} steps in {:.0} s, loss {:.4} -> {:.4}, weights {} (sha256 {sha})",
+        "{name}: {} steps in {:.0} s, loss {:.4} -> {:.4}, weights {} (sha256 {})",
         s.steps,
         s.wall_time_s,
         s.first_loss,
         s.final_loss,
-        s.weights.display()
+        s.weights.display(),
+        f["sha256"]
     );
+    manifest::update(&out.join("manifest.json"), name, f)?;
     Ok(())
 }
 
@@ -310,8 +263,12 @@ fn train_semantic(a: SemanticArgs) -> anyhow::Result<ExitCode> {
     if a.phase != "teacher" {
         let teacher = Net::load(&teacher_path)
             .with_context(|| format!("loading the teacher {}", teacher_path.display()))?;
-        // The student starts from the teacher's weights.
-        let mut student = Net::load(&teacher_path)?;
+        // The student starts from the teacher's weights, or, in the student phase alone,
+        // from `--init` (continuing an earlier student).
+        let (mut student, start_sha) = match (&c.init, a.phase.as_str()) {
+            (Some(p), "student") => load_init(p, &spec)?,
+            _ => (Net::load(&teacher_path)?, sha256_file(&teacher_path)?),
+        };
         let sp = StudentParams {
             batch: a.pano_batch,
             views: a.views,
@@ -328,10 +285,8 @@ fn train_semantic(a: SemanticArgs) -> anyhow::Result<ExitCode> {
         )?;
         let mut extra = Map::new();
         extra.insert("student_params".into(), serde_json::to_value(&sp)?);
-        extra.insert(
-            "initialised_from".into(),
-            json!(sha256_file(&teacher_path)?),
-        );
+        extra.insert("initialised_from".into(), json!(start_sha));
+        extra.insert("teacher".into(), json!(sha256_file(&teacher_path)?));
         record(&c.out, "semantic_student", &s, &scenes, &student, extra)?;
     }
     Ok(ExitCode::SUCCESS)
@@ -410,6 +365,8 @@ pub struct EvalArgs {
 enum EvalWhat {
     /// The lighting-effects networks: the paper's Table 1 (floor mIoU of spec / sunlight).
     Effects(super::effects::EvalEffectsArgs),
+    /// Staging applications against re-rendered synthetic ground truth (PSNR, SSIM).
+    Staging(super::staging::EvalStagingArgs),
     #[command(flatten)]
     Removal(super::removal_eval::RemovalEvalWhat),
 }
@@ -502,6 +459,7 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<ExitCode> {
     match a.what {
         Some(EvalWhat::Effects(e)) => return super::effects::eval(e),
         Some(EvalWhat::Removal(w)) => return super::removal_eval::eval(w),
+        Some(EvalWhat::Staging(s)) => return super::staging::eval(s),
         None => {}
     }
     let Some(data) = a.data.clone() else {
