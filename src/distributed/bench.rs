@@ -201,8 +201,9 @@ fn run_case(
     let mut next_sample = Duration::ZERO;
     // The job record alone (one KV read) is polled: a full status lists the dead letters
     // and counts the waiting work, which would load the server being measured.
+    let poll = Duration::from_millis(if memory.is_some() { 500 } else { 20 });
     let (settled, finished) = loop {
-        std::thread::sleep(Duration::from_millis(if memory.is_some() { 500 } else { 20 }));
+        std::thread::sleep(poll);
         let Some(s) = rt.block_on(pool.job(&id))? else {
             return Err("job disappeared".into());
         };
