@@ -135,10 +135,26 @@ fn nats(args: &EngineBenchArgs) -> anyhow::Result<ExitCode> {
         }),
     };
     let report = run_nats_bench(&o).map_err(|e| anyhow::anyhow!("{e}"));
+    let report = match report {
+        Ok(r) => r,
+        Err(e) => {
+            let _ = std::fs::remove_dir_all(&scratch);
+            return Err(e);
+        }
+    };
+    // The report is printed before the scratch folder (a memory run leaves an artifact
+    // file per item and stage there) is removed, which can take minutes.
+    let printed = print_nats(args, &report);
     let _ = std::fs::remove_dir_all(&scratch);
-    let report = report?;
+    printed
+}
+
+fn print_nats(
+    args: &EngineBenchArgs,
+    report: &panodecomp::distributed::bench::NatsBenchReport,
+) -> anyhow::Result<ExitCode> {
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        println!("{}", serde_json::to_string_pretty(report)?);
         return Ok(ExitCode::SUCCESS);
     }
     println!(

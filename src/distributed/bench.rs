@@ -242,7 +242,11 @@ fn run_case(
     });
     drop(procs);
     drop(server);
-    let _ = std::fs::remove_dir_all(&dir);
+    if memory.is_none() {
+        // (A memory run's folder holds an artifact file per item and stage: the caller
+        // removes the scratch folder after printing the report.)
+        let _ = std::fs::remove_dir_all(&dir);
+    }
     Ok((secs, memory))
 }
 
