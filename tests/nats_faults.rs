@@ -62,12 +62,14 @@ fn clients_without_credentials_are_refused() {
         .args(["status", "--nats", &c.server.url()])
         .output()
         .expect("status");
-    assert!(!o.status.success());
-    assert!(
-        String::from_utf8_lossy(&o.stderr).contains("uthoriz"),
-        "{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    assert_refused(&o);
+}
+
+/// A CLI call that the server refused for its credentials.
+fn assert_refused(o: &std::process::Output) {
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "accepted: {err}");
+    assert!(err.contains("uthoriz"), "{err}");
 }
 
 #[test]
@@ -117,12 +119,7 @@ fn nkey_credentials_from_a_file_are_accepted_and_a_wrong_seed_is_refused() {
     let wrong_file = dir.join("wrong.creds");
     std::fs::write(&wrong_file, format!("{other}\n")).expect("write");
     let o = status(&wrong_file);
-    assert!(!o.status.success());
-    assert!(
-        String::from_utf8_lossy(&o.stderr).contains("uthoriz"),
-        "{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    assert_refused(&o);
 }
 
 #[test]

@@ -8,6 +8,7 @@
 //! renderer's ground truth; the supervised and hybrid variants also read the synthetic
 //! ground-truth components.
 
+use super::net_args::SmallNetArgs;
 use super::provenance::{
     command_line, data_seeds, load_init, manifest_entry, refuse_held_out, Trained,
 };
@@ -60,20 +61,8 @@ pub struct TrainEffectsArgs {
     /// Share of the synthetic scenes whose ground truth the hybrid variant withholds.
     #[arg(long, default_value_t = 0.25)]
     withhold: f64,
-    #[arg(long, default_value_t = 300)]
-    steps: u64,
-    #[arg(long, default_value_t = 4)]
-    batch: usize,
-    /// Training height (width = 2 x height).
-    #[arg(long, default_value_t = 128)]
-    height: usize,
-    #[arg(long, value_delimiter = ',', default_value = "16,32,64")]
-    channels: Vec<usize>,
-    #[arg(long, default_value_t = 64)]
-    bottleneck: usize,
-    /// Generator learning rate (cosine decay to 5%).
-    #[arg(long, default_value_t = 2e-3)]
-    lr: f64,
+    #[command(flatten)]
+    net: SmallNetArgs,
     /// Discriminator learning rate (constant).
     #[arg(long, default_value_t = 2e-4)]
     d_lr: f64,
@@ -119,7 +108,7 @@ pub fn train(a: TrainEffectsArgs) -> anyhow::Result<ExitCode> {
             a.variant
         );
     };
-    if a.batch == 0 || a.height == 0 || !a.height.is_multiple_of(8) {
+    if a.net.batch == 0 || a.net.height == 0 || !a.net.height.is_multiple_of(8) {
         bail!("--batch must be at least 1 and --height a multiple of 8");
     }
     let pred = MaskPredictor::load(&a.models).with_context(|| {
@@ -160,8 +149,8 @@ pub fn train(a: TrainEffectsArgs) -> anyhow::Result<ExitCode> {
         .clone()
         .unwrap_or_else(|| format!("effects_{}", variant.name()));
     let params = EffectsTrainParams {
-        batch: a.batch,
-        height: a.height,
+        batch: a.net.batch,
+        height: a.net.height,
         d_channels: a.d_channels,
         d_lr: a.d_lr,
         effect_weight: a.effect_weight,
@@ -169,21 +158,21 @@ pub fn train(a: TrainEffectsArgs) -> anyhow::Result<ExitCode> {
     };
     let (g, init_sha) = match &a.init {
         None => (
-            EffectsNet::fresh(a.channels.clone(), a.bottleneck, a.seed)?,
+            EffectsNet::fresh(a.net.channels.clone(), a.net.bottleneck, a.seed)?,
             None,
         ),
         Some(p) => {
-            let spec = pano_learn::net::NetSpec::effects(a.channels.clone(), a.bottleneck);
+            let spec = pano_learn::net::NetSpec::effects(a.net.channels.clone(), a.net.bottleneck);
             let (net, sha) = load_init(p, &spec)?;
             (EffectsNet::new(net)?, Some(sha))
         }
     };
-    let mut trainer = EffectsTrainer::new(g, params.clone(), a.lr, a.seed)?;
+    let mut trainer = EffectsTrainer::new(g, params.clone(), a.net.lr, a.seed)?;
     let run = TrainRun {
         out_dir: a.out.clone(),
         name: name.clone(),
-        steps: a.steps,
-        lr: a.lr,
+        steps: a.net.steps,
+        lr: a.net.lr,
         lr_final_frac: 0.05,
         seed: a.seed,
         checkpoint_every: a.checkpoint_every,
@@ -195,22 +184,8 @@ pub fn train(a: TrainEffectsArgs) -> anyhow::Result<ExitCode> {
         &sup,
         &unsup,
         |step, l: &StepLosses, t| {
-            if step.is_multiple_of(10) || step == a.steps {
-                eprintln!(
-                "{name} step {step:>5}/{} G {:.4} (adv {:.3}/{:.3}/{:.3} sparse {:.4}/{:.4} sup {:.4} mask {:.4}) D {:.3}/{:.3}/{:.3} {t:.0} s",
-                a.steps,
-                l.generator,
-                l.adv_spec,
-                l.adv_sun,
-                l.adv_overlap,
-                l.sparse_spec,
-                l.sparse_sun,
-                l.supervised,
-                l.mask_label,
-                l.d_spec,
-                l.d_sun,
-                l.d_overlap
-            );
+            if step.is_multiple_of(10) || step == a.net.steps {
+                eprintln!("{name} step {step:>5}/{} {l} {t:.0} s", a.net.steps);
             }
         },
     )?;
@@ -219,11 +194,11 @@ pub fn train(a: TrainEffectsArgs) -> anyhow::Result<ExitCode> {
         weights: &weights,
         seeds,
         scenes: sup.len(),
-        height: a.height,
+        height: a.net.height,
         steps: s.steps,
         wall_time_s: s.wall_time_s,
     })?;
-    let sha = f["sha256"].clone();
+    let sha = f["sha256"].as_str().unwrap_or("?").to_string();
     f.insert("variant".into(), json!(variant.name()));
     f.insert("initialised_from".into(), json!(init_sha));
     f.insert("unlabelled_images".into(), json!(unsup.len()));

@@ -5,6 +5,7 @@ pub mod effects;
 pub mod hires_bench;
 pub mod lighting;
 pub mod nats;
+pub mod net_args;
 pub mod nets;
 pub mod pool;
 pub mod progress_display;

@@ -5,7 +5,9 @@
 //! starts from.
 
 use anyhow::{bail, Context};
+use pano_learn::manifest;
 use pano_learn::net::{sha256_file, Net, NetSpec};
+use pano_learn::trainer::TrainSummary;
 use serde_json::{json, Map, Value};
 use std::path::Path;
 
@@ -95,4 +97,36 @@ pub fn load_init(path: &Path, spec: &NetSpec) -> anyhow::Result<(Net, String)> {
         );
     }
     Ok((net, sha256_file(path)?))
+}
+
+/// Records a network trained by `pano_learn::trainer::train` in `<out>/manifest.json` as
+/// `name`: the common fields, the loss summary, the network's size, precision and spec,
+/// then `extra`; prints one line about it.
+pub fn record_trained(
+    out: &Path,
+    name: &str,
+    s: &TrainSummary,
+    data: Trained<'_>,
+    net: &Net,
+    extra: Map<String, Value>,
+) -> anyhow::Result<()> {
+    let mut f = manifest_entry(&data)?;
+    f.insert("first_loss".into(), json!(s.first_loss));
+    f.insert("final_loss".into(), json!(s.final_loss));
+    f.insert("resumed_from".into(), json!(s.resumed_from));
+    f.insert("params".into(), json!(net.num_params()));
+    f.insert("precision".into(), json!(net.precision.name()));
+    f.insert("spec".into(), serde_json::to_value(&net.spec)?);
+    f.extend(extra);
+    eprintln!(
+        "{name}: {} steps in {:.0} s, loss {:.4} -> {:.4}, weights {} (sha256 {})",
+        s.steps,
+        s.wall_time_s,
+        s.first_loss,
+        s.final_loss,
+        s.weights.display(),
+        f["sha256"].as_str().unwrap_or("?")
+    );
+    manifest::update(&out.join("manifest.json"), name, f)?;
+    Ok(())
 }

@@ -24,6 +24,7 @@ use pano_learn::hires::{bicubic, upsample_components, HiresParams};
 use pano_learn::image_metrics::psnr;
 use pano_learn::manifest;
 use pano_learn::net::Net;
+use pano_learn::shading_ratio::apply_shading_ratio;
 use pano_learn::train_removal::RemovalSample;
 use pano_synth::sheet::{panel, tile};
 use serde_json::{json, Map};
@@ -258,7 +259,9 @@ fn eval_ambient(a: AmbientEvalArgs) -> anyhow::Result<ExitCode> {
     let c = &a.common;
     let (_, samples) = held_out(c)?;
     let (dnet, mut anet) = load_shipped(&c.models)?;
-    let ratio = anet.ratio.take();
+    // The network's rows without the shading ratio; the shipped row adds it to the same
+    // network output.
+    let ratio = anet.ratio.take().unwrap_or_default();
     let mut diffuse = Vec::new();
     let mut naive = Vec::new();
     let mut net_pred = Vec::new();
@@ -269,10 +272,11 @@ fn eval_ambient(a: AmbientEvalArgs) -> anyhow::Result<ExitCode> {
         naive.push(subtract(&d, &s.sunlight));
         net_pred.push(anet.remove(&d, &s.sunlight, &s.semantic, None)?.0);
         let hint = coarse_hint(&s.rgb, &s.semantic);
-        net_only.push(anet.remove(&d, &s.sunlight, &s.semantic, hint.as_ref())?.0);
-        anet.ratio = ratio;
-        net.push(anet.remove(&d, &s.sunlight, &s.semantic, hint.as_ref())?.0);
-        anet.ratio = None;
+        let (a, region) = anet.remove(&d, &s.sunlight, &s.semantic, hint.as_ref())?;
+        let mut shipped = a.clone();
+        apply_shading_ratio(&mut shipped, &d, &s.sunlight, &s.semantic, &region, &ratio);
+        net_only.push(a);
+        net.push(shipped);
         diffuse.push(d);
     }
     let gts: Vec<&Components> = samples.iter().map(gt).collect::<anyhow::Result<_>>()?;

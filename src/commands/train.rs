@@ -6,7 +6,7 @@
 //! `panodecomp eval`: IoU / mIoU of student, teacher-on-panorama and 14-view voting, HDR
 //! log-RMSE and lamp-mask IoU on the held-out split; `--update-manifest` stores them.
 
-use super::provenance::{data_seeds, load_init, manifest_entry, refuse_held_out, Trained};
+use super::provenance::{data_seeds, load_init, record_trained, refuse_held_out, Trained};
 use anyhow::{bail, Context};
 use pano_core::semantic::NAMES;
 use pano_learn::data::{load_scenes, read_real_hdr, real_hdr_paths};
@@ -167,32 +167,15 @@ fn record(
     net: &Net,
     extra: Map<String, Value>,
 ) -> anyhow::Result<()> {
-    let mut f = manifest_entry(&Trained {
+    let data = Trained {
         weights: &s.weights,
         seeds: data_seeds(scenes.iter().map(|s| s.id.as_str())),
         scenes: scenes.len(),
         height: scenes.first().map(|s| s.rgb.height).unwrap_or(0),
         steps: s.steps,
         wall_time_s: s.wall_time_s,
-    })?;
-    f.insert("first_loss".into(), json!(s.first_loss));
-    f.insert("final_loss".into(), json!(s.final_loss));
-    f.insert("resumed_from".into(), json!(s.resumed_from));
-    f.insert("params".into(), json!(net.num_params()));
-    f.insert("precision".into(), json!(net.precision.name()));
-    f.insert("spec".into(), serde_json::to_value(&net.spec)?);
-    f.extend(extra);
-    eprintln!(
-        "{name}: {} steps in {:.0} s, loss {:.4} -> {:.4}, weights {} (sha256 {})",
-        s.steps,
-        s.wall_time_s,
-        s.first_loss,
-        s.final_loss,
-        s.weights.display(),
-        f["sha256"]
-    );
-    manifest::update(&out.join("manifest.json"), name, f)?;
-    Ok(())
+    };
+    record_trained(out, name, s, data, net, extra)
 }
 
 fn run_for(c: &CommonArgs, name: &str, steps: u64, lr: f64) -> TrainRun {

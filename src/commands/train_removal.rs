@@ -3,12 +3,14 @@
 //! inputs the stages see at inference (the effects network's specular and sunlight, the
 //! student's semantics), seeded and resumable, recorded in `<out>/manifest.json`.
 
-use super::provenance::{data_seeds, load_init, manifest_entry, refuse_held_out, Trained};
+use super::net_args::SmallNetArgs;
+use super::provenance::{data_seeds, load_init, record_trained, refuse_held_out, Trained};
 use super::removal_data::{real_samples, synthetic_samples, Predictors};
 use super::train::printer;
 use anyhow::bail;
+use pano_learn::checkpoint::open_loss_log;
 use pano_learn::diffuse::INPUTS as DIFFUSE_INPUTS;
-use pano_learn::manifest;
+use pano_learn::error::LearnError;
 use pano_learn::net::{sha256_file, Net, NetSpec};
 use pano_learn::train_removal::{
     ambient_loss, has_sunlit_region, AmbientParams, DiffuseObjective, DiffuseParams,
@@ -16,6 +18,7 @@ use pano_learn::train_removal::{
 };
 use pano_learn::trainer::{train as run_training, TrainRun, TrainSummary};
 use serde_json::{json, Map, Value};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -39,19 +42,9 @@ pub struct RemovalCommon {
     resume: bool,
     #[arg(long, default_value_t = 50)]
     checkpoint_every: u64,
-    #[arg(long, default_value_t = 2e-3)]
-    lr: f64,
-    #[arg(long, default_value_t = 300)]
-    steps: u64,
-    #[arg(long, default_value_t = 4)]
-    batch: usize,
-    /// Training height (width = 2 x height); the inputs are predicted at the scenes' size.
-    #[arg(long, default_value_t = 128)]
-    height: usize,
-    #[arg(long, value_delimiter = ',', default_value = "16,32,64")]
-    channels: Vec<usize>,
-    #[arg(long, default_value_t = 64)]
-    bottleneck: usize,
+    /// The inputs are predicted at the scenes' size, then resized to `--height`.
+    #[command(flatten)]
+    net: SmallNetArgs,
     /// The effects network whose specular / sunlight the removal networks learn from;
     /// `standin` uses degraded ground truth (training only, until the network exists).
     #[arg(long, default_value = "models/effects.safetensors")]
@@ -100,8 +93,8 @@ fn run_for(c: &RemovalCommon, name: &str) -> TrainRun {
     TrainRun {
         out_dir: c.out.clone(),
         name: name.into(),
-        steps: c.steps,
-        lr: c.lr,
+        steps: c.net.steps,
+        lr: c.net.lr,
         lr_final_frac: 0.05,
         seed: c.seed,
         checkpoint_every: c.checkpoint_every,
@@ -111,13 +104,13 @@ fn run_for(c: &RemovalCommon, name: &str) -> TrainRun {
 
 fn load(c: &RemovalCommon) -> anyhow::Result<(Predictors, Vec<RemovalSample>)> {
     let pred = Predictors::load(effects_path(&c.effects), &c.semantic)?;
-    let samples = synthetic_samples(&c.data, c.limit, Some(c.height), &pred)?;
+    let samples = synthetic_samples(&c.data, c.limit, Some(c.net.height), &pred)?;
     refuse_held_out(samples.iter().map(|s| s.id.as_str()), &c.data)?;
     eprintln!(
         "{} training scenes at {}x{} (inputs: {}; semantics {})",
         samples.len(),
-        c.height,
-        2 * c.height,
+        c.net.height,
+        2 * c.net.height,
         pred.describe(),
         c.semantic.display()
     );
@@ -130,22 +123,9 @@ fn record(
     s: &TrainSummary,
     samples: &[RemovalSample],
     net: &Net,
-    extra: Map<String, Value>,
+    mut extra: Map<String, Value>,
 ) -> anyhow::Result<()> {
-    let mut f = manifest_entry(&Trained {
-        weights: &s.weights,
-        seeds: data_seeds(samples.iter().map(|s| s.id.as_str())),
-        scenes: samples.iter().filter(|s| s.gt.is_some()).count(),
-        height: c.height,
-        steps: s.steps,
-        wall_time_s: s.wall_time_s,
-    })?;
-    f.insert("first_loss".into(), json!(s.first_loss));
-    f.insert("final_loss".into(), json!(s.final_loss));
-    f.insert("resumed_from".into(), json!(s.resumed_from));
-    f.insert("params".into(), json!(net.num_params()));
-    f.insert("spec".into(), serde_json::to_value(&net.spec)?);
-    f.insert(
+    extra.insert(
         "initialised_from".into(),
         match &c.init {
             Some(p) => json!(sha256_file(p)?),
@@ -156,23 +136,19 @@ fn record(
         Some(p) => json!(sha256_file(p)?),
         None => json!("stand-in: degraded ground truth"),
     };
-    f.insert(
+    extra.insert(
         "inputs_from".into(),
         json!({"effects": effects, "semantic": sha256_file(&c.semantic)?}),
     );
-    f.extend(extra);
-    let sha = f["sha256"].clone();
-    manifest::update(&c.out.join("manifest.json"), name, f)?;
-    eprintln!(
-        "{name}: {} steps in {:.0} s, loss {:.4} -> {:.4}, weights {} (sha256 {})",
-        s.steps,
-        s.wall_time_s,
-        s.first_loss,
-        s.final_loss,
-        s.weights.display(),
-        sha
-    );
-    Ok(())
+    let data = Trained {
+        weights: &s.weights,
+        seeds: data_seeds(samples.iter().map(|s| s.id.as_str())),
+        scenes: samples.iter().filter(|s| s.gt.is_some()).count(),
+        height: c.net.height,
+        steps: s.steps,
+        wall_time_s: s.wall_time_s,
+    };
+    record_trained(&c.out, name, s, data, net, extra)
 }
 
 /// A network to train: `--init`'s weights, or fresh with its output layer zeroed (the
@@ -234,7 +210,7 @@ pub fn train_diffuse(a: DiffuseArgs) -> anyhow::Result<ExitCode> {
     let name = c.name.clone().unwrap_or_else(|| "diffuse".into());
     let (pred, samples) = load(c)?;
     let real = if matches!(obj, DiffuseObjective::Hybrid(_)) && effects_path(&c.effects).is_some() {
-        let r = real_samples(&a.real, 256, c.height, a.real_copies, c.seed, &pred)?;
+        let r = real_samples(&a.real, 256, c.net.height, a.real_copies, c.seed, &pred)?;
         eprintln!("{} real panoramas without ground truth", r.len());
         r
     } else {
@@ -243,9 +219,9 @@ pub fn train_diffuse(a: DiffuseArgs) -> anyhow::Result<ExitCode> {
     let teacher = Net::load(&a.teacher)?;
     let perceptual = Perceptual::new(teacher, a.perc_levels)?;
     let p = DiffuseParams {
-        batch: c.batch,
+        batch: c.net.batch,
         objective: obj,
-        disc_lr: c.lr * 0.5,
+        disc_lr: c.net.lr * 0.5,
     };
     let disc_ckpt = c.out.join(format!("{name}.disc.ckpt.safetensors"));
     let disc = match obj {
@@ -255,23 +231,37 @@ pub fn train_diffuse(a: DiffuseArgs) -> anyhow::Result<ExitCode> {
         _ => None,
     };
     let mut trainer = DiffuseTrainer::new(p.clone(), perceptual, disc)?;
-    let mut net = fresh(c, NetSpec::diffuse(c.channels.clone(), c.bottleneck))?;
+    let mut net = fresh(
+        c,
+        NetSpec::diffuse(c.net.channels.clone(), c.net.bottleneck),
+    )?;
     debug_assert_eq!(net.spec.unet.in_channels, DIFFUSE_INPUTS);
     let run = run_for(c, &name);
     let every = c.checkpoint_every.max(1);
+    // Written as the run goes, appended to on resume, like the loss log.
+    std::fs::create_dir_all(&c.out)?;
     let terms_csv = c.out.join(format!("{name}.terms.csv"));
-    let mut terms_log = String::from("step,disc,adv,recon,perc,excl,supervised\n");
+    let mut terms_log = open_loss_log(
+        &terms_csv,
+        "step,disc,adv,recon,perc,excl,supervised",
+        c.resume && terms_csv.is_file(),
+    )?;
     let s = run_training(
         &run,
         &mut net,
         |n, step, rng| {
             let l = trainer.loss(n, &samples, &real, rng)?;
             let t = trainer.last;
-            terms_log.push_str(&format!(
-                "{step},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5}\n",
+            writeln!(
+                terms_log,
+                "{step},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5}",
                 t.disc, t.adv, t.recon, t.perc, t.excl, t.supervised
-            ));
-            if (step + 1) % every == 0 || step + 1 == c.steps {
+            )
+            .map_err(|source| LearnError::Io {
+                path: terms_csv.clone(),
+                source,
+            })?;
+            if (step + 1) % every == 0 || step + 1 == c.net.steps {
                 if let Some(d) = &trainer.disc {
                     d.save()?;
                 }
@@ -280,7 +270,6 @@ pub fn train_diffuse(a: DiffuseArgs) -> anyhow::Result<ExitCode> {
         },
         printer("diffuse"),
     )?;
-    std::fs::write(&terms_csv, &terms_log)?;
     let mut extra = Map::new();
     extra.insert("diffuse_params".into(), serde_json::to_value(&p)?);
     extra.insert(
@@ -302,10 +291,13 @@ pub fn train_ambient(a: AmbientArgs) -> anyhow::Result<ExitCode> {
     let sunlit: Vec<RemovalSample> = samples.into_iter().filter(has_sunlit_region).collect();
     eprintln!("{} scenes with a predicted sunlit region", sunlit.len());
     let p = AmbientParams {
-        batch: c.batch,
+        batch: c.net.batch,
         gradient_weight: a.gradient_weight,
     };
-    let mut net = fresh(c, NetSpec::ambient(c.channels.clone(), c.bottleneck))?;
+    let mut net = fresh(
+        c,
+        NetSpec::ambient(c.net.channels.clone(), c.net.bottleneck),
+    )?;
     let run = run_for(c, &name);
     let s = run_training(
         &run,

@@ -145,6 +145,36 @@ pub struct StepLosses {
     pub d_overlap: f64,
 }
 
+impl StepLosses {
+    /// Every term in the loss CSV's column order (after `step`).
+    pub fn terms(&self) -> [f64; 11] {
+        [
+            self.generator,
+            self.adv_spec,
+            self.adv_sun,
+            self.adv_overlap,
+            self.sparse_spec,
+            self.sparse_sun,
+            self.supervised,
+            self.mask_label,
+            self.d_spec,
+            self.d_sun,
+            self.d_overlap,
+        ]
+    }
+}
+
+impl std::fmt::Display for StepLosses {
+    /// One progress line: the generator total, its terms, then the discriminators.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let [g, a1, a2, a3, s1, s2, sup, mask, d1, d2, d3] = self.terms();
+        write!(
+            f,
+            "G {g:.4} (adv {a1:.3}/{a2:.3}/{a3:.3} sparse {s1:.4}/{s2:.4} sup {sup:.4} mask {mask:.4}) D {d1:.3}/{d2:.3}/{d3:.3}"
+        )
+    }
+}
+
 const CSV_HEADER: &str = "step,loss,adv_spec,adv_sun,adv_overlap,sparse_spec,sparse_sun,supervised,mask_label,d_spec,d_sun,d_overlap,lr,elapsed_s";
 
 /// One batch as tensors.
@@ -571,22 +601,9 @@ pub fn train_effects(
         let mut rng = step_rng(run.seed, step);
         let l = trainer.step(sup, unsup, &mut rng)?;
         let elapsed = elapsed0 + t0.elapsed().as_secs_f64();
-        writeln!(
-            log,
-            "{step},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{lr:.3e},{elapsed:.2}",
-            l.generator,
-            l.adv_spec,
-            l.adv_sun,
-            l.adv_overlap,
-            l.sparse_spec,
-            l.sparse_sun,
-            l.supervised,
-            l.mask_label,
-            l.d_spec,
-            l.d_sun,
-            l.d_overlap
-        )
-        .map_err(|e| LearnError::io(&csv, e))?;
+        let terms: Vec<String> = l.terms().iter().map(|v| format!("{v:.6}")).collect();
+        writeln!(log, "{step},{},{lr:.3e},{elapsed:.2}", terms.join(","))
+            .map_err(|e| LearnError::io(&csv, e))?;
         first.get_or_insert(l);
         last = l;
         progress(step + 1, &l, elapsed);
