@@ -250,8 +250,13 @@ pub fn coarse_hint(rgb: &Image, sem: &pano_core::Grid<u8>) -> Option<pano_core::
 
 fn print_ambient(r: &AmbientRow) {
     println!(
-        "{:<26} {:>14.2} {:>14.2}",
-        r.name, r.psnr_sunlit, r.psnr_all
+        "{:<26} {:>14.2} {:>10.2} {:>10.2} {:>8.3} {:>14.2}",
+        r.name,
+        r.psnr_sunlit,
+        r.psnr_sunlit_saturated,
+        r.psnr_sunlit_unsaturated,
+        r.bias_sunlit,
+        r.psnr_all
     );
 }
 
@@ -267,9 +272,15 @@ fn eval_ambient(a: AmbientEvalArgs) -> anyhow::Result<ExitCode> {
     let mut net_pred = Vec::new();
     let mut net_only = Vec::new();
     let mut net = Vec::new();
+    let mut naive_ratio = Vec::new();
     for s in &samples {
         let d = dnet.remove(&s.rgb, &s.spec)?;
-        naive.push(subtract(&d, &s.sunlight));
+        let n = subtract(&d, &s.sunlight);
+        let mut nr = n.clone();
+        let region = pano_learn::ambient::sunlit_region(&s.sunlight);
+        apply_shading_ratio(&mut nr, &d, &s.sunlight, &s.semantic, &region, &ratio);
+        naive_ratio.push(nr);
+        naive.push(n);
         net_pred.push(anet.remove(&d, &s.sunlight, &s.semantic, None)?.0);
         let hint = coarse_hint(&s.rgb, &s.semantic);
         let (a, region) = anet.remove(&d, &s.sunlight, &s.semantic, hint.as_ref())?;
@@ -280,11 +291,13 @@ fn eval_ambient(a: AmbientEvalArgs) -> anyhow::Result<ExitCode> {
         diffuse.push(d);
     }
     let gts: Vec<&Components> = samples.iter().map(gt).collect::<anyhow::Result<_>>()?;
+    let inputs: Vec<&Image> = samples.iter().map(|s| &s.rgb).collect();
     let rows = [
-        ambient_row("naive I_diff - I_sunl", &naive, &gts),
-        ambient_row("network, predicted region", &net_pred, &gts),
-        ambient_row("network, + coarse region", &net_only, &gts),
-        ambient_row("+ shading ratio (shipped)", &net, &gts),
+        ambient_row("naive I_diff - I_sunl", &naive, &gts, &inputs),
+        ambient_row("naive + shading ratio", &naive_ratio, &gts, &inputs),
+        ambient_row("network, predicted region", &net_pred, &gts, &inputs),
+        ambient_row("network, + coarse region", &net_only, &gts, &inputs),
+        ambient_row("+ shading ratio (shipped)", &net, &gts, &inputs),
     ];
     println!(
         "held-out split: {} scenes, {} with a sunlit region; inputs: shipped diffuse, predicted sunlight and semantics",
@@ -292,8 +305,8 @@ fn eval_ambient(a: AmbientEvalArgs) -> anyhow::Result<ExitCode> {
         rows[0].sunlit_scenes
     );
     println!(
-        "{:<26} {:>14} {:>14}",
-        "ambient", "PSNR sunlit", "PSNR image"
+        "{:<26} {:>14} {:>10} {:>10} {:>8} {:>14}",
+        "ambient", "PSNR sunlit", "saturated", "unsat.", "bias", "PSNR image"
     );
     rows.iter().for_each(print_ambient);
     if let Some(p) = &a.pictures {

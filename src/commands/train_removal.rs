@@ -87,6 +87,11 @@ pub struct AmbientArgs {
     common: RemovalCommon,
     #[arg(long, default_value_t = 1.0)]
     gradient_weight: f32,
+    /// Extra loss weight on the pixels that are truly sunlit (training only): the region
+    /// re-painted is mostly shade, and without it the network trades the sunlit pixels for
+    /// the rest.
+    #[arg(long, default_value_t = 0.0)]
+    sunlit_weight: f32,
 }
 
 fn run_for(c: &RemovalCommon, name: &str) -> TrainRun {
@@ -293,6 +298,7 @@ pub fn train_ambient(a: AmbientArgs) -> anyhow::Result<ExitCode> {
     let p = AmbientParams {
         batch: c.net.batch,
         gradient_weight: a.gradient_weight,
+        sunlit_weight: a.sunlit_weight,
     };
     let mut net = fresh(
         c,

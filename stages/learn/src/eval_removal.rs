@@ -7,7 +7,7 @@
 use crate::ambient::SUN_THRESHOLD;
 use crate::components::{component_mask, Components};
 use crate::image_metrics::{psnr, ssim};
-use pano_core::Image;
+use pano_core::{Grid, Image};
 use serde::Serialize;
 
 /// Share of the split that counts as "strong" (the paper's 5%) ...
@@ -85,23 +85,78 @@ pub struct AmbientRow {
     pub name: String,
     /// Mean PSNR inside the ground-truth sunlit region, over the scenes that have one.
     pub psnr_sunlit: f64,
+    /// The same on the sunlit pixels that the input saturates (any channel at or above
+    /// [`SATURATED`]: the light there is lost and must be inpainted) ...
+    pub psnr_sunlit_saturated: f64,
+    /// ... and on the others (where the input still holds the texture and the shading).
+    pub psnr_sunlit_unsaturated: f64,
     pub psnr_all: f64,
+    /// Mean signed error (prediction - truth, sRGB units) inside the sunlit region:
+    /// negative where sunlight is over-removed, positive where it is left in.
+    pub bias_sunlit: f64,
     pub sunlit_scenes: usize,
 }
 
-/// Scores ambient predictions against the ground truth.
-pub fn ambient_row(name: &str, preds: &[Image], gts: &[&Components]) -> AmbientRow {
-    let inside: Vec<f64> = preds
-        .iter()
-        .zip(gts)
-        .filter_map(|(a, g)| {
-            let m = component_mask(&g.sunlight, SUN_THRESHOLD, 0);
-            psnr(a, &g.ambient, Some(&m))
-        })
-        .collect();
+/// An input value at or above this (any channel) is saturated.
+pub const SATURATED: f32 = 0.97;
+
+/// The saturated pixels of an sRGB image (any channel at or above [`SATURATED`]).
+pub fn saturated_pixels(img: &Image) -> Grid<bool> {
+    let c = img.channels.max(1);
+    Grid::from_vec(
+        img.height,
+        img.width,
+        img.data
+            .chunks_exact(c)
+            .map(|p| p.iter().any(|&v| v >= SATURATED))
+            .collect(),
+    )
+}
+
+/// Scores ambient predictions against the ground truth; `inputs` are the panoramas the
+/// predictions came from (for the saturated / unsaturated split of the sunlit region).
+pub fn ambient_row(
+    name: &str,
+    preds: &[Image],
+    gts: &[&Components],
+    inputs: &[&Image],
+) -> AmbientRow {
+    let (mut inside, mut sat, mut unsat, mut bias) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    for ((a, g), i) in preds.iter().zip(gts).zip(inputs) {
+        let m = component_mask(&g.sunlight, SUN_THRESHOLD, 0);
+        let s = saturated_pixels(i);
+        let part = |want: bool| {
+            Grid::from_vec(
+                m.height,
+                m.width,
+                m.data
+                    .iter()
+                    .zip(&s.data)
+                    .map(|(&m, &s)| m && s == want)
+                    .collect(),
+            )
+        };
+        inside.extend(psnr(a, &g.ambient, Some(&m)));
+        let (mut e, mut n) = (0.0f64, 0usize);
+        for (k, _) in m.data.iter().enumerate().filter(|(_, &v)| v) {
+            for c in 0..3 {
+                e += (a.data[3 * k + c] - g.ambient.data[3 * k + c]) as f64;
+                n += 1;
+            }
+        }
+        if n > 0 {
+            bias.push(e / n as f64);
+        }
+        sat.extend(psnr(a, &g.ambient, Some(&part(true))));
+        unsat.extend(psnr(a, &g.ambient, Some(&part(false))));
+    }
     AmbientRow {
         name: name.into(),
         psnr_sunlit: mean(inside.iter().copied()),
+        psnr_sunlit_saturated: mean(sat.iter().copied()),
+        psnr_sunlit_unsaturated: mean(unsat.iter().copied()),
+        bias_sunlit: mean(bias.iter().copied()),
         psnr_all: mean(
             preds
                 .iter()

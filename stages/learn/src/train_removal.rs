@@ -28,7 +28,7 @@
 //! [`training_region`]), plus the same L1 on the image gradients (sharp class boundaries,
 //! continued floor texture).
 
-use crate::ambient::{ambient_forward, ambient_input_in, sunlit_region};
+use crate::ambient::{ambient_forward, ambient_input_in, sunlit_region, SUN_THRESHOLD};
 use crate::augment::{roll_flip_grid, roll_flip_image};
 use crate::checkpoint::{load_adams, save_adams, sorted_vars};
 use crate::components::{component_mask, mask_dilation, mask_image, stack_tensor, Components};
@@ -496,6 +496,9 @@ pub struct AmbientParams {
     pub batch: usize,
     /// Weight of the gradient L1 term.
     pub gradient_weight: f32,
+    /// Extra weight of the ground-truth sunlit pixels (weight `1 + sunlit_weight` there,
+    /// 1 on the rest of the region).
+    pub sunlit_weight: f32,
 }
 
 /// The diffuse image the ambient network sees in training: the naive removal of the
@@ -546,7 +549,16 @@ pub fn ambient_loss(
         let region = training_region(&s);
         let x = ambient_input_in(&training_diffuse(&s), &s.sunlight, &s.semantic, &region)?;
         xs.push(x);
-        masks.push(mask_image(&region));
+        let mut weight = mask_image(&region);
+        if p.sunlit_weight > 0.0 {
+            let lit = component_mask(&gt.sunlight, SUN_THRESHOLD, 0);
+            for (w, &l) in weight.data.iter_mut().zip(&lit.data) {
+                if l {
+                    *w += p.sunlit_weight;
+                }
+            }
+        }
+        masks.push(weight);
         gts.push(gt.ambient.clone());
     }
     let x = Tensor::cat(&xs, 0)?;
