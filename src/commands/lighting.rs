@@ -481,6 +481,9 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
     let mut gt = Accumulator::default();
     let mut pred = Accumulator::default();
     let mut e2e = Accumulator::default();
+    // Diagnostic: the predicted sunlight searched on the ground-truth semantics, which
+    // separates the two sources of the end-to-end error (not a product figure).
+    let mut e2e_gt_sem = Accumulator::default();
     let e2e_models = if args.end_to_end {
         let p = args.models.join("effects.safetensors");
         Some((
@@ -571,6 +574,14 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
                 out_e2e.as_deref(),
                 &mut e2e,
             )?;
+            evaluate(
+                &pred_sc,
+                &sc.semantic,
+                args.strong_spec,
+                &e2e_fine,
+                None,
+                &mut e2e_gt_sem,
+            )?;
             if args.presence_sweep {
                 sweep.add(&pred_sc, &m.semantic)?;
             }
@@ -594,6 +605,8 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
         }
         if args.end_to_end {
             sources.push(e2e.finish("end to end: predicted semantics + predicted sunlight"));
+            sources
+                .push(e2e_gt_sem.finish("diagnostic: ground-truth semantics + predicted sunlight"));
         }
     }
     let report = EvalReport {

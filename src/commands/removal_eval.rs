@@ -273,6 +273,7 @@ fn eval_ambient(a: AmbientEvalArgs) -> anyhow::Result<ExitCode> {
     let mut net_only = Vec::new();
     let mut net = Vec::new();
     let mut naive_ratio = Vec::new();
+    let mut net_ratio_fill = Vec::new();
     for s in &samples {
         let d = dnet.remove(&s.rgb, &s.spec)?;
         let n = subtract(&d, &s.sunlight);
@@ -286,6 +287,13 @@ fn eval_ambient(a: AmbientEvalArgs) -> anyhow::Result<ExitCode> {
         let (a, region) = anet.remove(&d, &s.sunlight, &s.semantic, hint.as_ref())?;
         let mut shipped = a.clone();
         apply_shading_ratio(&mut shipped, &d, &s.sunlight, &s.semantic, &region, &ratio);
+        let mut unsat = a.clone();
+        let keep = pano_learn::shading_ratio::RatioParams {
+            fill_saturated: true,
+            ..ratio
+        };
+        apply_shading_ratio(&mut unsat, &d, &s.sunlight, &s.semantic, &region, &keep);
+        net_ratio_fill.push(unsat);
         net_only.push(a);
         net.push(shipped);
         diffuse.push(d);
@@ -297,6 +305,7 @@ fn eval_ambient(a: AmbientEvalArgs) -> anyhow::Result<ExitCode> {
         ambient_row("naive + shading ratio", &naive_ratio, &gts, &inputs),
         ambient_row("network, predicted region", &net_pred, &gts, &inputs),
         ambient_row("network, + coarse region", &net_only, &gts, &inputs),
+        ambient_row("+ ratio, saturated filled", &net_ratio_fill, &gts, &inputs),
         ambient_row("+ shading ratio (shipped)", &net, &gts, &inputs),
     ];
     println!(

@@ -10,9 +10,10 @@
 //! (its pixels with the larger share of sunlight in their diffuse light). Multiplying keeps the floor's texture and the class boundaries exactly, which an
 //! inpainting network at this size cannot. Penumbra pixels get a share of the correction
 //! proportional to their predicted sunlight's share of their light. Saturated pixels (any
-//! channel at the top of the range, where the ratio is lost) are filled smoothly from the
-//! corrected pixels and the shade around them; patches without a usable ring keep the
-//! inpainting network's output.
+//! channel at the top of the range, where the ratio is lost) keep the inpainting network's
+//! output, or are filled smoothly from the corrected pixels and the shade around them
+//! ([`RatioParams::fill_saturated`]); patches without a usable ring keep the inpainting
+//! network's output.
 
 use crate::ambient::SUN_THRESHOLD;
 use pano_core::filters::{connected_components, dilate, Connectivity, Structure};
@@ -30,6 +31,11 @@ pub struct RatioParams {
     pub min_pixels: usize,
     /// Jacobi iterations of the smooth fill of a patch's saturated pixels.
     pub fill_iterations: usize,
+    /// Fill the saturated pixels smoothly (`true`), or leave them to the inpainting
+    /// network's output (`false`, the default: on the development split the network
+    /// trained with extra weight on the sunlit pixels fills them better, 17.32 against
+    /// 17.07 dB there).
+    pub fill_saturated: bool,
 }
 
 impl Default for RatioParams {
@@ -39,6 +45,7 @@ impl Default for RatioParams {
             ring_px: 3,
             min_pixels: 12,
             fill_iterations: 60,
+            fill_saturated: false,
         }
     }
 }
@@ -176,6 +183,9 @@ fn correct_patch(
         let mut v: Vec<f32> = ring.iter().map(|&k| diffuse.data[3 * k + c]).collect();
         *m = median(&mut v).unwrap_or(0.0);
     }
+    if !p.fill_saturated {
+        return replaced;
+    }
     replaced + fill_clipped(ambient, diffuse, semantic, class, &clipped, ring_median, p)
 }
 
@@ -237,7 +247,8 @@ mod tests {
     use super::*;
 
     /// A textured floor lit by a sun patch: the ratio estimate recovers the shaded texture
-    /// where the patch is not saturated, and fills a saturated pixel from its neighbours.
+    /// where the patch is not saturated, and leaves a saturated pixel to the network or
+    /// fills it from its neighbours.
     #[test]
     fn the_ratio_recovers_a_textured_floor_under_a_sun_patch() {
         let (h, w) = (32, 64);
@@ -276,15 +287,27 @@ mod tests {
         // One saturated pixel.
         let sat = 20 * w + 30;
         diffuse.data[3 * sat] = 1.0;
-        let mut ambient = diffuse.clone();
+        // By default the saturated pixel keeps what the network gave (here: the diffuse).
+        let mut kept = diffuse.clone();
         let n = apply_shading_ratio(
-            &mut ambient,
+            &mut kept,
             &diffuse,
             &sunlight,
             &semantic,
             &region,
             &RatioParams::default(),
         );
+        assert_eq!(n, 10 * 20 - 1, "every unsaturated sunlit pixel is replaced");
+        assert_eq!(
+            kept.data[3 * sat..3 * sat + 3],
+            diffuse.data[3 * sat..3 * sat + 3]
+        );
+        let mut ambient = diffuse.clone();
+        let fill = RatioParams {
+            fill_saturated: true,
+            ..RatioParams::default()
+        };
+        let n = apply_shading_ratio(&mut ambient, &diffuse, &sunlight, &semantic, &region, &fill);
         assert_eq!(n, 10 * 20, "every sunlit pixel is replaced or filled");
         let mut worst = 0.0f32;
         for k in (0..h * w).filter(|&k| region.data[k] && k != sat) {

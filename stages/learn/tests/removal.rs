@@ -4,7 +4,7 @@
 //! post-processed semantics):
 //! - the shipped diffuse network beats the naive `I - I_spec` by a stated PSNR margin;
 //! - the shipped ambient stage (network + shading ratio) beats the naive `I_diff - I_sunl`
-//!   over the whole image (inside the sunlit region it does not yet: printed);
+//!   inside the ground-truth sunlit region and over the whole image;
 //! - the guided high-resolution components beat bicubic upsampling against the ground
 //!   truth rendered at the high resolution.
 
@@ -80,9 +80,9 @@ fn decompose(m: &Models, rgb: &Image) -> (Image, Image, Image, Image) {
     (d, a, e.spec, e.sunlight)
 }
 
-/// The shipped ambient stage beats naive subtraction over the whole image; inside the
-/// sunlit region it does not yet (measured on 24 held-out rooms: 14.71 against 16.82 dB),
-/// so that figure is printed, not asserted.
+/// The shipped diffuse network beats naive specular subtraction by a margin, and the
+/// shipped ambient stage beats naive sunlight subtraction inside the sunlit region and
+/// over the whole image.
 #[test]
 fn removal_models_beat_naive_subtraction_on_held_out_rooms() {
     let m = models();
@@ -120,6 +120,12 @@ fn removal_models_beat_naive_subtraction_on_held_out_rooms() {
         naive_d / k
     );
     assert!(sunlit >= 2, "only {sunlit} held-out rooms have sunlight");
+    assert!(
+        net_a > naive_a,
+        "ambient {:.2} dB vs naive {:.2} dB inside the sunlit region",
+        net_a / sunlit as f64,
+        naive_a / sunlit as f64
+    );
     assert!(
         net_whole > naive_whole,
         "ambient {:.2} dB vs naive {:.2} dB over the image",

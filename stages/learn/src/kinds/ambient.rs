@@ -49,7 +49,7 @@ impl Kind for AmbientKind {
         "ambient"
     }
     fn version(&self) -> u32 {
-        2
+        3
     }
     fn description(&self) -> &'static str {
         "sunlight removal: semantic-aware inpainting of the sunlit region, shading ratio on its unsaturated pixels: ambient.png, sunlight.png"
