@@ -142,6 +142,18 @@ pub fn trivial_pipeline(manifest: &Path, out: &Path) -> Pipeline {
     }
 }
 
+/// The trivial pipeline with two last stages (ingest, then `a` and `b` on it): on NATS,
+/// each item's end joins two lineages through its ledger record.
+pub fn trivial_fanout_pipeline(manifest: &Path, out: &Path) -> Pipeline {
+    let mut p = trivial_pipeline(manifest, out);
+    p.stages = vec![
+        stage("input", "bench_ingest", None, 1),
+        stage("a", "bench_step", Some("input"), 1),
+        stage("b", "bench_step", Some("input"), 1),
+    ];
+    p
+}
+
 /// Writes a manifest of `n` ids.
 pub fn write_manifest(path: &Path, n: u64) -> std::io::Result<()> {
     let mut f = std::io::BufWriter::new(std::fs::File::create(path)?);

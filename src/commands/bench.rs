@@ -218,6 +218,10 @@ fn print_nats(
             "  samples (items settled: RSS MiB of each process, in the table's order): {}",
             curve.join(" ")
         );
+        println!(
+            "  server records: ledger item records at most {} at a sample, {} at the end; settle map chunks {}",
+            m.max_ledger_keys, m.end_ledger_keys, m.settled_keys
+        );
     }
     Ok(ExitCode::SUCCESS)
 }

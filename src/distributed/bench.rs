@@ -75,12 +75,19 @@ pub struct ProcessMemory {
     pub mib_per_100k_items: f64,
 }
 
-/// One memory sample: seconds since submission, items settled, RSS (MiB) per process.
+/// One memory sample: seconds since submission, items settled, RSS (MiB) per process, and
+/// the records the server holds for the pool (from its stream info).
 #[derive(Debug, Serialize)]
 pub struct MemorySample {
     pub seconds: f64,
     pub settled: u64,
     pub rss_mib: Vec<f64>,
+    /// Messages in the ledger bucket's stream (item records in flight).
+    pub ledger_keys: u64,
+    /// Messages in the settle map's bucket (its chunks).
+    pub settled_keys: u64,
+    /// Messages waiting or in progress in the work stream.
+    pub work_messages: u64,
 }
 
 #[derive(Debug, Serialize)]
@@ -97,6 +104,12 @@ pub struct NatsMemory {
     pub items_per_s: f64,
     /// Items settled at the warm-up sample.
     pub warmup_items: u64,
+    /// The most item records the ledger bucket held at a sample (bounded by the items in
+    /// flight), and what it held at the end.
+    pub max_ledger_keys: u64,
+    pub end_ledger_keys: u64,
+    /// Chunks of the settle map at the end.
+    pub settled_keys: u64,
     pub processes: Vec<ProcessMemory>,
     pub samples: Vec<MemorySample>,
 }
@@ -211,10 +224,14 @@ fn run_case(
             if t0.elapsed() >= next_sample {
                 let mut rss = vec![server.rss_mib()];
                 rss.extend(procs.0.iter().map(|(_, c)| rss_mib_of(c.id())));
+                let (ledger_keys, settled_keys, work_messages) = rt.block_on(server_records(&pool));
                 samples.push(MemorySample {
                     seconds: t0.elapsed().as_secs_f64(),
                     settled: s.settled,
                     rss_mib: rss,
+                    ledger_keys,
+                    settled_keys,
+                    work_messages,
                 });
                 next_sample += m.every;
             }
@@ -235,6 +252,21 @@ fn run_case(
         }
     };
     let secs = t0.elapsed().as_secs_f64();
+    if memory.is_some() {
+        // The end's records (the pool purges the last items' records after their events).
+        std::thread::sleep(Duration::from_secs(2));
+        let (ledger_keys, settled_keys, work_messages) = rt.block_on(server_records(&pool));
+        samples.push(MemorySample {
+            seconds: t0.elapsed().as_secs_f64(),
+            settled,
+            rss_mib: std::iter::once(server.rss_mib())
+                .chain(procs.0.iter().map(|(_, c)| rss_mib_of(c.id())))
+                .collect(),
+            ledger_keys,
+            settled_keys,
+            work_messages,
+        });
+    }
     let memory = memory.map(|m| {
         let mut names = vec!["nats-server".to_string()];
         names.extend(procs.0.iter().map(|(n, _)| n.clone()));
@@ -248,6 +280,22 @@ fn run_case(
         let _ = std::fs::remove_dir_all(&dir);
     }
     Ok((secs, memory))
+}
+
+/// Messages of the pool's ledger bucket, settle map bucket and work stream (0 when the
+/// server does not answer).
+async fn server_records(pool: &PoolHandles) -> (u64, u64, u64) {
+    let count = |name: String| async move {
+        match pool.js.get_stream(name).await {
+            Ok(s) => s.get_info().await.map(|i| i.state.messages).unwrap_or(0),
+            Err(_) => 0,
+        }
+    };
+    (
+        count(format!("KV_{}", pool.layout.ledger_bucket())).await,
+        count(format!("KV_{}", pool.layout.settled_bucket())).await,
+        count(pool.layout.work_stream()).await,
+    )
 }
 
 /// Memory figures of every process from the samples of a run.
@@ -292,6 +340,9 @@ fn memory_figures(
         seconds: secs,
         items_per_s: settled as f64 / secs.max(1e-9),
         warmup_items: after.first().map(|s| s.settled).unwrap_or(0),
+        max_ledger_keys: samples.iter().map(|s| s.ledger_keys).max().unwrap_or(0),
+        end_ledger_keys: samples.last().map(|s| s.ledger_keys).unwrap_or(0),
+        settled_keys: samples.last().map(|s| s.settled_keys).unwrap_or(0),
         processes,
         samples,
     }

@@ -1,13 +1,14 @@
 //! The pool of a NATS deployment (`panodecomp serve --nats`): it feeds each job's source
 //! into the work stream, counts the items' end events into the job records, and
 //! dead-letters messages the server gave up on (max-deliver advisories). Workers do the
-//! computing; the pool holds no item state, so it can restart at any time: a feed resumes
-//! from its checkpoint, and uncounted events are counted once (by stream sequence).
+//! computing; the pool holds no item state of its own, so it can restart at any time: a
+//! feed resumes from its checkpoint, and events are counted once (by the settle map,
+//! [`super::settled`], whose chunks it folds them into before it acks them).
 //!
 //! Submitting, status and cancel ([`submit_job`], [`job_status`], [`cancel_job`]) talk to
 //! NATS directly, so they work from any machine that can reach it.
 
-use super::ledger::DistLedger;
+use super::settled::{locate, Chunk, Counts, End, Fold, CHUNK};
 use super::wire::{DistJob, Event, EventKind, WorkMsg};
 use super::{op, NatsError, PoolHandles};
 use crate::job::{JobRecord, JobState};
@@ -18,7 +19,7 @@ use crate::runtime::SOURCE_STAGE;
 use crate::store::{now_ms, DeadLetter};
 use async_nats::jetstream::consumer;
 use futures::StreamExt;
-use std::collections::{BTreeMap, HashSet};
+use std::collections::{BTreeMap, HashMap, HashSet};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -163,13 +164,16 @@ async fn feed(pool: &PoolHandles, id: &str, opts: &CoordinatorOptions) -> Result
     let mut fed = start;
     let mut settled = job.settled;
     let mut last_ckpt = (fed, std::time::Instant::now());
-    let mut refused_new = 0u64;
+    // Publishes in flight: their acks are awaited together (before each checkpoint, which
+    // must count only work the server has stored).
+    let mut acks = Vec::new();
     while let Some(next) = rx.recv().await {
         if opts.stop.load(Ordering::Relaxed) {
             break;
         }
         // Back-pressure: wait while too many items of this job are in flight.
         while fed.saturating_sub(settled) >= opts.max_in_flight {
+            await_acks(&mut acks).await?;
             tokio::time::sleep(Duration::from_millis(20)).await;
             let Some(j) = pool.job(id).await? else {
                 return Ok(());
@@ -181,15 +185,22 @@ async fn feed(pool: &PoolHandles, id: &str, opts: &CoordinatorOptions) -> Result
         }
         match next {
             Ok(item) => {
-                pool.publish_work(&WorkMsg {
-                    job: id.to_string(),
-                    epoch,
-                    stage: INPUT_STAGE.into(),
-                    item,
-                    root: None,
-                    inputs: Vec::new(),
-                })
-                .await?;
+                acks.push(
+                    pool.send_work(&WorkMsg {
+                        job: id.to_string(),
+                        epoch,
+                        stage: INPUT_STAGE.into(),
+                        item,
+                        index: fed,
+                        root: None,
+                        done: BTreeMap::new(),
+                        keyed: false,
+                    })
+                    .await?,
+                );
+                if acks.len() >= FEED_WINDOW {
+                    await_acks(&mut acks).await?;
+                }
             }
             Err((entry, error)) if entry.is_empty() => {
                 // The source itself cannot be read: the job ends in error.
@@ -215,24 +226,27 @@ async fn feed(pool: &PoolHandles, id: &str, opts: &CoordinatorOptions) -> Result
                     at_ms: now_ms(),
                 };
                 let bytes = serde_json::to_vec(&d).map_err(op("encoding a dead letter"))?;
-                if pool.dead.create(&key, bytes.into()).await.is_ok() {
-                    refused_new += 1;
-                }
-                fed += 1;
-                let n = std::mem::take(&mut refused_new);
-                pool.update_job(id, |j| {
-                    let mut j = j?;
-                    j.failed += n;
-                    j.settled += 1;
-                    j.fed = j.fed.max(fed);
-                    Some(j)
-                })
-                .await?;
-                continue;
+                pool.dead
+                    .put(&key, bytes.into())
+                    .await
+                    .map_err(op("writing a dead letter"))?;
+                acks.push(
+                    pool.send_event(&Event {
+                        job: id.to_string(),
+                        epoch,
+                        item: entry,
+                        index: fed,
+                        kind: EventKind::Failed,
+                        fp: 0,
+                        keyed: false,
+                    })
+                    .await?,
+                );
             }
         }
         fed += 1;
         if fed - last_ckpt.0 >= CHECKPOINT_ITEMS || last_ckpt.1.elapsed() >= CHECKPOINT_EVERY {
+            await_acks(&mut acks).await?;
             let j = checkpoint(pool, id, epoch, fed, false).await?;
             match j {
                 Some(j) if j.record.state == JobState::Running => settled = j.settled,
@@ -242,8 +256,22 @@ async fn feed(pool: &PoolHandles, id: &str, opts: &CoordinatorOptions) -> Result
         }
     }
     let _ = reader.await;
+    await_acks(&mut acks).await?;
     if !opts.stop.load(Ordering::Relaxed) {
         checkpoint(pool, id, epoch, fed, true).await?;
+    }
+    Ok(())
+}
+
+/// Publishes of the feed in flight at most.
+const FEED_WINDOW: usize = 256;
+
+/// Waits for the server's acks of publishes in flight.
+async fn await_acks(
+    acks: &mut Vec<async_nats::jetstream::context::PublishAckFuture>,
+) -> Result<(), NatsError> {
+    for r in futures::future::join_all(acks.drain(..).map(std::future::IntoFuture::into_future)).await {
+        r.map_err(op("publishing work (ack)"))?;
     }
     Ok(())
 }
@@ -268,18 +296,26 @@ async fn checkpoint(
     .await
 }
 
-/// Counts end events into job records: each event once (by its stream sequence), the
-/// totals only for events that changed an item's final record.
+/// Counts end events into job records: folds them into each job's settle map (an item
+/// once per feed), then writes the job's totals, purges the ledger records of the items
+/// that ended, and only then acks the events.
 async fn count_events(pool: PoolHandles, stop: Arc<AtomicBool>) {
+    let mut folds: HashMap<String, JobFold> = HashMap::new();
     while !stop.load(Ordering::Relaxed) {
-        if let Err(e) = count_events_once(&pool, &stop).await {
+        if let Err(e) = count_events_once(&pool, &stop, &mut folds).await {
             tracing::warn!(error = %e, "counting events; retrying");
+            // What was cached may be behind the store now.
+            folds.clear();
             tokio::time::sleep(Duration::from_millis(500)).await;
         }
     }
 }
 
-async fn count_events_once(pool: &PoolHandles, stop: &AtomicBool) -> Result<(), NatsError> {
+async fn count_events_once(
+    pool: &PoolHandles,
+    stop: &AtomicBool,
+    folds: &mut HashMap<String, JobFold>,
+) -> Result<(), NatsError> {
     let name = pool.layout.events_consumer();
     let c = pool
         .events
@@ -298,12 +334,12 @@ async fn count_events_once(pool: &PoolHandles, stop: &AtomicBool) -> Result<(), 
     while !stop.load(Ordering::Relaxed) {
         let mut batch = c
             .fetch()
-            .max_messages(2048)
-            .expires(Duration::from_millis(500))
+            .max_messages(4096)
+            .expires(Duration::from_millis(250))
             .messages()
             .await
             .map_err(op("fetching events"))?;
-        // The server ends the request after 500 ms; a request lost with a server restart
+        // The server ends the request after 250 ms; a request lost with a server restart
         // is given up after 2 s here (async-nats itself waits 5 s more than `expires`).
         let deadline = tokio::time::Instant::now() + Duration::from_secs(2);
         let mut msgs = Vec::new();
@@ -320,30 +356,16 @@ async fn count_events_once(pool: &PoolHandles, stop: &AtomicBool) -> Result<(), 
             tokio::time::sleep(Duration::from_millis(20)).await;
             continue;
         }
-        let mut by_job: BTreeMap<String, Vec<(u64, Event)>> = BTreeMap::new();
+        let mut by_job: BTreeMap<String, Vec<Event>> = BTreeMap::new();
         for m in &msgs {
-            let seq = m.info().map(|i| i.stream_sequence).unwrap_or(0);
             match serde_json::from_slice::<Event>(&m.payload) {
-                Ok(e) => by_job.entry(e.job.clone()).or_default().push((seq, e)),
+                Ok(e) => by_job.entry(e.job.clone()).or_default().push(e),
                 Err(e) => tracing::warn!(error = %e, "unreadable event"),
             }
         }
         for (job, evs) in by_job {
-            pool.update_job(&job, |j| {
-                let mut j = j?;
-                let mut max_seq = j.applied_seq;
-                for (seq, e) in &evs {
-                    if *seq <= j.applied_seq {
-                        continue;
-                    }
-                    max_seq = max_seq.max(*seq);
-                    apply_event(&mut j, e);
-                }
-                j.applied_seq = max_seq;
-                j.settle_state();
-                Some(j)
-            })
-            .await?;
+            let f = folds.entry(job.clone()).or_default();
+            f.fold(pool, &job, &evs).await?;
         }
         for m in &msgs {
             m.ack().await.map_err(op("acking events"))?;
@@ -352,34 +374,133 @@ async fn count_events_once(pool: &PoolHandles, stop: &AtomicBool) -> Result<(), 
     Ok(())
 }
 
-fn apply_event(j: &mut DistJob, e: &Event) {
-    if e.epoch == j.epoch && e.settles {
-        j.settled += 1;
-        if e.kind == EventKind::Skipped {
-            j.skipped += 1;
+/// What the pool knows of one job's settle map: each chunk's feed and totals, and the
+/// chunks it wrote last (with their revisions).
+#[derive(Default)]
+struct JobFold {
+    loaded: bool,
+    counts: BTreeMap<u64, (u64, Counts)>,
+    recent: Vec<(u64, Chunk, u64)>,
+}
+
+/// Chunks of a job kept in the pool's memory (items settle roughly in feed order).
+const RECENT_CHUNKS: usize = 4;
+
+impl JobFold {
+    /// Reads every chunk of the job once (the totals are sums over them).
+    async fn load(&mut self, pool: &PoolHandles, job: &str, fed: u64) -> Result<(), NatsError> {
+        let mut n = 0;
+        loop {
+            match pool.chunk(job, n).await? {
+                Some((c, _)) => {
+                    self.counts.insert(n, (c.epoch, c.counts()));
+                }
+                None if n > fed / CHUNK => break,
+                None => {}
+            }
+            n += 1;
         }
+        self.loaded = true;
+        Ok(())
     }
-    if !e.changed {
-        return;
+
+    async fn fold(&mut self, pool: &PoolHandles, job: &str, evs: &[Event]) -> Result<(), NatsError> {
+        let Some(j) = pool.job(job).await? else {
+            return Ok(());
+        };
+        if !self.loaded {
+            self.load(pool, job, j.fed).await?;
+        }
+        let mut by_chunk: BTreeMap<u64, Vec<&Event>> = BTreeMap::new();
+        for e in evs.iter().filter(|e| e.epoch >= j.epoch) {
+            by_chunk.entry(locate(e.index).0).or_default().push(e);
+        }
+        let mut undead = Vec::new();
+        for (n, list) in by_chunk {
+            let mut tries = 0;
+            loop {
+                tries += 1;
+                let (mut c, rev) = match self.recent.iter().position(|r| r.0 == n) {
+                    Some(k) => {
+                        let (_, c, rev) = self.recent.remove(k);
+                        (c, rev)
+                    }
+                    None => pool.chunk(job, n).await?.unwrap_or_default(),
+                };
+                let mut settled = Vec::new();
+                for e in &list {
+                    let end = match e.kind {
+                        EventKind::Done => End::Done { fp: e.fp },
+                        EventKind::Failed => End::Failed,
+                        EventKind::Skipped => End::Skipped,
+                    };
+                    if let Fold::Settled { was_failed } = c.fold(locate(e.index).1, e.epoch, end) {
+                        settled.push((*e, was_failed));
+                    }
+                }
+                if settled.is_empty() {
+                    // Every end was a repeat: nothing to write.
+                    self.remember(n, c, rev);
+                    break;
+                }
+                match pool.put_chunk(job, n, &c, rev).await? {
+                    Some(rev) => {
+                        self.counts.insert(n, (c.epoch, c.counts()));
+                        self.remember(n, c, rev);
+                        undead.extend(
+                            settled
+                                .into_iter()
+                                .filter(|(e, was_failed)| *was_failed && e.kind == EventKind::Done)
+                                .map(|(e, _)| e.item.clone()),
+                        );
+                        break;
+                    }
+                    None if tries < 16 => continue,
+                    None => {
+                        return Err(NatsError::Op {
+                            what: format!("folding events into job {job}'s settle map"),
+                            reason: "chunk kept changing (another pool process?)".into(),
+                        })
+                    }
+                }
+            }
+        }
+        let counts = &self.counts;
+        pool.update_job(job, |j| {
+            let mut j = j?;
+            let mut t = Counts::default();
+            for (epoch, c) in counts.values() {
+                if *epoch == j.epoch {
+                    t.settled += c.settled;
+                    t.skipped += c.skipped;
+                }
+                t.done += c.done;
+                t.failed += c.failed;
+            }
+            if (t.settled, t.skipped, t.done, t.failed) == (j.settled, j.skipped, j.done, j.failed)
+            {
+                return None;
+            }
+            (j.settled, j.skipped, j.done, j.failed) = (t.settled, t.skipped, t.done, t.failed);
+            j.settle_state();
+            Some(j)
+        })
+        .await?;
+        for item in undead {
+            pool.remove_dead(job, &item).await?;
+        }
+        for e in evs.iter().filter(|e| e.keyed) {
+            pool.purge_item(job, &e.item).await?;
+        }
+        Ok(())
     }
-    match e.kind {
-        EventKind::Done => {
-            if e.prev != Some(true) {
-                j.done += 1;
-            }
-            if e.prev == Some(false) {
-                j.failed = j.failed.saturating_sub(1);
-            }
+
+    fn remember(&mut self, n: u64, c: Chunk, rev: u64) {
+        self.recent.retain(|r| r.0 != n);
+        self.recent.push((n, c, rev));
+        if self.recent.len() > RECENT_CHUNKS {
+            self.recent.remove(0);
         }
-        EventKind::Failed => {
-            if e.prev != Some(false) {
-                j.failed += 1;
-            }
-            if e.prev == Some(true) {
-                j.done = j.done.saturating_sub(1);
-            }
-        }
-        EventKind::Skipped => {}
     }
 }
 
@@ -419,12 +540,9 @@ async fn dead_letter_seq(pool: &PoolHandles, seq: u64, deliveries: u32) -> Resul
         .await
         .map_err(op("reading a message past max-deliver"))?;
     if let Ok(m) = serde_json::from_slice::<WorkMsg>(&raw.payload) {
-        let ledger: DistLedger = pool.item_ledger(&m.job, &m.item.id).await?;
+        let ledger = pool.item_ledger(&m.job, &m.item.id).await?;
         let error = ledger
-            .ledger
-            .stages
-            .get(&m.stage)
-            .and_then(|e| e.error.clone())
+            .and_then(|l| l.ledger.stages.get(&m.stage).and_then(|e| e.error.clone()))
             .unwrap_or_else(|| {
                 format!("its worker was lost (killed or crashed) during each of {deliveries} deliveries, without reporting an error")
             });

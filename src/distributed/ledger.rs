@@ -1,22 +1,26 @@
-//! Records in JetStream KV: item ledgers and job records updated with compare-and-set,
-//! the dead-letter list, and publishing work and events with de-duplication ids.
+//! Records in JetStream KV: the ledger records of items in flight and job records,
+//! updated with compare-and-set; the settle map's chunks; the dead-letter list; and
+//! publishing work (with de-duplication ids) and events.
 
-use super::wire::{DistJob, Event, EventKind, WorkMsg};
+use super::settled::{chunk_key, Chunk};
+use super::wire::{Carried, DistJob, Event, EventKind, WorkMsg};
 use super::{item_key, op, NatsError, PoolHandles};
-use crate::store::{now_ms, DeadLetter, ItemLedger, ItemRecord, LedgerEntry, StageState};
+use crate::store::{now_ms, DeadLetter, ItemLedger, LedgerEntry, StageState};
+use async_nats::jetstream::context::PublishAckFuture;
 use async_nats::jetstream::kv;
 use bytes::Bytes;
 use serde::{de::DeserializeOwned, Deserialize, Serialize};
+use std::collections::BTreeMap;
 
-/// An item's ledger in KV: the engine's [`ItemLedger`] and the feed its stage entries
-/// belong to.
+/// The ledger record of an item in flight (only items that need one: a join, a retry, a
+/// redelivery): the feed it belongs to, the stages done that were joined here, and the
+/// engine's per-stage entries (attempts, errors).
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
 pub struct DistLedger {
     pub epoch: u64,
-    /// The feed in which the item last ended (done, failed or skipped): an end repeated in
-    /// the same feed (a redelivery after the event was published) does not settle it again.
+    /// Stages done, as the work messages carried them to the join.
     #[serde(default)]
-    pub settled_epoch: u64,
+    pub done: BTreeMap<String, Carried>,
     #[serde(flatten)]
     pub ledger: ItemLedger,
 }
@@ -117,65 +121,68 @@ impl PoolHandles {
         update_json(&self.jobs, id, f).await
     }
 
-    pub async fn item_ledger(&self, job: &str, item: &str) -> Result<DistLedger, NatsError> {
-        Ok(get_json::<DistLedger>(&self.ledger, &item_key(job, item))
-            .await?
-            .map(|(l, _)| l)
-            .unwrap_or_default())
-    }
-
-    /// Updates an item's ledger with compare-and-set and returns it as stored.
-    pub async fn update_ledger<F>(
+    /// An item's ledger record, if it has one.
+    pub async fn item_ledger(
         &self,
         job: &str,
         item: &str,
-        mut f: F,
-    ) -> Result<DistLedger, NatsError>
+    ) -> Result<Option<DistLedger>, NatsError> {
+        Ok(get_json::<DistLedger>(&self.ledger, &item_key(job, item))
+            .await?
+            .map(|(l, _)| l))
+    }
+
+    /// Updates the ledger record of `m`'s item for `m`'s feed with compare-and-set and
+    /// returns it as stored: a record of an older feed is started afresh, one of a newer
+    /// feed is left alone (the caller sees that in the returned epoch).
+    pub async fn update_ledger<F>(&self, m: &WorkMsg, mut f: F) -> Result<DistLedger, NatsError>
     where
-        F: FnMut(&mut DistLedger) -> bool,
+        F: FnMut(&mut DistLedger),
     {
-        let stored = update_json::<DistLedger, _>(&self.ledger, &item_key(job, item), |old| {
-            let mut l = old.unwrap_or_default();
-            f(&mut l).then_some(l)
-        })
-        .await?;
+        let stored =
+            update_json::<DistLedger, _>(&self.ledger, &item_key(&m.job, &m.item.id), |old| {
+                let mut l = old.unwrap_or_default();
+                if l.epoch > m.epoch {
+                    return None;
+                }
+                if l.epoch < m.epoch {
+                    l = DistLedger {
+                        epoch: m.epoch,
+                        ..Default::default()
+                    };
+                }
+                f(&mut l);
+                Some(l)
+            })
+            .await?;
         Ok(stored.unwrap_or_default())
     }
 
-    /// Starts an item's feed `epoch` at its ingest: stage entries of older feeds are
-    /// dropped (their keys may belong to other content), its final record is kept.
-    pub async fn start_feed(
-        &self,
-        job: &str,
-        item: &str,
-        epoch: u64,
-    ) -> Result<DistLedger, NatsError> {
-        self.update_ledger(job, item, |l| {
-            if l.epoch >= epoch {
-                return false;
-            }
-            l.epoch = epoch;
-            l.ledger.stages.clear();
-            true
-        })
-        .await
-    }
-
-    /// Sets one stage's ledger entry for feed `epoch` (left alone when the item's ledger
-    /// belongs to another feed: the caller sees that in the returned ledger's epoch).
-    pub async fn record_stage(
+    /// Joins the stages `done` (those `m` carried, and its own) into the item's record:
+    /// returns every stage done so far in this feed (`None`: the record belongs to a newer
+    /// feed).
+    pub async fn join(
         &self,
         m: &WorkMsg,
-        entry: LedgerEntry,
-    ) -> Result<DistLedger, NatsError> {
-        self.update_ledger(&m.job, &m.item.id, |l| {
-            if l.epoch != m.epoch {
-                return false;
-            }
+        done: &BTreeMap<String, Carried>,
+    ) -> Result<Option<BTreeMap<String, Carried>>, NatsError> {
+        let l = self
+            .update_ledger(m, |l| {
+                for (k, v) in done {
+                    l.done.insert(k.clone(), v.clone());
+                }
+            })
+            .await?;
+        Ok((l.epoch == m.epoch).then_some(l.done))
+    }
+
+    /// Sets one stage's ledger entry (an error to keep, a failed stage).
+    pub async fn record_stage(&self, m: &WorkMsg, entry: LedgerEntry) -> Result<(), NatsError> {
+        self.update_ledger(m, |l| {
             l.ledger.stages.insert(m.stage.clone(), entry.clone());
-            true
         })
-        .await
+        .await?;
+        Ok(())
     }
 
     /// Counts a new attempt at `m`'s stage (a redelivered message about to compute it);
@@ -183,10 +190,7 @@ impl PoolHandles {
     /// attempt is not recorded, so a redelivery after it counts as the second.
     pub async fn begin_attempt(&self, m: &WorkMsg) -> Result<(u32, Option<String>), NatsError> {
         let mut out = (2, None);
-        self.update_ledger(&m.job, &m.item.id, |l| {
-            if l.epoch != m.epoch {
-                return false;
-            }
+        self.update_ledger(m, |l| {
             let e = l
                 .ledger
                 .stages
@@ -205,52 +209,65 @@ impl PoolHandles {
             e.state = StageState::Pending;
             e.started_ms = now_ms();
             out = (e.attempts, e.error.clone());
-            true
         })
         .await?;
         Ok(out)
     }
 
-    /// Records an item's end in feed `epoch`: its new final record (`None`: skipped, the
-    /// record stays); a done item's stage entries are dropped. Compare-and-set, so a redelivery that ends the item again learns that
-    /// it is a repeat ([`End`]).
-    pub async fn record_end(
+    /// Removes an item's ledger record completely (its stream's messages for the key: no
+    /// tombstone remains, so the server keeps no state for it).
+    pub async fn purge_item(&self, job: &str, item: &str) -> Result<(), NatsError> {
+        let subject = format!("$KV.{}.{}", self.layout.ledger_bucket(), item_key(job, item));
+        self.ledger_stream
+            .purge()
+            .filter(subject)
+            .await
+            .map_err(op("purging an item's ledger record"))?;
+        Ok(())
+    }
+
+    /// Chunk `n` of a job's settle map and its revision (`None`: not written yet).
+    pub async fn chunk(&self, job: &str, n: u64) -> Result<Option<(Chunk, u64)>, NatsError> {
+        let key = chunk_key(job, n);
+        let entry = self.settled.entry(&key).await.map_err(op("KV read"))?;
+        match entry {
+            Some(e) if e.operation == kv::Operation::Put => match Chunk::decode(&e.value) {
+                Some(c) => Ok(Some((c, e.revision))),
+                None => Err(NatsError::Op {
+                    what: format!("settle map chunk {key}"),
+                    reason: "not a chunk record".into(),
+                }),
+            },
+            _ => Ok(None),
+        }
+    }
+
+    /// Writes chunk `n` of a job's settle map if it is still at `revision` (0: absent);
+    /// `false` when another writer got there first.
+    pub async fn put_chunk(
         &self,
         job: &str,
-        item: &str,
-        epoch: u64,
-        record: Option<ItemRecord>,
-    ) -> Result<End, NatsError> {
-        let mut end = End::default();
-        self.update_ledger(job, item, |l| {
-            let same = record.as_ref().is_none_or(|record| {
-                l.ledger
-                    .record
-                    .as_ref()
-                    .is_some_and(|r| r.done == record.done && r.root_hash == record.root_hash)
-            });
-            end = End {
-                changed: !same,
-                prev: l.ledger.record.as_ref().map(|r| r.done),
-                settles: l.settled_epoch != epoch,
-            };
-            if same && !end.settles {
-                return false;
+        n: u64,
+        c: &Chunk,
+        revision: u64,
+    ) -> Result<Option<u64>, NatsError> {
+        let key = chunk_key(job, n);
+        let bytes = Bytes::from(c.encode());
+        let res = if revision == 0 {
+            self.settled.create(&key, bytes).await.map_err(|e| e.to_string())
+        } else {
+            self.settled
+                .update(&key, bytes, revision)
+                .await
+                .map_err(|e| e.to_string())
+        };
+        match res {
+            Ok(rev) => Ok(Some(rev)),
+            Err(e) => {
+                tracing::debug!(error = %e, key, "settle map chunk changed meanwhile");
+                Ok(None)
             }
-            if let (false, Some(r)) = (same, &record) {
-                l.ledger.record = Some(r.clone());
-            }
-            if record.as_ref().is_some_and(|r| r.done) {
-                // A done item keeps only its final record (what a resubmission skips by):
-                // its stage entries were for the workers and the sink, both finished, and
-                // the ledger holds one key per item for ever, so it is kept small.
-                l.ledger.stages.clear();
-            }
-            l.settled_epoch = epoch;
-            true
-        })
-        .await?;
-        Ok(end)
+        }
     }
 
     pub async fn put_dead(&self, job: &str, d: &DeadLetter) -> Result<(), NatsError> {
@@ -262,11 +279,15 @@ impl PoolHandles {
         Ok(())
     }
 
+    /// Removes an item's dead letter (purged: no tombstone remains).
     pub async fn remove_dead(&self, job: &str, item: &str) -> Result<(), NatsError> {
-        self.dead
-            .delete(item_key(job, item))
+        let subject = format!("$KV.{}.{}", self.layout.dead_bucket(), item_key(job, item));
+        self.dead_stream
+            .purge()
+            .filter(subject)
             .await
-            .map_err(op("removing a dead letter"))
+            .map_err(op("removing a dead letter"))?;
+        Ok(())
     }
 
     /// The dead-letter list of a job.
@@ -287,8 +308,9 @@ impl PoolHandles {
         Ok(out)
     }
 
-    /// Publishes work (de-duplicated by its message id) and waits for the server's ack.
-    pub async fn publish_work(&self, m: &WorkMsg) -> Result<(), NatsError> {
+    /// Sends work (de-duplicated by its message id); the returned future is the server's
+    /// ack, which the caller awaits before acking what led to this work.
+    pub async fn send_work(&self, m: &WorkMsg) -> Result<PublishAckFuture, NatsError> {
         let subject = self.layout.work_subject(&m.stage, &m.job);
         let payload = serde_json::to_vec(m).map_err(op("encoding work"))?;
         let mut headers = async_nats::HeaderMap::new();
@@ -296,29 +318,39 @@ impl PoolHandles {
         self.js
             .publish_with_headers(subject, headers, payload.into())
             .await
-            .map_err(op("publishing work"))?
+            .map_err(op("publishing work"))
+    }
+
+    /// Publishes work and waits for the server's ack.
+    pub async fn publish_work(&self, m: &WorkMsg) -> Result<(), NatsError> {
+        self.send_work(m)
+            .await?
             .await
             .map_err(op("publishing work (ack)"))?;
         Ok(())
     }
 
-    /// Publishes an item's end event (de-duplicated by its message id).
-    pub async fn publish_event(&self, e: &Event) -> Result<(), NatsError> {
+    /// Sends an item's end event; the returned future is the server's ack.
+    pub async fn send_event(&self, e: &Event) -> Result<PublishAckFuture, NatsError> {
         let payload = serde_json::to_vec(e).map_err(op("encoding an event"))?;
-        let mut headers = async_nats::HeaderMap::new();
-        headers.insert("Nats-Msg-Id", e.msg_id().as_str());
         self.js
-            .publish_with_headers(self.layout.events_subject(&e.job), headers, payload.into())
+            .publish(self.layout.events_subject(&e.job), payload.into())
             .await
-            .map_err(op("publishing an event"))?
+            .map_err(op("publishing an event"))
+    }
+
+    /// Publishes an item's end event and waits for the server's ack.
+    pub async fn publish_event(&self, e: &Event) -> Result<(), NatsError> {
+        self.send_event(e)
+            .await?
             .await
             .map_err(op("publishing an event (ack)"))?;
         Ok(())
     }
 
-    /// Dead-letters an item: its stage's ledger entry and final record say failed, the
-    /// dead-letter list gets it with `error`, and the failed event is published. The
-    /// caller writes the finished stages' files first.
+    /// Dead-letters an item: its stage's ledger entry says failed, the dead-letter list
+    /// gets it with `error`, and the failed event is published. The caller writes the
+    /// finished stages' files first.
     pub async fn dead_letter(
         &self,
         m: &WorkMsg,
@@ -346,38 +378,13 @@ impl PoolHandles {
             &DeadLetter {
                 item: m.item.id.clone(),
                 stage: m.stage.clone(),
-                error: msg.clone(),
+                error: msg,
                 attempts,
                 at_ms: now,
             },
         )
         .await?;
-        let end = self
-            .record_end(
-                &m.job,
-                &m.item.id,
-                m.epoch,
-                Some(ItemRecord {
-                    done: false,
-                    root_hash: m.root.clone().unwrap_or_default(),
-                    finished_ms: now,
-                    error: Some(msg),
-                    failed_stage: Some(m.stage.clone()),
-                }),
-            )
-            .await?;
-        self.publish_event(&Event::new(m, EventKind::Failed, end))
+        self.publish_event(&Event::new(m, EventKind::Failed, 0, true))
             .await
     }
-}
-
-/// What recording an item's end changed.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct End {
-    /// The item's final record changed (first end, or done ↔ failed).
-    pub changed: bool,
-    /// The final record's `done` before.
-    pub prev: Option<bool>,
-    /// The first end of the item in this feed (it settles the item).
-    pub settles: bool,
 }

@@ -8,13 +8,20 @@
 //!   consumer per stage id, `stage_STAGE`, filtering `NAME.work.STAGE.*`, with explicit
 //!   acks, an ack wait that workers extend with in-progress heartbeats while a stage
 //!   computes, and a max-deliver limit;
-//! - stream `NAME_events` (limits retention), subjects `NAME.events.JOB`: one event per
-//!   item when it ends (done, failed, skipped), de-duplicated by message id; the pool counts
-//!   them into the job record;
+//! - stream `NAME_events` (work-queue retention), subjects `NAME.events.JOB`: one event per
+//!   item when it ends (done, failed, skipped); the pool folds them into the job's settle
+//!   map and its totals into the job record;
 //! - KV bucket `NAME_jobs`: job records ([`wire::DistJob`]);
-//! - KV bucket `NAME_ledger`: the ledger, one key per job and item
-//!   ([`crate::store::ItemLedger`], updated with compare-and-set);
-//! - KV bucket `NAME_dead`: the dead-letter list, one key per job and item.
+//! - KV bucket `NAME_settled`: each job's settle map ([`settled`]): per item, whether it
+//!   ended in the current feed and its final record, in chunk keys of 4,096 items;
+//! - KV bucket `NAME_ledger`: per-item records of the items **in flight** that need one
+//!   ([`ledger::DistLedger`], compare-and-set): the join of a stage with several inputs
+//!   (or of several last stages), and the attempts and errors of retries and
+//!   redeliveries. An item's record is purged from the bucket's stream (no tombstone)
+//!   when its end is folded into the settle map, so the bucket holds at most the items in
+//!   flight. A linear chain of stages never writes it: each work message carries the
+//!   stages done before it ([`wire::WorkMsg::done`]);
+//! - KV bucket `NAME_dead`: the dead-letter list, one key per job and failed item.
 //!
 //! Artifacts go to a **shared folder** ([`shared::SharedArtifacts`]), not to the JetStream
 //! object store: a job's inputs and its outputs already live on a folder every worker
@@ -22,8 +29,21 @@
 //! artifacts add no new requirement there, while in the object store every artifact byte
 //! (1.5 MB per panorama and stage for the main pipeline's raw images) would pass through
 //! the NATS servers, which would then carry 1,000 workers' data traffic on top of their
-//! control traffic (see `deploy/SCALING.md`). NATS carries only small messages (a few
-//! hundred bytes per item and stage). Each worker also keeps its own sled cache
+//! control traffic (see `deploy/SCALING.md`). Small artifacts (a record of at most
+//! [`wire::INLINE_MAX`] bytes: JSON results, the trivial stages' hashes) are the exception:
+//! they travel inline in the work message of the next stage, which is published durably
+//! (and acknowledged by the server) before the stage's own message is acked, exactly when
+//! an artifact in the shared folder would have been fsynced. Such an artifact is as
+//! durable as the work that needs it, because it is part of that work: a message that
+//! survives carries its inputs, and one that is lost is redone from its upstream message,
+//! which is not acked until then. The server's ack is the durability point of every other
+//! JetStream record too (work, ledger, settle map): stored by a quorum of the stream's
+//! replicas in a cluster; on a single server, written to its file store, which survives a
+//! crash of the server process (tested: SIGKILL + restart mid-job), while a crash of the
+//! machine may lose what it had not synced yet (`sync_interval`) — and with it the acks
+//! and work of that time, so the upstream messages come back and the stages are redone.
+//! Inlining saves the fsync of a file per item and stage (4 ms on this machine's disk).
+//! Each worker also keeps its own sled cache
 //! ([`crate::store::Store`]) as a local cache in front of the shared folder.
 //!
 //! Cache keys and outputs are those of `panodecomp run`: the worker calls the engine's
@@ -35,6 +55,7 @@ pub mod coordinator;
 pub mod http;
 pub mod ledger;
 pub mod server;
+pub mod settled;
 pub mod shared;
 pub mod wire;
 pub mod worker;
@@ -160,6 +181,9 @@ impl Layout {
     pub fn ledger_bucket(&self) -> String {
         format!("{}_ledger", self.pool)
     }
+    pub fn settled_bucket(&self) -> String {
+        format!("{}_settled", self.pool)
+    }
     pub fn dead_bucket(&self) -> String {
         format!("{}_dead", self.pool)
     }
@@ -216,16 +240,21 @@ pub struct PoolHandles {
     pub events: stream::Stream,
     pub jobs: kv::Store,
     pub ledger: kv::Store,
+    pub settled: kv::Store,
     pub dead: kv::Store,
+    /// The streams of the ledger and dead-letter buckets (a purge removes a key with no
+    /// tombstone left).
+    pub ledger_stream: stream::Stream,
+    pub dead_stream: stream::Stream,
     pub delivery: Delivery,
 }
 
 /// The de-duplication window of both streams: a redelivered message republishes what its
-/// first delivery may already have published, within a few ack waits of it. The server
-/// keeps every message id of the window in memory (~5 per item), so the window is short; a
-/// duplicate past it costs repeated (cached) work, never a wrong count (items settle once,
-/// by their ledger).
-const DUPLICATE_WINDOW: Duration = Duration::from_secs(120);
+/// first delivery may already have published, about an ack wait after it. The server keeps
+/// every message id of the window in memory (one per item and stage), so the window is
+/// short: at 1,000 items/s of 4 stages, 30 s hold 120,000 ids (~20 MB). A duplicate past
+/// it costs repeated work, never a wrong count (items settle once, in the settle map).
+const DUPLICATE_WINDOW: Duration = Duration::from_secs(30);
 
 impl PoolHandles {
     /// Opens (creating when missing) the streams and buckets of a pool.
@@ -265,7 +294,18 @@ impl PoolHandles {
         };
         let jobs = open_kv(&js, bucket(layout.jobs_bucket(), 1)).await?;
         let ledger = open_kv(&js, bucket(layout.ledger_bucket(), 1)).await?;
+        let settled = open_kv(&js, bucket(layout.settled_bucket(), 1)).await?;
         let dead = open_kv(&js, bucket(layout.dead_bucket(), 1)).await?;
+        let kv_stream = |b: String| {
+            let js = js.clone();
+            async move {
+                js.get_stream(format!("KV_{b}"))
+                    .await
+                    .map_err(op("opening a KV bucket's stream"))
+            }
+        };
+        let ledger_stream = kv_stream(layout.ledger_bucket()).await?;
+        let dead_stream = kv_stream(layout.dead_bucket()).await?;
         Ok(PoolHandles {
             layout,
             js,
@@ -273,7 +313,10 @@ impl PoolHandles {
             events,
             jobs,
             ledger,
+            settled,
             dead,
+            ledger_stream,
+            dead_stream,
             delivery,
         })
     }

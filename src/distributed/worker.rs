@@ -1,31 +1,38 @@
-//! A NATS worker process: `slots` threads, each taking one message at a time from the
-//! stage consumers it serves and running that stage on that item.
+//! A NATS worker process: `slots` threads, each taking a batch of messages at a time from
+//! the stage consumers it serves and running that stage on each message's item.
 //!
 //! For one message (an item at a stage), a slot:
 //! 1. drops it when its job is gone or cancelled, or its feed is stale;
 //! 2. at the ingest stage, computes the item's root hash (reading the input file) and
-//!    acks items already recorded done with the same content (a `skipped` event);
+//!    acks items recorded done with the same content by an earlier feed (a `skipped`
+//!    event; the job's settle map, [`super::settled`], says so);
 //! 3. computes the cache key exactly as `panodecomp run` does and looks the artifact up in
 //!    its local sled cache, then in the shared folder; on a miss it loads the upstream
-//!    artifacts the same way, counts the attempt in the ledger when the message is a
+//!    artifacts (carried inline in the message, or from the local cache or the shared
+//!    folder), counts the attempt in the item's ledger record when the message is a
 //!    redelivery (and dead-letters the item past the pipeline's `retry.max_attempts`:
 //!    every earlier attempt failed or its worker died; a redelivery that finds the artifact
-//!    done, as after a server restart, is no attempt), and runs the stage, sending in-progress heartbeats
-//!    (`AckProgress`) every third of the ack wait so a long stage is not redelivered;
-//! 4. writes the artifact to the shared folder (fsynced) and its local cache, records the
-//!    stage done in the item's KV ledger (compare-and-set), publishes work for each
-//!    downstream stage whose inputs are now all done, and, when every stage is done,
-//!    writes the item's files and records it done (a `done` event);
-//! 5. only then acks the message. A failure that retrying can help is recorded and nak'ed
-//!    with the pipeline's backoff; bad input is dead-lettered at once.
+//!    done, as after a server restart, is no attempt), and runs the stage;
+//! 4. keeps a small artifact inline for the next message, or writes a large one to the
+//!    shared folder (fsynced), and to its local cache; joins the item's ledger record only
+//!    where lineages meet (a stage with several inputs, or several last stages); prepares
+//!    work for each downstream stage whose inputs are now all done and, when every stage is
+//!    done, writes the item's files and prepares its `done` event;
+//! 5. then the batch's work and events are published together, and each message is acked
+//!    once the server acked everything it led to. A failure that retrying can help is
+//!    recorded and nak'ed with the pipeline's backoff; bad input is dead-lettered at once.
 //!
 //! Every step is idempotent (content-addressed artifacts, compare-and-set ledger updates,
-//! de-duplicated publishes), so a redelivery after a crash anywhere in between repeats work
-//! but never changes a result or a count.
+//! de-duplicated publishes, an item settled once per feed), so a redelivery after a crash
+//! anywhere in between repeats work but never changes a result or a count.
+//!
+//! A batch is as large as the stage's measured cost allows ([`BATCH_BUDGET`]: one message
+//! for real stages, up to [`MAX_BATCH`] for trivial ones), and in-progress heartbeats
+//! (`AckProgress`, every third of the ack wait) cover every message of it until it is acked.
 
-use super::ledger::DistLedger;
+use super::settled::{fingerprint, locate, Chunk};
 use super::shared::SharedArtifacts;
-use super::wire::{DistJob, Event, EventKind, WorkMsg};
+use super::wire::{Carried, DistJob, Event, EventKind, WorkMsg};
 use super::{NatsError, PoolHandles};
 use crate::artifacts::Artifacts;
 use crate::job::JobState;
@@ -34,10 +41,10 @@ use crate::registry::{Registry, Stage, StageError, StageInput, StageKind, Wired}
 use crate::runtime::{
     panic_message, root_hash, stage_key, stage_salt, staging_dir, write_item_outputs,
 };
-use crate::store::{hex, now_ms, ItemRecord, LedgerEntry, StageState, Store};
+use crate::store::{encode_artifacts, hex, now_ms, LedgerEntry, StageState, Store};
 use async_nats::jetstream::{self, consumer, AckKind};
 use futures::StreamExt;
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
@@ -106,6 +113,8 @@ struct Shared {
     abort_item: Option<String>,
     /// This process's staging folder name (unique across machines).
     tmp_name: String,
+    /// Settle map chunks read for skip decisions, by (job, feed, chunk), newest last.
+    chunks: Mutex<Vec<((String, u64, u64), Option<Arc<Chunk>>)>>,
 }
 
 #[derive(Clone)]
@@ -144,6 +153,7 @@ pub fn run_worker(
             .ok()
             .filter(|s| !s.is_empty()),
         tmp_name: format!("worker-{:016x}", rand::random::<u64>()),
+        chunks: Mutex::new(Vec::new()),
     });
     if let Some(stages) = &shared.fixed_stages {
         let mut list = Vec::new();
@@ -191,8 +201,25 @@ fn order_consumers(list: &mut [ConsumerRef]) {
     list.sort_by_key(|c| (c.stage == crate::pipeline::INPUT_STAGE, c.stage.clone()));
 }
 
+/// The wall time one batch should take at most: its messages wait for each other (and
+/// their acks for the whole batch), so it stays far below any ack wait.
+const BATCH_BUDGET: Duration = Duration::from_millis(50);
+/// Messages of one batch at most.
+const MAX_BATCH: usize = 64;
+
+/// The batch size for a stage whose messages took `cost` seconds each (1 until measured).
+fn batch_size(cost: Option<f64>) -> usize {
+    match cost {
+        Some(c) if c > 0.0 => ((BATCH_BUDGET.as_secs_f64() / c) as usize).clamp(1, MAX_BATCH),
+        Some(_) => MAX_BATCH,
+        None => 1,
+    }
+}
+
 fn slot_loop(s: &Arc<Shared>) {
     let mut prepared: HashMap<(String, String), Prepared> = HashMap::new();
+    // Seconds per message, per stage (moving average).
+    let mut cost: HashMap<String, f64> = HashMap::new();
     let mut idle = Duration::from_millis(2);
     while !s.stop.load(Ordering::Relaxed) {
         let consumers = match s.consumers() {
@@ -205,25 +232,29 @@ fn slot_loop(s: &Arc<Shared>) {
         };
         let mut got = None;
         for c in &consumers {
-            match s.rt.block_on(fetch_one(&c.consumer)) {
-                Ok(Some(m)) => {
-                    got = Some(m);
+            let n = batch_size(cost.get(&c.stage).copied());
+            match s.rt.block_on(fetch_batch(&c.consumer, n)) {
+                Ok(msgs) if !msgs.is_empty() => {
+                    got = Some((c.stage.clone(), msgs));
                     break;
                 }
-                Ok(None) => {}
+                Ok(_) => {}
                 Err(e) => {
                     tracing::debug!(stage = %c.stage, error = %e, "fetch failed");
                 }
             }
         }
         match got {
-            Some(msg) => {
+            Some((stage, msgs)) => {
                 idle = Duration::from_millis(2);
-                if let Err(e) = s.handle(msg, &mut prepared) {
-                    // NATS unreachable or similar: the message is not acked and comes back.
-                    tracing::warn!(error = %e, "message left for redelivery");
+                let (n, t0) = (msgs.len(), Instant::now());
+                if !s.handle_batch(msgs, &mut prepared) {
+                    // NATS unreachable or similar: what was not acked comes back.
                     std::thread::sleep(Duration::from_millis(200));
                 }
+                let per = t0.elapsed().as_secs_f64() / n as f64;
+                let c = cost.entry(stage).or_insert(per);
+                *c = 0.7 * *c + 0.3 * per;
             }
             None => {
                 std::thread::sleep(idle);
@@ -234,35 +265,46 @@ fn slot_loop(s: &Arc<Shared>) {
 }
 
 /// How long one fetch may take before it is given up and issued again. A fetch is a
-/// request the server answers at once (a message or "none"), but async-nats' `fetch` has no
-/// deadline of its own: a request lost with a server restart (sent to the old connection,
-/// or held by a server that was then killed) is never answered, and without this bound the
-/// slot waited for it for ever while the restarted server held the job's work.
+/// request the server answers at once (the messages it has, then "no more"), but
+/// async-nats' `fetch` has no deadline of its own: a request lost with a server restart
+/// (sent to the old connection, or held by a server that was then killed) is never
+/// answered, and without this bound the slot waited for it for ever while the restarted
+/// server held the job's work.
 const FETCH_TIMEOUT: Duration = Duration::from_secs(5);
 
-/// One message if the consumer has one now.
-async fn fetch_one(
+/// Up to `n` messages the consumer has now.
+async fn fetch_batch(
     c: &consumer::Consumer<consumer::pull::Config>,
-) -> Result<Option<jetstream::Message>, NatsError> {
+    n: usize,
+) -> Result<Vec<jetstream::Message>, NatsError> {
+    let mut out = Vec::new();
     let fetch = async {
         let mut batch = c
             .fetch()
-            .max_messages(1)
+            .max_messages(n)
             .messages()
             .await
             .map_err(super::op("fetching work"))?;
-        match batch.next().await {
-            Some(Ok(m)) => Ok(Some(m)),
-            Some(Err(e)) => Err(super::op("fetching work")(e)),
-            None => Ok(None),
+        while let Some(m) = batch.next().await {
+            match m {
+                Ok(m) => out.push(m),
+                Err(e) if out.is_empty() => return Err(super::op("fetching work")(e)),
+                Err(_) => break,
+            }
         }
+        Ok(())
     };
-    tokio::time::timeout(FETCH_TIMEOUT, fetch)
-        .await
-        .map_err(|_| NatsError::Op {
+    let res = tokio::time::timeout(FETCH_TIMEOUT, fetch).await;
+    match res {
+        Ok(Ok(())) => Ok(out),
+        // Messages already in hand are handled; the rest of the batch comes back.
+        Ok(Err(_)) | Err(_) if !out.is_empty() => Ok(out),
+        Ok(Err(e)) => Err(e),
+        Err(_) => Err(NatsError::Op {
             what: "fetching work".into(),
             reason: format!("no answer within {FETCH_TIMEOUT:?} (server restarted?)"),
-        })?
+        }),
+    }
 }
 
 fn parse_key(h: &str) -> Option<[u8; 32]> {
@@ -276,16 +318,18 @@ fn parse_key(h: &str) -> Option<[u8; 32]> {
     Some(out)
 }
 
-/// Sends `AckProgress` for a message every `every` until dropped.
+/// Sends `AckProgress` for messages every `every` until dropped.
 struct Heartbeat(tokio::task::JoinHandle<()>);
 
 impl Heartbeat {
-    fn start(rt: &tokio::runtime::Handle, msg: Arc<jetstream::Message>, every: Duration) -> Self {
+    fn start(rt: &tokio::runtime::Handle, msgs: Vec<jetstream::Message>, every: Duration) -> Self {
         Heartbeat(rt.spawn(async move {
             loop {
                 tokio::time::sleep(every).await;
-                if let Err(e) = msg.ack_with(AckKind::Progress).await {
-                    tracing::debug!(error = %e, "heartbeat failed");
+                for msg in &msgs {
+                    if let Err(e) = msg.ack_with(AckKind::Progress).await {
+                        tracing::debug!(error = %e, "heartbeat failed");
+                    }
                 }
             }
         }))
@@ -297,6 +341,18 @@ impl Drop for Heartbeat {
         self.0.abort();
     }
 }
+
+/// What handling one message leads to: work and events to publish, then its ack (`None`:
+/// left unacked, for redelivery).
+#[derive(Default)]
+struct Outcome {
+    work: Vec<WorkMsg>,
+    events: Vec<Event>,
+    ack: Option<AckKind>,
+}
+
+/// Settle map chunks a worker keeps for skip decisions.
+const CACHED_CHUNKS: usize = 4;
 
 impl Shared {
     fn consumers(&self) -> Result<Vec<ConsumerRef>, NatsError> {
@@ -333,16 +389,124 @@ impl Shared {
         Ok(j)
     }
 
-    fn ack(&self, msg: &jetstream::Message) -> Result<(), NatsError> {
-        self.rt
-            .block_on(msg.ack())
-            .map_err(super::op("acking work"))
-    }
-
-    fn drop_msg(&self, msg: &jetstream::Message, why: &str) -> Result<(), NatsError> {
+    fn drop_msg(&self, out: &mut Outcome, why: &str) -> Result<(), NatsError> {
         tracing::info!(why, "dropping work message");
         self.counters.dropped.fetch_add(1, Ordering::Relaxed);
-        self.ack(msg)
+        out.ack = Some(AckKind::Ack);
+        Ok(())
+    }
+
+    /// Handles a batch of messages of one stage, then publishes what they led to and acks
+    /// each message whose publishes the server acked. `false` when NATS failed.
+    fn handle_batch(
+        &self,
+        msgs: Vec<jetstream::Message>,
+        prepared: &mut HashMap<(String, String), Prepared>,
+    ) -> bool {
+        let _hb = Heartbeat::start(&self.rt, msgs.clone(), self.pool.delivery.ack_wait / 3);
+        let mut pending = Vec::with_capacity(msgs.len());
+        let mut ok = true;
+        for msg in msgs {
+            // A redelivered message (its earlier worker may have died on it) is handled
+            // alone: what the batch did before it is acked first, and it is acked at once,
+            // so a poison item in the batch costs no other item an attempt more than once.
+            let alone = msg.info().is_ok_and(|i| i.delivered > 1);
+            if alone {
+                ok &= self.flush(std::mem::take(&mut pending));
+            }
+            let mut out = Outcome::default();
+            if let Err(e) = self.handle(&msg, prepared, &mut out) {
+                // NATS is unreachable or similar: this message and the rest of the batch
+                // are left for redelivery.
+                tracing::warn!(error = %e, "messages left for redelivery");
+                ok = false;
+                break;
+            }
+            pending.push((msg, out));
+            if alone {
+                ok &= self.flush(std::mem::take(&mut pending));
+            }
+        }
+        ok &= self.flush(pending);
+        ok
+    }
+
+    /// Publishes what handled messages led to, waits for the server's acks together, then
+    /// acks each message whose publishes were all acknowledged. `false` when NATS failed.
+    fn flush(&self, outs: Vec<(jetstream::Message, Outcome)>) -> bool {
+        if outs.is_empty() {
+            return true;
+        }
+        let pool = &self.pool;
+        let mut ok = true;
+        self.rt.block_on(async {
+            // Send everything, then wait for the server's acks together (each ack has its
+            // own deadline, so an outage costs one deadline, not one per publish).
+            let mut acks = Vec::new();
+            let mut failed = vec![false; outs.len()];
+            for (k, (_, out)) in outs.iter().enumerate() {
+                for w in &out.work {
+                    match pool.send_work(w).await {
+                        Ok(a) => acks.push((k, a)),
+                        Err(e) => {
+                            tracing::warn!(error = %e, "publishing work");
+                            failed[k] = true;
+                        }
+                    }
+                }
+                for e in &out.events {
+                    match pool.send_event(e).await {
+                        Ok(a) => acks.push((k, a)),
+                        Err(e) => {
+                            tracing::warn!(error = %e, "publishing an event");
+                            failed[k] = true;
+                        }
+                    }
+                }
+            }
+            let results =
+                futures::future::join_all(acks.into_iter().map(|(k, a)| async move { (k, a.await) }))
+                    .await;
+            for (k, r) in results {
+                if let Err(e) = r {
+                    tracing::warn!(error = %e, "publish not acknowledged");
+                    failed[k] = true;
+                }
+            }
+            for ((msg, out), failed) in outs.into_iter().zip(failed) {
+                match out.ack {
+                    Some(kind) if !failed => {
+                        if let Err(e) = msg.ack_with(kind).await {
+                            tracing::warn!(error = %e, "acking work");
+                            ok = false;
+                        }
+                    }
+                    Some(_) => ok = false,
+                    None => {}
+                }
+            }
+        });
+        ok
+    }
+
+    /// The artifacts of `m`'s stage as the item's ledger record has them (an earlier
+    /// delivery got as far as a join before the message came back).
+    fn recorded(
+        &self,
+        m: &WorkMsg,
+        shared: &SharedArtifacts,
+        root: &[u8; 32],
+        key: &[u8; 32],
+    ) -> Option<Artifacts> {
+        let l = match self.rt.block_on(self.pool.item_ledger(&m.job, &m.item.id)) {
+            Ok(l) => l?,
+            Err(e) => {
+                tracing::debug!(error = %e, "reading an item's ledger record");
+                return None;
+            }
+        };
+        let c = l.done.get(&m.stage).filter(|c| l.epoch == m.epoch && c.key == hex(key))?;
+        self.carried_artifact(shared, root, c)
     }
 
     /// An artifact from the local cache or the shared folder.
@@ -360,6 +524,20 @@ impl Shared {
         Some(a)
     }
 
+    /// A finished stage's artifacts: inline in what the message carried, else from the
+    /// local cache or the shared folder.
+    fn carried_artifact(
+        &self,
+        shared: &SharedArtifacts,
+        root: &[u8; 32],
+        c: &Carried,
+    ) -> Option<Artifacts> {
+        if c.inline.is_some() {
+            return c.artifacts();
+        }
+        self.artifact(shared, root, &parse_key(&c.key)?)
+    }
+
     fn cache_locally(&self, root: &[u8; 32], key: &[u8; 32], a: &Artifacts) {
         match self.store.prepare_artifacts(a) {
             Ok(record) => {
@@ -371,14 +549,38 @@ impl Shared {
         }
     }
 
-    /// Writes the files of the item's finished stages (by the ledger's cache keys).
+    /// Whether an earlier feed recorded the item in slot `index` done with fingerprint `fp`.
+    fn done_before(&self, job: &str, epoch: u64, index: u64, fp: u64) -> Result<bool, NatsError> {
+        let (n, slot) = locate(index);
+        let key = (job.to_string(), epoch, n);
+        let cached = lock(&self.chunks)
+            .iter()
+            .find(|(k, _)| *k == key)
+            .map(|(_, c)| c.clone());
+        let chunk = match cached {
+            Some(c) => c,
+            None => {
+                let c = self.rt.block_on(self.pool.chunk(job, n))?.map(|(c, _)| Arc::new(c));
+                let mut g = lock(&self.chunks);
+                g.retain(|(k, _)| *k != key);
+                g.push((key, c.clone()));
+                if g.len() > CACHED_CHUNKS {
+                    g.remove(0);
+                }
+                c
+            }
+        };
+        Ok(chunk.is_some_and(|c| c.done_with(slot, fp)))
+    }
+
+    /// Writes the files of the item's finished stages.
     fn sink(
         &self,
         job: &DistJob,
         shared: &SharedArtifacts,
         root: &[u8; 32],
         item: &str,
-        ledger: &DistLedger,
+        done: &BTreeMap<String, Carried>,
     ) -> Result<(), String> {
         let p = &job.record.pipeline;
         let mut arts: Vec<(String, Option<Artifacts>)> = Vec::new();
@@ -386,14 +588,10 @@ impl Shared {
             if !p.sink.stages.as_ref().is_none_or(|l| l.contains(&st.id)) {
                 continue;
             }
-            let a = ledger
-                .ledger
-                .stages
+            let a = done
                 .get(&st.id)
-                .filter(|e| e.state == StageState::Done)
-                .and_then(|e| parse_key(&e.cache_key))
-                .map(|k| {
-                    self.artifact(shared, root, &k).ok_or_else(|| {
+                .map(|c| {
+                    self.carried_artifact(shared, root, c).ok_or_else(|| {
                         format!(
                             "the artifact of stage `{}` is missing from the shared folder",
                             st.id
@@ -416,7 +614,7 @@ impl Shared {
     /// Dead-letters the item of `m` (writing its finished stages' files first) and acks.
     fn dead_letter(
         &self,
-        msg: &jetstream::Message,
+        out: &mut Outcome,
         job: &DistJob,
         m: &WorkMsg,
         attempts: u32,
@@ -425,41 +623,48 @@ impl Shared {
         tracing::warn!(item = %m.item.id, stage = %m.stage, %error, "item failed");
         let shared = SharedArtifacts::new(&job.artifacts);
         if let Some(root) = m.root.as_deref().and_then(parse_key) {
-            let ledger = self
+            let mut done = m.done.clone();
+            if let Some(l) = self
                 .rt
-                .block_on(self.pool.item_ledger(&m.job, &m.item.id))?;
-            if let Err(e) = self.sink(job, &shared, &root, &m.item.id, &ledger) {
+                .block_on(self.pool.item_ledger(&m.job, &m.item.id))?
+                .filter(|l| l.epoch == m.epoch)
+            {
+                done.extend(l.done);
+            }
+            if let Err(e) = self.sink(job, &shared, &root, &m.item.id, &done) {
                 tracing::warn!(error = %e, "writing the finished stages of a failed item");
             }
         }
         self.rt
             .block_on(self.pool.dead_letter(m, attempts, error))?;
         self.counters.failed.fetch_add(1, Ordering::Relaxed);
-        self.ack(msg)
+        out.ack = Some(AckKind::Ack);
+        Ok(())
     }
 
     fn handle(
         &self,
-        msg: jetstream::Message,
+        msg: &jetstream::Message,
         prepared: &mut HashMap<(String, String), Prepared>,
+        out: &mut Outcome,
     ) -> Result<(), NatsError> {
         let delivered = msg.info().map(|i| i.delivered.max(1) as u32).unwrap_or(1);
         let m: WorkMsg = match serde_json::from_slice(&msg.payload) {
             Ok(m) => m,
-            Err(e) => return self.drop_msg(&msg, &format!("unreadable work message: {e}")),
+            Err(e) => return self.drop_msg(out, &format!("unreadable work message: {e}")),
         };
         let Some(job) = self.job(&m.job)? else {
-            return self.drop_msg(&msg, "job not found");
+            return self.drop_msg(out, "job not found");
         };
         if job.record.state == JobState::Cancelled {
-            return self.drop_msg(&msg, "job cancelled");
+            return self.drop_msg(out, "job cancelled");
         }
         if m.epoch < job.epoch {
-            return self.drop_msg(&msg, "work of an earlier feed of the job");
+            return self.drop_msg(out, "work of an earlier feed of the job");
         }
         let pipeline: &Pipeline = &job.record.pipeline;
         let Some(si) = pipeline.stages.iter().position(|s| s.id == m.stage) else {
-            return self.drop_msg(&msg, "stage not in the job's pipeline");
+            return self.drop_msg(out, "stage not in the job's pipeline");
         };
         let spec = &pipeline.stages[si];
         let max_attempts = pipeline
@@ -468,6 +673,9 @@ impl Shared {
             .min((self.pool.delivery.max_deliver - 1).max(1) as u32)
             .max(1);
         let shared = SharedArtifacts::new(&job.artifacts);
+        // A redelivered message may have left the item a ledger record (its attempts):
+        // the item's end purges it.
+        let mut keyed = m.keyed || delivered > 1;
 
         // Root hash (the ingest stage reads the input).
         let mut m = m;
@@ -475,7 +683,7 @@ impl Shared {
         let root = match m.root.as_deref() {
             Some(h) => match parse_key(h) {
                 Some(r) => r,
-                None => return self.drop_msg(&msg, "bad root hash"),
+                None => return self.drop_msg(out, "bad root hash"),
             },
             None => {
                 let (r, bytes) = root_hash(&m.item);
@@ -484,29 +692,13 @@ impl Shared {
                 r
             }
         };
-        if spec.inputs.is_empty() {
-            let ledger = self
-                .rt
-                .block_on(self.pool.start_feed(&m.job, &m.item.id, m.epoch))?;
-            if ledger.epoch != m.epoch {
-                return self.drop_msg(&msg, "work of an earlier feed of the item");
-            }
-            if ledger
-                .ledger
-                .record
-                .as_ref()
-                .is_some_and(|r| r.done && r.root_hash == hex(&root))
-            {
-                let end = self
-                    .rt
-                    .block_on(self.pool.record_end(&m.job, &m.item.id, m.epoch, None))?;
-                self.rt.block_on(self.pool.publish_event(&Event::new(
-                    &m,
-                    EventKind::Skipped,
-                    end,
-                )))?;
-                return self.ack(&msg);
-            }
+        let fp = fingerprint(&m.item.id, &hex(&root));
+        // An item done with the same content in an earlier feed is skipped (the first
+        // feed has nothing to skip).
+        if spec.inputs.is_empty() && m.epoch > 1 && self.done_before(&m.job, m.epoch, m.index, fp)? {
+            out.events.push(Event::new(&m, EventKind::Skipped, fp, keyed));
+            out.ack = Some(AckKind::Ack);
+            return Ok(());
         }
 
         // The stage, prepared once per slot and job.
@@ -514,34 +706,39 @@ impl Shared {
         if !prepared.contains_key(&pkey) {
             let prep = match self.prepare(spec) {
                 Ok(p) => p,
-                Err(e) => return self.dead_letter(&msg, &job, &m, delivered, e),
+                Err(e) => return self.dead_letter(out, &job, &m, delivered, e),
             };
             prepared.insert(pkey.clone(), prep);
         }
         let Some(prep) = prepared.get_mut(&pkey) else {
             return Ok(());
         };
-        // The keys of the input stages (in the order of `inputs`), then of the wired ports.
+        // The keys of the input stages, then of the wired ports.
         let mut input_keys: HashMap<&str, [u8; 32]> = HashMap::new();
-        for (id, h) in spec.inputs.iter().zip(&m.inputs) {
-            match parse_key(h) {
+        for id in &spec.inputs {
+            match m.done.get(id).and_then(|c| parse_key(&c.key)) {
                 Some(k) => input_keys.insert(id.as_str(), k),
-                None => return self.drop_msg(&msg, "bad input key"),
+                None => return self.drop_msg(out, "an input stage's key is missing"),
             };
         }
         let mut bound = Vec::new();
         for (port, stage, artifact) in &prep.bindings {
             match input_keys.get(stage.as_str()) {
                 Some(k) => bound.push((port.as_str(), *k, artifact.as_str())),
-                None => return self.drop_msg(&msg, "a wired input's key is missing"),
+                None => return self.drop_msg(out, "a wired input's key is missing"),
             }
         }
         let key = stage_key(&prep.salt, &root, !spec.inputs.is_empty(), &bound);
-        let t0 = Instant::now();
         let mut was_cached = true;
         // This delivery's attempt: the ledger's count when it computes, else the delivery.
         let mut attempt = delivered;
-        let artifacts = match self.artifact(&shared, &root, &key) {
+        let found = self.artifact(&shared, &root, &key).or_else(|| {
+            // A redelivery whose stage an earlier delivery finished is no attempt.
+            (delivered > 1)
+                .then(|| self.recorded(&m, &shared, &root, &key))
+                .flatten()
+        });
+        let artifacts = match found {
             Some(a) => a,
             None => {
                 was_cached = false;
@@ -550,9 +747,10 @@ impl Shared {
                 for (port, stage, artifact) in &prep.bindings {
                     let a = match fetched.get(stage.as_str()) {
                         Some(a) => Some(a.clone()),
-                        None => input_keys
+                        None => m
+                            .done
                             .get(stage.as_str())
-                            .and_then(|k| self.artifact(&shared, &root, k))
+                            .and_then(|c| self.carried_artifact(&shared, &root, c))
                             .map(Arc::new),
                     };
                     match a {
@@ -572,7 +770,7 @@ impl Shared {
                                 shared.dir().display()
                             ));
                             return self.retry_or_fail(
-                                &msg,
+                                out,
                                 &job,
                                 &m,
                                 delivered,
@@ -594,7 +792,7 @@ impl Shared {
                                 n - 1
                             )
                         });
-                        return self.dead_letter(&msg, &job, &m, n - 1, error);
+                        return self.dead_letter(out, &job, &m, n - 1, error);
                     }
                     attempt = n;
                 }
@@ -602,97 +800,79 @@ impl Shared {
                     eprintln!("fault injection: aborting on item {}", m.item.id);
                     std::process::abort();
                 }
-                let msg_arc = Arc::new(msg.clone());
-                let _hb = Heartbeat::start(&self.rt, msg_arc, self.pool.delivery.ack_wait / 3);
                 let result = compute(prep, &m, content.as_deref(), &upstream);
                 match result {
                     Ok(a) => a,
                     Err(e) => {
-                        return self.retry_or_fail(&msg, &job, &m, attempt, max_attempts, e, &key)
+                        return self.retry_or_fail(out, &job, &m, attempt, max_attempts, e, &key)
                     }
                 }
             }
         };
-        if !was_cached {
+        // Small artifacts travel inline with the item's next work; large ones go to the
+        // shared folder (fsynced) before anything refers to them.
+        // (A large artifact found in the local cache may have come from another job's
+        // shared folder: `put` is a no-op when this job's folder has it.)
+        let record = encode_artifacts(&artifacts);
+        let me = Carried::new(&key, &record);
+        if me.inline.is_none() {
             if let Err(e) = shared.put(&key, &artifacts) {
                 let e = StageError::Transient(format!(
                     "writing the shared folder {}: {e}",
                     shared.dir().display()
                 ));
-                return self.retry_or_fail(&msg, &job, &m, attempt, max_attempts, e, &key);
+                return self.retry_or_fail(out, &job, &m, attempt, max_attempts, e, &key);
             }
+        }
+        if !was_cached {
             self.cache_locally(&root, &key, &artifacts);
             self.counters.computed.fetch_add(1, Ordering::Relaxed);
         } else {
             self.counters.cached.fetch_add(1, Ordering::Relaxed);
         }
-        let entry = LedgerEntry {
-            state: StageState::Done,
-            attempts: if was_cached { 0 } else { attempt },
-            error: None,
-            started_ms: 0,
-            finished_ms: now_ms(),
-            duration_ms: t0.elapsed().as_secs_f64() * 1e3,
-            cache_key: hex(&key),
-            cached: was_cached,
-        };
-        let ledger = self.rt.block_on(self.pool.record_stage(&m, entry))?;
-        if ledger.epoch != m.epoch {
-            return self.drop_msg(&msg, "work of an earlier feed of the item");
+        let mut done = m.done.clone();
+        done.insert(m.stage.clone(), me);
+        // Lineages meet in the item's ledger record: at a downstream stage with several
+        // inputs, or at the end when the item has several last stages.
+        let downstream: Vec<&crate::pipeline::StageSpec> = pipeline
+            .stages
+            .iter()
+            .filter(|d| d.inputs.iter().any(|i| *i == m.stage))
+            .collect();
+        let all_done = |d: &BTreeMap<String, Carried>| pipeline.stages.iter().all(|s| d.contains_key(&s.id));
+        let join = downstream.iter().any(|d| d.inputs.len() > 1)
+            || (downstream.is_empty() && !all_done(&done));
+        if join {
+            match self.rt.block_on(self.pool.join(&m, &done))? {
+                Some(all) => done = all,
+                None => return self.drop_msg(out, "work of an earlier feed of the item"),
+            }
+            keyed = true;
         }
-        // Downstream stages whose inputs are all done.
-        let done_key = |id: &str| {
-            ledger
-                .ledger
-                .stages
-                .get(id)
-                .filter(|e| e.state == StageState::Done)
-                .map(|e| e.cache_key.clone())
-        };
-        for d in pipeline.downstream(&m.stage) {
-            let Some(dspec) = pipeline.stages.iter().find(|s| s.id == d) else {
-                continue;
-            };
-            let keys: Option<Vec<String>> = dspec.inputs.iter().map(|i| done_key(i)).collect();
-            if let Some(inputs) = keys {
-                self.rt.block_on(self.pool.publish_work(&WorkMsg {
+        for d in downstream {
+            if d.inputs.iter().all(|i| done.contains_key(i)) {
+                out.work.push(WorkMsg {
                     job: m.job.clone(),
                     epoch: m.epoch,
-                    stage: d.clone(),
+                    stage: d.id.clone(),
                     item: m.item.clone(),
+                    index: m.index,
                     root: m.root.clone(),
-                    inputs,
-                }))?;
+                    done: done.clone(),
+                    keyed,
+                });
             }
         }
         // The item's end.
-        if pipeline.stages.iter().all(|s| done_key(&s.id).is_some()) {
-            if let Err(e) = self.sink(&job, &shared, &root, &m.item.id, &ledger) {
+        if all_done(&done) {
+            if let Err(e) = self.sink(&job, &shared, &root, &m.item.id, &done) {
                 let e = StageError::Transient(format!("sink: {e}"));
-                return self.retry_or_fail(&msg, &job, &m, attempt, max_attempts, e, &key);
+                return self.retry_or_fail(out, &job, &m, attempt, max_attempts, e, &key);
             }
-            let end = self.rt.block_on(self.pool.record_end(
-                &m.job,
-                &m.item.id,
-                m.epoch,
-                Some(ItemRecord {
-                    done: true,
-                    root_hash: hex(&root),
-                    finished_ms: now_ms(),
-                    error: None,
-                    failed_stage: None,
-                }),
-            ))?;
-            if end.prev == Some(false) {
-                self.rt
-                    .block_on(self.pool.remove_dead(&m.job, &m.item.id))?;
-            }
-            self.rt.block_on(
-                self.pool
-                    .publish_event(&Event::new(&m, EventKind::Done, end)),
-            )?;
+            out.events.push(Event::new(&m, EventKind::Done, fp, keyed));
         }
-        self.ack(&msg)
+        out.ack = Some(AckKind::Ack);
+        Ok(())
     }
 
     fn prepare(&self, spec: &crate::pipeline::StageSpec) -> Result<Prepared, String> {
@@ -733,7 +913,7 @@ impl Shared {
     #[allow(clippy::too_many_arguments)]
     fn retry_or_fail(
         &self,
-        msg: &jetstream::Message,
+        out: &mut Outcome,
         job: &DistJob,
         m: &WorkMsg,
         attempt: u32,
@@ -761,12 +941,10 @@ impl Shared {
                     .backoff_ms
                     .saturating_mul(1 << (attempt.max(1) - 1).min(16)),
             );
-            return self
-                .rt
-                .block_on(msg.ack_with(AckKind::Nak(Some(delay))))
-                .map_err(super::op("nak"));
+            out.ack = Some(AckKind::Nak(Some(delay)));
+            return Ok(());
         }
-        self.dead_letter(msg, job, m, attempt, e.to_string())
+        self.dead_letter(out, job, m, attempt, e.to_string())
     }
 }
 

@@ -97,7 +97,19 @@ impl Cluster {
 
     /// Starts a worker process of `pool` with its own cache folder `name`.
     pub fn worker(&mut self, pool: &str, name: &str, env: &[(&str, &str)]) -> usize {
+        self.worker_with(pool, name, env, &[])
+    }
+
+    /// [`Cluster::worker`] with extra `worker` flags.
+    pub fn worker_with(
+        &mut self,
+        pool: &str,
+        name: &str,
+        env: &[(&str, &str)],
+        extra: &[&str],
+    ) -> usize {
         let mut args = vec!["worker".to_string()];
+        args.extend(extra.iter().map(|a| a.to_string()));
         args.extend(self.conn(pool));
         args.extend([
             "--state".into(),

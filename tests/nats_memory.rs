@@ -1,0 +1,113 @@
+//! The NATS side's state stays bounded by the items in flight, not by the items seen: a
+//! 20,000-item manifest through trivial stages whose two last stages join in each item's
+//! ledger record, against a real nats-server. The ledger bucket never holds more records
+//! than the pool lets items be in flight (plus one batch of events being folded), holds
+//! none at the end, and the settle map is 5 chunk keys. Submitting the finished job again
+//! skips every item by that map. (The 1,000,000-item memory run is a benchmark:
+//! `panodecomp bench --nats --nats-memory-items 1000000`.)
+
+mod common;
+
+use common::nats::{available, Cluster};
+use common::tmpdir;
+use panodecomp::distributed::coordinator::submit_job;
+use panodecomp::distributed::settled::CHUNK;
+use panodecomp::distributed::{connect, Credentials, Delivery, Layout, PoolHandles};
+use std::time::{Duration, Instant};
+
+const ITEMS: u64 = 20_000;
+const MAX_IN_FLIGHT: u64 = 512;
+/// Events the pool folds in one batch at most (`coordinator::count_events_once`).
+const EVENT_BATCH: u64 = 4096;
+
+async fn messages(pool: &PoolHandles, stream: String) -> u64 {
+    let s = pool.js.get_stream(stream).await.expect("stream");
+    s.get_info().await.expect("stream info").state.messages
+}
+
+#[test]
+fn ledger_records_are_bounded_by_the_items_in_flight() {
+    if !available() {
+        return;
+    }
+    let dir = tmpdir("nats-memory");
+    let mut c = Cluster::start(&dir);
+    c.pool_with("pm", &["--max-in-flight", &MAX_IN_FLIGHT.to_string()]);
+    c.worker_with("pm", "w1", &[], &["--bench-kinds"]);
+    c.worker_with("pm", "w2", &[], &["--bench-kinds"]);
+    let manifest = dir.join("items.txt");
+    panodecomp::bench::write_manifest(&manifest, ITEMS).expect("manifest");
+    let pipeline = panodecomp::bench::trivial_fanout_pipeline(&manifest, &dir.join("out"));
+
+    let rt = tokio::runtime::Runtime::new().expect("rt");
+    let creds = Credentials::from_file(&c.server.creds).expect("creds");
+    let pool = rt.block_on(async {
+        let client = connect(&c.server.url(), Some(&creds), "test")
+            .await
+            .expect("connect");
+        PoolHandles::open(client, Layout::new("pm").expect("layout"), Delivery::default())
+            .await
+            .expect("pool handles")
+    });
+    let ledger = format!("KV_{}", pool.layout.ledger_bucket());
+    let settled = format!("KV_{}", pool.layout.settled_bucket());
+    let run = |expect_skipped: u64| {
+        let (id, _) = rt
+            .block_on(submit_job(
+                &pool,
+                pipeline.clone(),
+                String::new(),
+                dir.join("artifacts"),
+            ))
+            .expect("submit");
+        let t0 = Instant::now();
+        let mut most = 0;
+        let job = loop {
+            let j = rt.block_on(pool.job(&id)).expect("job").expect("job record");
+            most = most.max(rt.block_on(messages(&pool, ledger.clone())));
+            if !j.record.state.resumable() {
+                break j;
+            }
+            assert!(
+                t0.elapsed() < Duration::from_secs(240),
+                "timed out at {} of {ITEMS} settled\n{}",
+                j.settled,
+                c.logs()
+            );
+            std::thread::sleep(Duration::from_millis(100));
+        };
+        assert_eq!(job.settled, ITEMS, "{job:?}");
+        assert_eq!(job.done, ITEMS, "each item counted once: {job:?}");
+        assert_eq!(job.failed, 0);
+        assert_eq!(job.skipped, expect_skipped, "{job:?}");
+        eprintln!(
+            "feed with {expect_skipped} skipped: {:.1} s, at most {most} ledger records",
+            t0.elapsed().as_secs_f64()
+        );
+        (id, most)
+    };
+    let (id, most) = run(0);
+    assert!(
+        most <= MAX_IN_FLIGHT + EVENT_BATCH,
+        "the ledger held {most} item records; items in flight are at most {MAX_IN_FLIGHT}"
+    );
+    assert!(most > 0, "the two last stages join in the ledger");
+    // The last items' records are purged once their events are folded.
+    let t0 = Instant::now();
+    while rt.block_on(messages(&pool, ledger.clone())) > 0 {
+        assert!(
+            t0.elapsed() < Duration::from_secs(10),
+            "item records left in the ledger after the job ended"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    assert_eq!(
+        rt.block_on(messages(&pool, settled.clone())),
+        ITEMS.div_ceil(CHUNK),
+        "one settle map chunk per {CHUNK} items"
+    );
+    // The same job again: every item is skipped by the settle map, none recomputed.
+    let (again, _) = run(ITEMS);
+    assert_eq!(again, id, "the same pipeline is the same job");
+    assert_eq!(rt.block_on(messages(&pool, ledger)), 0);
+}
