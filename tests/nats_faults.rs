@@ -210,10 +210,30 @@ fn restarting_nats_server_mid_job_finishes_the_job() {
     assert_eq!(count(&s, "done"), 40, "{s:#}");
     assert_eq!(count(&s, "settled"), 40, "each item settled once: {s:#}");
     assert_eq!(count(&s, "failed"), 0, "{s:#}");
-    assert!(
-        tree(&dir.join("out-run")) == tree(&out),
-        "outputs differ from `run`"
+    let (a, b) = (tree(&dir.join("out-run")), tree(&out));
+    assert!(a == b, "outputs differ from `run`: {}", differences(&a, &b));
+}
+
+/// The paths whose content differs between two trees, or that only one of them has.
+fn differences(a: &[(String, Vec<u8>)], b: &[(String, Vec<u8>)]) -> String {
+    let (ma, mb): (std::collections::BTreeMap<_, _>, std::collections::BTreeMap<_, _>) = (
+        a.iter().map(|(p, c)| (p, c)).collect(),
+        b.iter().map(|(p, c)| (p, c)).collect(),
     );
+    let mut out = Vec::new();
+    for (p, c) in &ma {
+        match mb.get(p) {
+            None => out.push(format!("only in run: {p}")),
+            Some(d) if d != c => out.push(format!("differs: {p}")),
+            _ => {}
+        }
+    }
+    out.extend(
+        mb.keys()
+            .filter(|p| !ma.contains_key(*p))
+            .map(|p| format!("only in NATS: {p}")),
+    );
+    out.join(", ")
 }
 
 #[test]

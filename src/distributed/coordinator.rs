@@ -47,6 +47,8 @@ pub async fn run_coordinator(pool: PoolHandles, opts: CoordinatorOptions) -> Res
     let events = tokio::spawn(count_events(pool.clone(), opts.stop.clone()));
     let advisories = tokio::spawn(watch_max_deliveries(pool.clone(), opts.stop.clone()));
     let feeding: Arc<Mutex<HashSet<String>>> = Arc::default();
+    // Finished jobs whose leftover ledger records were purged (by this process).
+    let mut swept: HashSet<(String, u64)> = HashSet::new();
     while !opts.stop.load(Ordering::Relaxed) {
         match pool.jobs().await {
             Ok(mut jobs) => {
@@ -68,6 +70,17 @@ pub async fn run_coordinator(pool: PoolHandles, opts: CoordinatorOptions) -> Res
                             continue;
                         }
                         running += 1;
+                    }
+                    if j.finished() && !swept.contains(&(id.clone(), j.epoch)) {
+                        // No item of a finished job is in flight: ledger records left by
+                        // late duplicates (a redelivery after its item ended) go too.
+                        let subject = format!("$KV.{}.{id}.>", pool.layout.ledger_bucket());
+                        match pool.ledger_stream.purge().filter(subject).await {
+                            Ok(_) => {
+                                swept.insert((id.clone(), j.epoch));
+                            }
+                            Err(e) => tracing::debug!(job = %id, error = %e, "purging a job's ledger records"),
+                        }
                     }
                     if j.finished() {
                         // The workers' staging folders (empty unless a worker died mid-write).

@@ -249,12 +249,14 @@ pub struct PoolHandles {
     pub delivery: Delivery,
 }
 
-/// The de-duplication window of both streams: a redelivered message republishes what its
-/// first delivery may already have published, about an ack wait after it. The server keeps
-/// every message id of the window in memory (one per item and stage), so the window is
-/// short: at 1,000 items/s of 4 stages, 30 s hold 120,000 ids (~20 MB). A duplicate past
-/// it costs repeated work, never a wrong count (items settle once, in the settle map).
-const DUPLICATE_WINDOW: Duration = Duration::from_secs(30);
+/// The de-duplication window of both streams. It catches work published twice in quick
+/// succession (a feed resumed by a restarted pool, a batch re-sent after a lost ack), not
+/// the republishing of a message redelivered an ack wait later: the server keeps every
+/// message id of the window in memory (one per item and stage), which at 1,600 items/s of
+/// 4 stages and a 30 s window was ~190,000 ids and most of nats-server's memory (measured:
+/// `bench --nats --nats-memory-items 150000`). A duplicate past the window costs repeated
+/// work, never a wrong count (an item settles once per feed, in the settle map).
+const DUPLICATE_WINDOW: Duration = Duration::from_secs(10);
 
 impl PoolHandles {
     /// Opens (creating when missing) the streams and buckets of a pool.

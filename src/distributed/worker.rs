@@ -14,7 +14,7 @@
 //!    every earlier attempt failed or its worker died; a redelivery that finds the artifact
 //!    done, as after a server restart, is no attempt), and runs the stage;
 //! 4. keeps a small artifact inline for the next message, or writes a large one to the
-//!    shared folder (fsynced), and to its local cache; joins the item's ledger record only
+//!    shared folder (fsynced) and its local cache; joins the item's ledger record only
 //!    where lineages meet (a stage with several inputs, or several last stages); prepares
 //!    work for each downstream stage whose inputs are now all done and, when every stage is
 //!    done, writes the item's files and prepares its `done` event;
@@ -825,7 +825,11 @@ impl Shared {
             }
         }
         if !was_cached {
-            self.cache_locally(&root, &key, &artifacts);
+            // The local cache sits in front of the shared folder: an inline artifact never
+            // goes there (it would only grow the cache with every item it passes).
+            if me.inline.is_none() {
+                self.cache_locally(&root, &key, &artifacts);
+            }
             self.counters.computed.fetch_add(1, Ordering::Relaxed);
         } else {
             self.counters.cached.fetch_add(1, Ordering::Relaxed);
