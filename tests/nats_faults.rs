@@ -216,7 +216,10 @@ fn restarting_nats_server_mid_job_finishes_the_job() {
 
 /// The paths whose content differs between two trees, or that only one of them has.
 fn differences(a: &[(String, Vec<u8>)], b: &[(String, Vec<u8>)]) -> String {
-    let (ma, mb): (std::collections::BTreeMap<_, _>, std::collections::BTreeMap<_, _>) = (
+    let (ma, mb): (
+        std::collections::BTreeMap<_, _>,
+        std::collections::BTreeMap<_, _>,
+    ) = (
         a.iter().map(|(p, c)| (p, c)).collect(),
         b.iter().map(|(p, c)| (p, c)).collect(),
     );

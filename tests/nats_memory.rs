@@ -45,9 +45,13 @@ fn ledger_records_are_bounded_by_the_items_in_flight() {
         let client = connect(&c.server.url(), Some(&creds), "test")
             .await
             .expect("connect");
-        PoolHandles::open(client, Layout::new("pm").expect("layout"), Delivery::default())
-            .await
-            .expect("pool handles")
+        PoolHandles::open(
+            client,
+            Layout::new("pm").expect("layout"),
+            Delivery::default(),
+        )
+        .await
+        .expect("pool handles")
     });
     let ledger = format!("KV_{}", pool.layout.ledger_bucket());
     let settled = format!("KV_{}", pool.layout.settled_bucket());
@@ -63,7 +67,10 @@ fn ledger_records_are_bounded_by_the_items_in_flight() {
         let t0 = Instant::now();
         let mut most = 0;
         let job = loop {
-            let j = rt.block_on(pool.job(&id)).expect("job").expect("job record");
+            let j = rt
+                .block_on(pool.job(&id))
+                .expect("job")
+                .expect("job record");
             most = most.max(rt.block_on(messages(&pool, ledger.clone())));
             if !j.record.state.resumable() {
                 break j;

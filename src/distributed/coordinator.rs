@@ -79,7 +79,9 @@ pub async fn run_coordinator(pool: PoolHandles, opts: CoordinatorOptions) -> Res
                             Ok(_) => {
                                 swept.insert((id.clone(), j.epoch));
                             }
-                            Err(e) => tracing::debug!(job = %id, error = %e, "purging a job's ledger records"),
+                            Err(e) => {
+                                tracing::debug!(job = %id, error = %e, "purging a job's ledger records")
+                            }
                         }
                     }
                     if j.finished() {
@@ -283,7 +285,9 @@ const FEED_WINDOW: usize = 256;
 async fn await_acks(
     acks: &mut Vec<async_nats::jetstream::context::PublishAckFuture>,
 ) -> Result<(), NatsError> {
-    for r in futures::future::join_all(acks.drain(..).map(std::future::IntoFuture::into_future)).await {
+    for r in
+        futures::future::join_all(acks.drain(..).map(std::future::IntoFuture::into_future)).await
+    {
         r.map_err(op("publishing work (ack)"))?;
     }
     Ok(())
@@ -417,7 +421,12 @@ impl JobFold {
         Ok(())
     }
 
-    async fn fold(&mut self, pool: &PoolHandles, job: &str, evs: &[Event]) -> Result<(), NatsError> {
+    async fn fold(
+        &mut self,
+        pool: &PoolHandles,
+        job: &str,
+        evs: &[Event],
+    ) -> Result<(), NatsError> {
         let Some(j) = pool.job(job).await? else {
             return Ok(());
         };

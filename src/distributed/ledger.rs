@@ -217,7 +217,11 @@ impl PoolHandles {
     /// Removes an item's ledger record completely (its stream's messages for the key: no
     /// tombstone remains, so the server keeps no state for it).
     pub async fn purge_item(&self, job: &str, item: &str) -> Result<(), NatsError> {
-        let subject = format!("$KV.{}.{}", self.layout.ledger_bucket(), item_key(job, item));
+        let subject = format!(
+            "$KV.{}.{}",
+            self.layout.ledger_bucket(),
+            item_key(job, item)
+        );
         self.ledger_stream
             .purge()
             .filter(subject)
@@ -254,7 +258,10 @@ impl PoolHandles {
         let key = chunk_key(job, n);
         let bytes = Bytes::from(c.encode());
         let res = if revision == 0 {
-            self.settled.create(&key, bytes).await.map_err(|e| e.to_string())
+            self.settled
+                .create(&key, bytes)
+                .await
+                .map_err(|e| e.to_string())
         } else {
             self.settled
                 .update(&key, bytes, revision)

@@ -204,13 +204,19 @@ mod tests {
         );
         assert_eq!(c.fold(3, 1, End::Done { fp }), Fold::Repeat);
         assert_eq!(c.fold(3, 1, End::Failed), Fold::Repeat);
-        assert_eq!(c.fold(4, 1, End::Failed), Fold::Settled { was_failed: false });
+        assert_eq!(
+            c.fold(4, 1, End::Failed),
+            Fold::Settled { was_failed: false }
+        );
         let k = c.counts();
         assert_eq!((k.settled, k.done, k.failed, k.skipped), (2, 1, 1, 0));
         assert!(c.done_with(3, fp));
         assert!(!c.done_with(3, fingerprint("a", "00fe")));
         // A new feed: nothing settled, final records kept; an old feed's end is ignored.
-        assert_eq!(c.fold(3, 2, End::Skipped), Fold::Settled { was_failed: false });
+        assert_eq!(
+            c.fold(3, 2, End::Skipped),
+            Fold::Settled { was_failed: false }
+        );
         assert_eq!(c.fold(5, 1, End::Done { fp }), Fold::Stale);
         assert_eq!(
             c.fold(4, 2, End::Done { fp: 9 }),

@@ -187,8 +187,8 @@ mod tests {
         assert!(c.inline.is_some());
         assert_eq!(c.artifacts(), Some(small));
         // Through JSON, as in a work message.
-        let back: Carried = serde_json::from_str(&serde_json::to_string(&c).expect("json"))
-            .expect("parse");
+        let back: Carried =
+            serde_json::from_str(&serde_json::to_string(&c).expect("json")).expect("parse");
         assert_eq!(back, c);
         // A damaged record is not served.
         let mut bad = c.clone();

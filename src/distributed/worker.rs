@@ -114,7 +114,7 @@ struct Shared {
     /// This process's staging folder name (unique across machines).
     tmp_name: String,
     /// Settle map chunks read for skip decisions, by (job, feed, chunk), newest last.
-    chunks: Mutex<Vec<((String, u64, u64), Option<Arc<Chunk>>)>>,
+    chunks: Mutex<Vec<(ChunkId, Option<Arc<Chunk>>)>>,
 }
 
 #[derive(Clone)]
@@ -354,6 +354,9 @@ struct Outcome {
 /// Settle map chunks a worker keeps for skip decisions.
 const CACHED_CHUNKS: usize = 4;
 
+/// A settle map chunk of a feed of a job: (job, feed, chunk number).
+type ChunkId = (String, u64, u64);
+
 impl Shared {
     fn consumers(&self) -> Result<Vec<ConsumerRef>, NatsError> {
         {
@@ -464,9 +467,10 @@ impl Shared {
                     }
                 }
             }
-            let results =
-                futures::future::join_all(acks.into_iter().map(|(k, a)| async move { (k, a.await) }))
-                    .await;
+            let results = futures::future::join_all(
+                acks.into_iter().map(|(k, a)| async move { (k, a.await) }),
+            )
+            .await;
             for (k, r) in results {
                 if let Err(e) = r {
                     tracing::warn!(error = %e, "publish not acknowledged");
@@ -505,7 +509,10 @@ impl Shared {
                 return None;
             }
         };
-        let c = l.done.get(&m.stage).filter(|c| l.epoch == m.epoch && c.key == hex(key))?;
+        let c = l
+            .done
+            .get(&m.stage)
+            .filter(|c| l.epoch == m.epoch && c.key == hex(key))?;
         self.carried_artifact(shared, root, c)
     }
 
@@ -560,7 +567,10 @@ impl Shared {
         let chunk = match cached {
             Some(c) => c,
             None => {
-                let c = self.rt.block_on(self.pool.chunk(job, n))?.map(|(c, _)| Arc::new(c));
+                let c = self
+                    .rt
+                    .block_on(self.pool.chunk(job, n))?
+                    .map(|(c, _)| Arc::new(c));
                 let mut g = lock(&self.chunks);
                 g.retain(|(k, _)| *k != key);
                 g.push((key, c.clone()));
@@ -695,8 +705,12 @@ impl Shared {
         let fp = fingerprint(&m.item.id, &hex(&root));
         // An item done with the same content in an earlier feed is skipped (the first
         // feed has nothing to skip).
-        if spec.inputs.is_empty() && m.epoch > 1 && self.done_before(&m.job, m.epoch, m.index, fp)? {
-            out.events.push(Event::new(&m, EventKind::Skipped, fp, keyed));
+        if spec.inputs.is_empty()
+            && m.epoch > 1
+            && self.done_before(&m.job, m.epoch, m.index, fp)?
+        {
+            out.events
+                .push(Event::new(&m, EventKind::Skipped, fp, keyed));
             out.ack = Some(AckKind::Ack);
             return Ok(());
         }
@@ -841,9 +855,10 @@ impl Shared {
         let downstream: Vec<&crate::pipeline::StageSpec> = pipeline
             .stages
             .iter()
-            .filter(|d| d.inputs.iter().any(|i| *i == m.stage))
+            .filter(|d| d.inputs.contains(&m.stage))
             .collect();
-        let all_done = |d: &BTreeMap<String, Carried>| pipeline.stages.iter().all(|s| d.contains_key(&s.id));
+        let all_done =
+            |d: &BTreeMap<String, Carried>| pipeline.stages.iter().all(|s| d.contains_key(&s.id));
         let join = downstream.iter().any(|d| d.inputs.len() > 1)
             || (downstream.is_empty() && !all_done(&done));
         if join {
