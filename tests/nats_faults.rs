@@ -156,7 +156,11 @@ fn kill_9_of_a_worker_mid_job_loses_nothing_and_matches_run() {
         48 * 3,
         "decode has no files; two previews and rgb per item"
     );
-    assert!(a == b, "NATS outputs differ from `run`");
+    assert!(
+        a == b,
+        "NATS outputs differ from `run`: {}",
+        differences(&a, &b)
+    );
 
     // Submitting the finished job again touches nothing: every item is skipped.
     let again = c.submit("pk", &yaml, &input, &out);
@@ -171,9 +175,12 @@ fn restarting_nats_server_mid_job_finishes_the_job() {
     if !available() {
         return;
     }
+    // Enough items that the job outlasts the first restart (session 5's backend finishes
+    // 40 of these in about a second).
+    const N: u64 = 120;
     let dir = tmpdir("nats-restart");
     let input = dir.join("in");
-    write_panoramas(&input, 40, 128);
+    write_panoramas(&input, N as usize, 128);
     let yaml = dir.join("p.yaml");
     pipeline(&yaml, &input, &dir.join("unused"));
     run_in_process(&yaml, &input, &dir.join("out-run"), &dir.join("state-run"));
@@ -188,7 +195,7 @@ fn restarting_nats_server_mid_job_finishes_the_job() {
     // a fetch lost with the server must not hang a worker).
     // Each crash comes once the job made progress since the previous one (the job may
     // finish before the later ones: the pool counts events in batches).
-    let mut last = 1;
+    let mut last = 0;
     for k in 0..3 {
         let ended =
             |s: &serde_json::Value| !matches!(s["state"].as_str(), Some("queued" | "running"));
@@ -207,8 +214,8 @@ fn restarting_nats_server_mid_job_finishes_the_job() {
     }
     let s = c.wait_end("pr", &job, LONG);
     assert_eq!(s["state"], "done", "{s:#}\n{}", c.logs());
-    assert_eq!(count(&s, "done"), 40, "{s:#}");
-    assert_eq!(count(&s, "settled"), 40, "each item settled once: {s:#}");
+    assert_eq!(count(&s, "done"), N, "{s:#}");
+    assert_eq!(count(&s, "settled"), N, "each item settled once: {s:#}");
     assert_eq!(count(&s, "failed"), 0, "{s:#}");
     let (a, b) = (tree(&dir.join("out-run")), tree(&out));
     assert!(a == b, "outputs differ from `run`: {}", differences(&a, &b));

@@ -278,6 +278,22 @@ async fn feed(pool: &PoolHandles, id: &str, opts: &CoordinatorOptions) -> Result
     Ok(())
 }
 
+/// Marks a job finished when its feed has ended and every fed item settled; a job that
+/// finishes now first loses its workers' staging folders (they hold files only where a
+/// worker died mid-write), so that a finished job's output folder is exactly its outputs.
+fn settle(j: &mut DistJob) {
+    let running = j.record.state == JobState::Running;
+    j.settle_state();
+    if running && j.finished() {
+        let staging = crate::runtime::staging_dir(&j.record.pipeline.sink.dir, &j.record.id);
+        if staging.exists() {
+            if let Err(e) = std::fs::remove_dir_all(&staging) {
+                tracing::warn!(path = %staging.display(), error = %e, "removing a finished job's staging folder");
+            }
+        }
+    }
+}
+
 /// Publishes of the feed in flight at most.
 const FEED_WINDOW: usize = 256;
 
@@ -307,7 +323,7 @@ async fn checkpoint(
         }
         j.fed = j.fed.max(fed);
         j.source_done |= source_done;
-        j.settle_state();
+        settle(&mut j);
         Some(j)
     })
     .await
@@ -504,7 +520,7 @@ impl JobFold {
                 return None;
             }
             (j.settled, j.skipped, j.done, j.failed) = (t.settled, t.skipped, t.done, t.failed);
-            j.settle_state();
+            settle(&mut j);
             Some(j)
         })
         .await?;
