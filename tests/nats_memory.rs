@@ -3,8 +3,12 @@
 //! ledger record, against a real nats-server. The ledger bucket never holds more records
 //! than the pool lets items be in flight (plus one batch of events being folded), holds
 //! none at the end, and the settle map is 5 chunk keys. Submitting the finished job again
-//! skips every item by that map. (The 1,000,000-item memory run is a benchmark:
-//! `panodecomp bench --nats --nats-memory-items 1000000`.)
+//! skips every item by that map.
+//!
+//! The fault test proper: a 1,000,000-item manifest through trivial stages, run to
+//! the end by `panodecomp bench --nats --nats-memory-items 1000000` (its own nats-server,
+//! pool and two workers), with the resident memory of every process (nats-server
+//! included) within 50 MB of its warm-up sample. About 9 minutes on a 2-core machine.
 
 mod common;
 
@@ -117,4 +121,73 @@ fn ledger_records_are_bounded_by_the_items_in_flight() {
     let (again, _) = run(ITEMS);
     assert_eq!(again, id, "the same pipeline is the same job");
     assert_eq!(rt.block_on(messages(&pool, ledger)), 0);
+}
+
+/// 50 MB, in MiB.
+const FLAT_MIB: f64 = 50.0e6 / (1024.0 * 1024.0);
+
+#[test]
+fn a_million_item_manifest_keeps_every_process_flat() {
+    if !available() {
+        return;
+    }
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_panodecomp"))
+        .args([
+            "bench",
+            "--nats",
+            "--items",
+            "100",
+            "--nats-items",
+            "100",
+            "--nats-workers",
+            "1",
+            "--nats-real-items",
+            "0",
+            "--nats-memory-items",
+            "1000000",
+            "--nats-memory-workers",
+            "2",
+            "--nats-memory-slots",
+            "1",
+            "--nats-memory-seconds",
+            "2400",
+            "--nats-memory-every-s",
+            "10",
+            "--nats-memory-warmup",
+            "100000",
+            "--json",
+        ])
+        .output()
+        .expect("run panodecomp bench --nats");
+    assert!(
+        out.status.success(),
+        "bench failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).expect("bench JSON");
+    let m = &report["memory"];
+    eprintln!(
+        "1,000,000 items: {} s, {} items/s; processes {}",
+        m["seconds"], m["items_per_s"], m["processes"]
+    );
+    assert_eq!(
+        m["finished"],
+        serde_json::json!(true),
+        "the manifest did not go through"
+    );
+    assert_eq!(m["settled"].as_u64(), Some(1_000_000));
+    assert_eq!(m["end_ledger_keys"].as_u64(), Some(0));
+    let procs = m["processes"].as_array().expect("processes");
+    assert!(
+        procs.len() >= 4,
+        "nats-server, pool and two workers: {procs:?}"
+    );
+    for p in procs {
+        let growth = p["growth_after_warmup_mib"].as_f64().expect("growth");
+        assert!(
+            growth <= FLAT_MIB,
+            "{} grew {growth:.1} MiB after warm-up (limit 50 MB)",
+            p["process"]
+        );
+    }
 }
