@@ -16,6 +16,8 @@ pub mod removal_eval;
 pub mod report;
 pub mod run;
 pub mod staging;
+pub mod staging_breakdown;
+pub mod staging_predicted;
 pub mod synth;
 pub mod train;
 pub mod train_removal;

@@ -9,6 +9,12 @@
 //! against the edited ground truth, and the input against its own clean render (the camera
 //! noise and JPEG floor).
 //!
+//! With `--predicted PIPELINE` the same edits are also applied to the project's own
+//! decomposition of the same camera images (`staging_predicted`: the pipeline file, e.g.
+//! `pipelines/stage.yaml`, without its staging stages, run in-process) and scored against the
+//! same re-renders: a second, labelled row set with no target. `--breakdown` prints where
+//! the floor edit's error lies (`staging_breakdown`).
+//!
 //! `bench staging` times the insertion of two meshes into a 1024x2048 panorama.
 
 use anyhow::{bail, Context};
@@ -52,6 +58,31 @@ pub struct EvalStagingArgs {
     /// Write the summary as JSON.
     #[arg(long)]
     json: Option<PathBuf>,
+    /// Print where the floor edit's error lies (regions, terms), per scene and on average.
+    #[arg(long)]
+    breakdown: bool,
+    /// Floor: fit the scale of the HDR map's light sources (default: the stage's).
+    #[arg(long)]
+    fit_sources: Option<bool>,
+    /// The applications evaluated (their re-renders are the slow part).
+    #[arg(long, value_delimiter = ',', default_value = "floor,insert,sun")]
+    apps: Vec<App>,
+    /// Also apply the edits to the project's predicted decomposition, made by this pipeline
+    /// file without its staging stages (e.g. pipelines/stage.yaml), and report that row.
+    #[arg(long)]
+    predicted: Option<PathBuf>,
+    /// Working folder of the predicted decomposition (cleared first; default: a folder
+    /// in the system's temporary directory).
+    #[arg(long)]
+    work: Option<PathBuf>,
+}
+
+/// A staging application of the evaluation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum App {
+    Floor,
+    Insert,
+    Sun,
 }
 
 #[derive(Default, Serialize, Clone)]
@@ -64,6 +95,14 @@ struct Row {
     ssim_unedited: f64,
     /// The input against its own clean render (noise + JPEG).
     psnr_noise_floor: f64,
+    /// Scenes where the application could not run (scored with the input unchanged, as the
+    /// stage leaves it).
+    #[serde(skip_serializing_if = "is_zero")]
+    not_applied: usize,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 #[derive(Default)]
@@ -74,6 +113,7 @@ struct Acc {
     pu: f64,
     su: f64,
     pn: f64,
+    not_applied: usize,
 }
 
 impl Acc {
@@ -94,6 +134,40 @@ impl Acc {
             psnr_unedited: self.pu / n,
             ssim_unedited: self.su / n,
             psnr_noise_floor: self.pn / n,
+            not_applied: self.not_applied,
+        }
+    }
+}
+
+/// The rows of one decomposition.
+#[derive(Default)]
+struct Rows {
+    floor: Acc,
+    glossy: Acc,
+    matte: Acc,
+    sun: Acc,
+    insert: Acc,
+}
+
+#[derive(Serialize)]
+struct RowSet {
+    decomposition: String,
+    floor_material: Row,
+    floor_glossy: Row,
+    floor_carpet: Row,
+    sun_change: Row,
+    insert: Row,
+}
+
+impl Rows {
+    fn set(&self, decomposition: String) -> RowSet {
+        RowSet {
+            decomposition,
+            floor_material: self.floor.row(),
+            floor_glossy: self.glossy.row(),
+            floor_carpet: self.matte.row(),
+            sun_change: self.sun.row(),
+            insert: self.insert.row(),
         }
     }
 }
@@ -102,12 +176,11 @@ impl Acc {
 struct Summary {
     seed: u64,
     size: String,
-    decomposition: &'static str,
-    floor_material: Row,
-    floor_glossy: Row,
-    floor_carpet: Row,
-    sun_change: Row,
-    insert: Row,
+    #[serde(flatten)]
+    oracle: RowSet,
+    /// The same edits on the project's own predicted decomposition (no target).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    predicted: Option<RowSet>,
 }
 
 /// The oracle decomposition of a synthetic scene (evaluation only).
@@ -179,6 +252,169 @@ fn write_png(dir: &Path, name: &str, img: &Image) -> anyhow::Result<()> {
     pano_core::io::write_png8(&dir.join(name), img).with_context(|| format!("writing {name}"))
 }
 
+/// One held-out scene with its edits and their re-rendered ground truth (8-bit, clean).
+struct Case {
+    id: String,
+    rgb: Image,
+    clean: Image,
+    floor: FloorMaterialEdit,
+    tex: Arc<pano_synth::texture::Texture>,
+    sun: Option<SunEdit>,
+    mesh: Mesh,
+    gt_floor: Option<Image>,
+    gt_insert: Option<Image>,
+    gt_sun: Option<Image>,
+}
+
+/// The staged images of one decomposition of a case.
+struct Staged {
+    floor: Option<pano_staging::floor::FloorResult>,
+    insert: Option<Image>,
+    sun: Option<Image>,
+}
+
+/// Runs the three applications on `dec` (`None`: the decomposition failed) and scores them;
+/// an application that cannot run leaves the input unchanged (as its stage does) and is
+/// counted as not applied.
+fn stage_case(
+    c: &Case,
+    dec: Option<&Decomposition>,
+    fs: &FloorSettings,
+    rows: &mut Rows,
+) -> Staged {
+    let note = |what: &str, e: &dyn std::fmt::Display| eprintln!("{}: {what}: {e}", c.id);
+    let sc = dec.and_then(|d| d.scene().map_err(|e| note("decomposition", &e)).ok());
+    let floor = sc.as_ref().filter(|_| c.gt_floor.is_some()).and_then(|sc| {
+        floor_material(sc, &c.floor, &c.tex, fs)
+            .map_err(|e| note("floor_material", &e))
+            .ok()
+    });
+    let insert = sc.as_ref().filter(|_| c.gt_insert.is_some()).and_then(|sc| {
+        insert(sc, &c.mesh, &InsertSettings::default())
+            .map_err(|e| note("insert", &e))
+            .ok()
+            .map(|r| r.rgb)
+    });
+    let sun = match (&sc, &c.sun, &c.gt_sun) {
+        (Some(sc), Some(s), Some(_)) => sun_change(sc, glam::Vec3A::from(s.dir()), &SunSettings::default())
+            .map_err(|e| note("sun_change", &e))
+            .ok()
+            .map(|r| r.rgb),
+        _ => None,
+    };
+    let score = |acc: &mut Acc, staged: Option<&Image>, gt: &Image| {
+        acc.add(staged.unwrap_or(&c.rgb), gt, &c.rgb, &c.clean);
+        if staged.is_none() {
+            acc.not_applied += 1;
+        }
+    };
+    if let Some(gt) = &c.gt_floor {
+        let fl = floor.as_ref().map(|f| &f.rgb);
+        score(&mut rows.floor, fl, gt);
+        let part = if c.floor.glossy() {
+            &mut rows.glossy
+        } else {
+            &mut rows.matte
+        };
+        score(part, fl, gt);
+    }
+    if let Some(gt) = &c.gt_insert {
+        score(&mut rows.insert, insert.as_ref(), gt);
+    }
+    if let Some(gt) = &c.gt_sun {
+        score(&mut rows.sun, sun.as_ref(), gt);
+    }
+    Staged { floor, insert, sun }
+}
+
+/// One line per scene: each application's PSNR.
+fn scene_line(c: &Case, st: &Staged, label: &str) -> String {
+    let p = |img: Option<&Image>, gt: &Option<Image>| match (img, gt) {
+        (_, None) => "-".to_string(),
+        (None, Some(_)) => "not applied".into(),
+        (Some(i), Some(g)) => format!("{:.2} dB", psnr(i, g)),
+    };
+    format!(
+        "{} [{label}] floor {}  insert {}  sun {}",
+        c.id,
+        p(st.floor.as_ref().map(|f| &f.rgb), &c.gt_floor),
+        p(st.insert.as_ref(), &c.gt_insert),
+        p(st.sun.as_ref(), &c.gt_sun),
+    )
+}
+
+/// The before / staged / re-rendered sheet and PNGs of one scene.
+fn pictures(d: &Path, c: &Case, st: &Staged, dec: &Decomposition) -> anyhow::Result<()> {
+    use pano_synth::sheet::{panel, tile};
+    write_png(d, "input.png", &c.rgb)?;
+    let ph = 128;
+    let mut panels = Vec::new();
+    let apps: [(&str, Option<&Image>, Option<&Image>); 3] = [
+        (
+            "floor_material",
+            st.floor.as_ref().map(|f| &f.rgb),
+            c.gt_floor.as_ref(),
+        ),
+        ("insert", st.insert.as_ref(), c.gt_insert.as_ref()),
+        ("sun_change", st.sun.as_ref(), c.gt_sun.as_ref()),
+    ];
+    for (name, staged, gt) in apps {
+        let (Some(staged), Some(gt)) = (staged, gt) else {
+            continue;
+        };
+        write_png(d, &format!("{name}_staged.png"), staged)?;
+        write_png(d, &format!("{name}_gt.png"), gt)?;
+        // The error, 4x amplified (mid-grey = none, brighter = staged too bright).
+        let err = Image::from_vec(
+            gt.height,
+            gt.width,
+            3,
+            staged
+                .data
+                .iter()
+                .zip(&gt.data)
+                .map(|(s, g)| (0.5 + 4.0 * (s - g)).clamp(0.0, 1.0))
+                .collect(),
+        );
+        write_png(d, &format!("{name}_error.png"), &err)?;
+        panels.push(panel(&c.rgb, ph, "input"));
+        panels.push(panel(staged, ph, &format!("{name} (staged)")));
+        panels.push(panel(gt, ph, &format!("{name}: re-rendered truth")));
+    }
+    if let Ok(sc) = dec.scene() {
+        let alb = pano_staging::albedo::albedo(&sc, 1.0 / 16.0);
+        write_png(d, "albedo_input.png", &alb.input_albedo)?;
+        write_png(d, "albedo_ambient.png", &alb.ambient_albedo)?;
+        panels.push(panel(&c.rgb, ph, "input"));
+        panels.push(panel(&alb.input_albedo, ph, "albedo of the input"));
+        panels.push(panel(&alb.ambient_albedo, ph, "albedo of the ambient"));
+    }
+    write_png(d, "sheet.png", &tile(&panels, 3))
+}
+
+fn print_rows(title: &str, rows: &RowSet) {
+    println!("{title}: {}", rows.decomposition);
+    println!("application     scenes  PSNR dB  SSIM    | unedited PSNR  SSIM   | noise floor PSNR | not applied");
+    for (name, r) in [
+        ("floor_material", &rows.floor_material),
+        ("  glossy tile", &rows.floor_glossy),
+        ("  matte wood", &rows.floor_carpet),
+        ("sun_change", &rows.sun_change),
+        ("insert", &rows.insert),
+    ] {
+        println!(
+            "{name:<15} {:>6}  {:>7.2}  {:.4}  | {:>13.2}  {:.4} | {:>16.2} | {}",
+            r.scenes,
+            r.psnr,
+            r.ssim,
+            r.psnr_unedited,
+            r.ssim_unedited,
+            r.psnr_noise_floor,
+            r.not_applied
+        );
+    }
+}
+
 pub fn eval(a: EvalStagingArgs) -> anyhow::Result<ExitCode> {
     if !a.shared.join("models/spot.obj").exists() {
         bail!(
@@ -189,13 +425,18 @@ pub fn eval(a: EvalStagingArgs) -> anyhow::Result<ExitCode> {
     let mut cfg = SynthConfig::new(a.size.0, a.size.1);
     cfg.textures_dir = Some(a.shared.join("textures"));
     let synth = Synth::new(cfg)?;
-    let (mut fl, mut fg, mut fc, mut su, mut ins) = (
-        Acc::default(),
-        Acc::default(),
-        Acc::default(),
-        Acc::default(),
-        Acc::default(),
+    let mut fs = FloorSettings::default();
+    if let Some(v) = a.fit_sources {
+        fs.fit_sources = v;
+    }
+    eprintln!("floor settings: {fs:?}");
+    let mut oracle_rows = Rows::default();
+    let (mut bd_glossy, mut bd_matte) = (
+        super::staging_breakdown::Means::default(),
+        super::staging_breakdown::Means::default(),
     );
+    let mut cases = Vec::new();
+    let mut textures = std::collections::HashMap::new();
     let t0 = Instant::now();
     for k in 0..a.count {
         // The edit description is the user's: derived from the scene's own geometry only to
@@ -208,136 +449,161 @@ pub fn eval(a: EvalStagingArgs) -> anyhow::Result<ExitCode> {
             .present
             .then_some((first.sun.elevation_deg, first.sun.azimuth_deg));
         let (floor, sun_edit, obj) = edits_for(k, &sc, &a.shared, sun);
-        let tex = load_texture(&floor)?;
+        let tex = match textures.get(&floor.albedo_texture) {
+            Some(t) => Arc::clone(t),
+            None => {
+                let t = Arc::new(load_texture(&floor)?);
+                textures.insert(floor.albedo_texture.clone(), Arc::clone(&t));
+                t
+            }
+        };
         let mesh = Mesh::from_objects(std::slice::from_ref(&obj))?;
         let floor_spec = FloorSpec {
-            texture: Arc::new(pano_synth::texture::Texture::load(&floor.albedo_texture)?),
+            texture: Arc::clone(&tex),
             tile_size: floor.tile_size as f64,
             roughness: floor.roughness as f64,
             specular: floor.specular as f64,
         };
-        let mut specs = vec![
-            EditSpec {
+        // The re-renders asked for, in the order floor, insert, sun.
+        let mut specs = Vec::new();
+        let mut which = Vec::new();
+        if a.apps.contains(&App::Floor) {
+            specs.push(EditSpec {
                 floor: Some(floor_spec),
                 ..Default::default()
-            },
-            EditSpec {
+            });
+            which.push(App::Floor);
+        }
+        if a.apps.contains(&App::Insert) {
+            specs.push(EditSpec {
                 objects: Some(&mesh as &dyn Occluder),
                 ..Default::default()
-            },
-        ];
-        if let Some(s) = &sun_edit {
+            });
+            which.push(App::Insert);
+        }
+        if let (Some(s), true) = (&sun_edit, a.apps.contains(&App::Sun)) {
             specs.push(EditSpec {
                 sun: Some((s.elevation_deg as f64, s.azimuth_deg as f64)),
                 ..Default::default()
             });
+            which.push(App::Sun);
         }
         let tg = Instant::now();
-        let (scene, gts) = synth.render_edits(a.seed, k, &specs)?;
+        let (scene, gts) = synth.render_edit_parts(a.seed, k, &specs)?;
+        drop(specs);
         let t_gt = tg.elapsed().as_secs_f64();
         let ts = Instant::now();
-        let clean = clean_rgb(&scene.image_hdr);
-        let gt: Vec<Image> = gts.iter().map(clean_rgb).collect();
-        let staged_floor = floor_material(&sc, &floor, &tex, &FloorSettings::default())?;
-        fl.add(&staged_floor.rgb, &gt[0], &scene.rgb, &clean);
-        if floor.glossy() { &mut fg } else { &mut fc }.add(
-            &staged_floor.rgb,
-            &gt[0],
-            &scene.rgb,
-            &clean,
-        );
-        let staged_ins = insert(&sc, &mesh, &InsertSettings::default())?;
-        ins.add(&staged_ins.rgb, &gt[1], &scene.rgb, &clean);
-        let mut staged_sun = None;
-        if let Some(s) = &sun_edit {
-            let r = sun_change(&sc, glam::Vec3A::from(s.dir()), &SunSettings::default())?;
-            su.add(&r.rgb, &gt[2], &scene.rgb, &clean);
-            staged_sun = Some(r.rgb);
-        }
-        let t_st = ts.elapsed().as_secs_f64();
-        let floor_mask: Vec<bool> = scene
-            .semantic
-            .data
+        let gt_of = |app: App| {
+            which
+                .iter()
+                .position(|w| *w == app)
+                .map(|i| clean_rgb(&gts[i].total))
+        };
+        let case = Case {
+            id: scene.id.clone(),
+            rgb: scene.rgb.clone(),
+            clean: clean_rgb(&scene.image_hdr),
+            floor,
+            tex,
+            sun: sun_edit,
+            mesh,
+            gt_floor: gt_of(App::Floor),
+            gt_insert: gt_of(App::Insert),
+            gt_sun: gt_of(App::Sun),
+        };
+        let floor_parts = which
             .iter()
-            .map(|&c| c == pano_core::semantic::FLOOR)
-            .collect();
-        let rest: Vec<bool> = floor_mask.iter().map(|f| !f).collect();
+            .position(|w| *w == App::Floor)
+            .and_then(|i| gts[i].parts.as_ref());
+        let st = stage_case(&case, Some(&dec), &fs, &mut oracle_rows);
+        let t_st = ts.elapsed().as_secs_f64();
+        if let (true, Some(parts), Some(staged_floor), Some(gt)) =
+            (a.breakdown, floor_parts, &st.floor, &case.gt_floor)
+        {
+            let f = super::staging_breakdown::floor_breakdown(
+                staged_floor,
+                &sc,
+                gt,
+                parts,
+                &scene.semantic.data,
+            );
+            eprintln!("  breakdown {}: {}", case.id, super::staging_breakdown::line(&f));
+            if case.floor.glossy() {
+                &mut bd_glossy
+            } else {
+                &mut bd_matte
+            }
+            .add(&f);
+        }
+        if let (Some(staged), Some(gt)) = (&st.floor, &case.gt_floor) {
+            let floor_mask: Vec<bool> = scene
+                .semantic
+                .data
+                .iter()
+                .map(|&c| c == pano_core::semantic::FLOOR)
+                .collect();
+            let rest: Vec<bool> = floor_mask.iter().map(|f| !f).collect();
+            eprintln!(
+                "  floor-only / rest PSNR: floor_material {:.2} / {:.2}",
+                psnr_masked(&staged.rgb, gt, &floor_mask),
+                psnr_masked(&staged.rgb, gt, &rest),
+            );
+        }
         eprintln!(
-            "  floor-only / rest PSNR: floor_material {:.2} / {:.2}, insert {:.2} / {:.2}",
-            psnr_masked(&staged_floor.rgb, &gt[0], &floor_mask),
-            psnr_masked(&staged_floor.rgb, &gt[0], &rest),
-            psnr_masked(&staged_ins.rgb, &gt[1], &floor_mask),
-            psnr_masked(&staged_ins.rgb, &gt[1], &rest),
-        );
-        eprintln!(
-            "{} floor {:.2} dB  insert {:.2} dB  sun {}  (ground truth {t_gt:.1} s, staging {t_st:.1} s, total {:.0} s)",
-            scene.id,
-            psnr(&staged_floor.rgb, &gt[0]),
-            psnr(&staged_ins.rgb, &gt[1]),
-            staged_sun
-                .as_ref()
-                .map_or("-".into(), |s| format!("{:.2} dB", psnr(s, &gt[2]))),
+            "{}  (ground truth {t_gt:.1} s, staging {t_st:.1} s, total {:.0} s)",
+            scene_line(&case, &st, "oracle"),
             t0.elapsed().as_secs_f64()
         );
         if let (Some(out), true) = (&a.out, k < a.pictures) {
-            let d = out.join(&scene.id);
-            write_png(&d, "input.png", &scene.rgb)?;
-            write_png(&d, "floor_material_staged.png", &staged_floor.rgb)?;
-            write_png(&d, "floor_material_gt.png", &gt[0])?;
-            write_png(&d, "insert_staged.png", &staged_ins.rgb)?;
-            write_png(&d, "insert_gt.png", &gt[1])?;
-            if let Some(s) = &staged_sun {
-                write_png(&d, "sun_change_staged.png", s)?;
-                write_png(&d, "sun_change_gt.png", &gt[2])?;
-            }
-            let alb = pano_staging::albedo::albedo(&sc, 1.0 / 16.0);
-            write_png(&d, "albedo_input.png", &alb.input_albedo)?;
-            write_png(&d, "albedo_ambient.png", &alb.ambient_albedo)?;
-            // One sheet: before | staged | re-rendered ground truth, per application.
-            use pano_synth::sheet::{panel, tile};
-            let ph = 128;
-            let mut panels = vec![
-                panel(&scene.rgb, ph, "input"),
-                panel(&staged_floor.rgb, ph, "floor_material (staged)"),
-                panel(&gt[0], ph, "floor: re-rendered truth"),
-                panel(&scene.rgb, ph, "input"),
-                panel(&staged_ins.rgb, ph, "insert (staged)"),
-                panel(&gt[1], ph, "insert: re-rendered truth"),
-            ];
-            if let Some(s) = &staged_sun {
-                panels.push(panel(&scene.rgb, ph, "input"));
-                panels.push(panel(s, ph, "sun_change (staged)"));
-                panels.push(panel(&gt[2], ph, "sun: re-rendered truth"));
-            }
-            panels.push(panel(&scene.rgb, ph, "input"));
-            panels.push(panel(&alb.input_albedo, ph, "albedo of the input"));
-            panels.push(panel(&alb.ambient_albedo, ph, "albedo of the ambient"));
-            write_png(&d, "sheet.png", &tile(&panels, 3))?;
+            pictures(&out.join(&case.id), &case, &st, &dec)?;
         }
+        cases.push(case);
     }
+    if a.breakdown {
+        bd_glossy.print("floor_material breakdown, glossy tile (mean over scenes):");
+        bd_matte.print("floor_material breakdown, matte wood (mean over scenes):");
+    }
+    let predicted = match &a.predicted {
+        None => None,
+        Some(pipeline) => {
+            let work = a
+                .work
+                .clone()
+                .unwrap_or_else(|| std::env::temp_dir().join("panodecomp-eval-staging"));
+            let inputs: Vec<(String, Image)> =
+                cases.iter().map(|c| (c.id.clone(), c.rgb.clone())).collect();
+            let decs = super::staging_predicted::predict(pipeline, &inputs, &work)?;
+            let mut rows = Rows::default();
+            for (k, (c, dec)) in cases.iter().zip(&decs).enumerate() {
+                if let Err(e) = dec {
+                    eprintln!("{}: no predicted decomposition: {e}", c.id);
+                }
+                let dec = dec.as_ref().ok();
+                let st = stage_case(c, dec, &fs, &mut rows);
+                eprintln!("{}", scene_line(c, &st, "predicted"));
+                if let (Some(out), Some(dec), true) = (&a.out, dec, (k as u64) < a.pictures) {
+                    pictures(&out.join(&c.id).join("predicted"), c, &st, dec)?;
+                }
+            }
+            Some(rows.set(format!(
+                "predicted ({} without its staging stages, run on the camera images: hdr, semantic, layout, effects, sun, diffuse, ambient)",
+                pipeline.display()
+            )))
+        }
+    };
     let s = Summary {
         seed: a.seed,
         size: format!("{}x{}", a.size.0, a.size.1),
-        decomposition: "oracle (ground-truth components, semantics, layout, HDR, sun)",
-        floor_material: fl.row(),
-        floor_glossy: fg.row(),
-        floor_carpet: fc.row(),
-        sun_change: su.row(),
-        insert: ins.row(),
+        oracle: oracle_rows.set(
+            "oracle (ground-truth components, semantics, layout, HDR, sun)".into(),
+        ),
+        predicted,
     };
-    println!("application     scenes  PSNR dB  SSIM    | unedited PSNR  SSIM   | noise floor PSNR");
-    for (name, r) in [
-        ("floor_material", &s.floor_material),
-        ("  glossy tile", &s.floor_glossy),
-        ("  matte wood", &s.floor_carpet),
-        ("sun_change", &s.sun_change),
-        ("insert", &s.insert),
-    ] {
-        println!(
-            "{name:<15} {:>6}  {:>7.2}  {:.4}  | {:>13.2}  {:.4} | {:>8.2}",
-            r.scenes, r.psnr, r.ssim, r.psnr_unedited, r.ssim_unedited, r.psnr_noise_floor
-        );
+    print_rows("oracle", &s.oracle);
+    if let Some(p) = &s.predicted {
+        print_rows("predicted (no target)", p);
     }
+    eprintln!("{} scenes in {:.0} s", a.count, t0.elapsed().as_secs_f64());
     if let Some(j) = &a.json {
         std::fs::write(j, serde_json::to_string_pretty(&s)? + "\n")?;
     }

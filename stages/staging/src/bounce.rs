@@ -19,6 +19,13 @@ use rayon::prelude::*;
 /// Bounces of the change that are propagated.
 const BOUNCES: usize = 4;
 
+/// Bounds of the ambient factor: an edit of some surfaces may at most double or halve the
+/// ambient light of another. A physical edit of a room stays well inside them; a
+/// decomposition that is off (a predicted ambient far darker than the HDR map implies) no
+/// longer turns a whole room several times brighter (it could grow 5x before).
+pub const BOUNCE_MIN: f32 = 0.5;
+pub const BOUNCE_MAX: f32 = 2.0;
+
 fn to_image(v: &[Vec3A], h: usize, w: usize) -> Image {
     let mut data = Vec::with_capacity(h * w * 3);
     for x in v {
@@ -28,8 +35,14 @@ fn to_image(v: &[Vec3A], h: usize, w: usize) -> Image {
 }
 
 /// Per-pixel ambient scale factors for a radiance change `delta` (linear, per pixel, zero
-/// where nothing changed), on a patch grid of `rows x 2 rows`.
-pub fn bounce_factors(sc: &Scene, delta: &[Vec3A], rows: usize) -> Vec<Vec3A> {
+/// where nothing changed), on a patch grid of `rows x 2 rows`; the HDR map's light sources
+/// (window and lamp patches) count `source_scale` times their radiance.
+pub fn bounce_factors(
+    sc: &Scene,
+    delta: &[Vec3A],
+    rows: usize,
+    source_scale: f32,
+) -> Vec<Vec3A> {
     let (h, w) = (sc.h, sc.w);
     let (gh, gw) = (rows.clamp(8, h), 2 * rows.clamp(8, h));
     let l_img = resize_area(&sc.hdr, gh, gw);
@@ -81,7 +94,14 @@ pub fn bounce_factors(sc: &Scene, delta: &[Vec3A], rows: usize) -> Vec<Vec3A> {
             .collect()
     };
     let l: Vec<Vec3A> = (0..gh * gw)
-        .map(|k| px(&l_img, k).max(Vec3A::ZERO))
+        .map(|k| {
+            let v = px(&l_img, k).max(Vec3A::ZERO);
+            if emit[k] * 2 > cell {
+                v * source_scale
+            } else {
+                v
+            }
+        })
         .collect();
     let dl0: Vec<Vec3A> = (0..gh * gw).map(|k| px(&d_img, k)).collect();
     let e = gather(&l);
@@ -115,7 +135,7 @@ pub fn bounce_factors(sc: &Scene, delta: &[Vec3A], rows: usize) -> Vec<Vec3A> {
         .map(|k| {
             let f = |e: f32, de: f32| {
                 if e > 1e-6 {
-                    ((e + de) / e).clamp(0.2, 5.0)
+                    ((e + de) / e).clamp(BOUNCE_MIN, BOUNCE_MAX)
                 } else {
                     1.0
                 }

@@ -8,16 +8,20 @@
 //! - specular (wood, tile): the GGX lobe integrated over the HDR map seen from the floor
 //!   point (room hits of the lobe's directions looked up in the panorama); none on carpet.
 //!
+//! The HDR map's light sources (windows, lamps) are first rescaled so that the input floor's
+//! implied albedo is uniform ([`source_scale`]): tone curves compress them, and without it
+//! the new floor came out about 30% too dark on the dev split (`docs/staging.md`).
+//!
 //! Other surfaces keep their direct sun and specular; their ambient takes the new floor's
-//! changed bounce ([`crate::bounce`]).
+//! changed bounce ([`crate::bounce`], with the same source scale).
 
 use crate::bounce::{bounce_factors, reflects};
-use crate::components::{encode, linear_input, radiance_at, Scene};
+use crate::components::{encode, radiance_at, Scene};
 use crate::edit::FloorMaterialEdit;
 use crate::error::StagingError;
 use crate::ggx::{floor_lobe_sample, schlick};
 use crate::irradiance::{pixel_points, EnvPatches, IrradianceField};
-use crate::room::{pixel_dir, Surface};
+use crate::room::{dir_pixel, pixel_dir, Surface};
 use glam::Vec3A;
 use pano_core::Image;
 use pano_synth::texture::Texture;
@@ -35,6 +39,9 @@ pub struct FloorSettings {
     pub spec_samples: usize,
     /// Rows of the grid the bounce correction of the other surfaces is computed on.
     pub bounce_rows: usize,
+    /// Whether the HDR map's light sources are rescaled by [`source_scale`] (measured on
+    /// the dev split, `docs/staging.md`; off only to compare).
+    pub fit_sources: bool,
 }
 
 impl Default for FloorSettings {
@@ -44,6 +51,7 @@ impl Default for FloorSettings {
             grid_step: 0.1,
             spec_samples: 32,
             bounce_rows: 32,
+            fit_sources: true,
         }
     }
 }
@@ -51,9 +59,26 @@ impl Default for FloorSettings {
 /// The staged image and what was measured on the way.
 pub struct FloorResult {
     pub rgb: Image,
+    /// The staged linear components per pixel (`ambient + sun + spec` is `rgb` before
+    /// encoding): the new floor's, and the other surfaces' with their changed bounce.
+    pub ambient: Vec<Vec3A>,
+    pub sun: Vec<Vec3A>,
+    pub spec: Vec<Vec3A>,
     pub floor_pixels: usize,
+    /// The input floor's mean albedo as the HDR map implies it (`pi A / E`), if measured.
+    pub albedo_in: Option<[f32; 3]>,
+    /// The scale applied to the HDR map's light sources ([`source_scale`]).
+    pub source_scale: f32,
     /// Median sun irradiance over the sunlit floor (camera units; 0 without sun).
     pub sun_scale: f32,
+}
+
+/// One re-rendered floor pixel: linear ambient, direct sun and specular.
+#[derive(Clone, Copy, Default)]
+struct FloorPixel {
+    amb: Vec3A,
+    sun: Vec3A,
+    spec: Vec3A,
 }
 
 /// Loads the edit's texture (sRGB JPEG/PNG, converted to linear albedo with its mips).
@@ -62,6 +87,83 @@ pub fn load_texture(edit: &FloorMaterialEdit) -> Result<Texture, StagingError> {
         path: edit.albedo_texture.display().to_string(),
         detail: e.to_string(),
     })
+}
+
+/// Whether pixel `k` is re-rendered as floor (a floor pixel on the layout's floor plane).
+fn is_floor(sc: &Scene, pts: &[Option<(Vec3A, Vec3A, Surface)>], k: usize) -> bool {
+    matches!(pts[k], Some((_, _, Surface::Floor))) && sc.class[k] == pano_core::semantic::FLOOR
+}
+
+/// The input floor's mean albedo as the rendered irradiance `e` of its pixels implies it:
+/// the mean of `pi A / E` (clipped pixels left out; `None` with too few pixels).
+pub fn implied_albedo(sc: &Scene, e: &[Option<Vec3A>]) -> Option<Vec3A> {
+    let (mut sum, mut n) = (Vec3A::ZERO, 0usize);
+    for k in 0..sc.h * sc.w {
+        let Some(ek) = e[k] else { continue };
+        let input = sc.a[k] + sc.s[k] + sc.p[k];
+        if input.max_element() >= 0.98 || ek.min_element() <= 1e-6 {
+            continue;
+        }
+        sum += sc.a[k].max(Vec3A::ZERO) * PI / ek;
+        n += 1;
+    }
+    (n >= 16).then(|| sum / n as f32)
+}
+
+/// The scale of the HDR map's light sources (windows, lamps) that makes the input floor's
+/// implied albedo uniform. An HDR map is least reliable where it is brightest: a camera's
+/// tone curve compresses its highlights, an LDR-to-HDR estimate guesses them, and sources
+/// the camera does not see are missing; the reflecting surfaces are mid-tones and
+/// trustworthy. With `E = E_r + E_s` (reflected and source parts of the rendered
+/// irradiance) and `f = E_s / E` the source fraction, the implied albedo `pi A / E` of a
+/// floor of albedo `rho` lit by `E_r + k E_s` is `rho (1 + (k - 1) f)`: a straight line in
+/// `f` whose slope over its intercept gives `k - 1`. Fitted by least squares over the floor
+/// pixels (luminance, clipped pixels left out); 1 when `f` varies too little to tell, and
+/// clamped to `[0.2, 5]`.
+pub fn source_scale(sc: &Scene, e: &[Option<Vec3A>], e_src: &[Option<Vec3A>]) -> f32 {
+    let lum = |v: Vec3A| 0.2126 * v.x + 0.7152 * v.y + 0.0722 * v.z;
+    let (mut n, mut sx, mut sy, mut sxx, mut sxy) = (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0.0f64);
+    for k in 0..sc.h * sc.w {
+        let (Some(ek), Some(sk)) = (e[k], e_src[k]) else {
+            continue;
+        };
+        let input = sc.a[k] + sc.s[k] + sc.p[k];
+        let le = lum(ek);
+        if input.max_element() >= 0.98 || le <= 1e-6 {
+            continue;
+        }
+        let x = (lum(sk) / le).clamp(0.0, 1.0) as f64;
+        let y = (PI * lum(sc.a[k].max(Vec3A::ZERO)) / le) as f64;
+        n += 1.0;
+        sx += x;
+        sy += y;
+        sxx += x * x;
+        sxy += x * y;
+    }
+    if n < 64.0 {
+        return 1.0;
+    }
+    let var = sxx / n - (sx / n).powi(2);
+    if var < 0.03f64.powi(2) {
+        return 1.0;
+    }
+    let slope = (sxy / n - sx / n * sy / n) / var;
+    let icpt = sy / n - slope * sx / n;
+    if icpt <= 1e-6 {
+        return 5.0;
+    }
+    ((1.0 + slope / icpt) as f32).clamp(0.2, 5.0)
+}
+
+/// HDR radiance of room point `q` seen by a reflection ray: the panorama at `q`, light
+/// sources (window and lamp pixels) times the source scale `k`.
+fn reflected_radiance(sc: &Scene, q: Vec3A, k: f32) -> Vec3A {
+    use pano_core::semantic::{LAMP, WINDOW};
+    let (r, c) = dir_pixel(q, sc.h, sc.w);
+    let (i, j) = ((r as usize).min(sc.h - 1), (c as usize).min(sc.w - 1));
+    let class = sc.class[i * sc.w + j];
+    let gain = if class == WINDOW || class == LAMP { k } else { 1.0 };
+    radiance_at(&sc.hdr, q) * gain
 }
 
 /// Applies a new floor material.
@@ -76,20 +178,37 @@ pub fn floor_material(
     let env = EnvPatches::new(&sc.hdr, Some(&sc.class), &sc.room, set.env_rows);
     let field = IrradianceField::for_scene(sc, &env, set.grid_step);
     let pts = pixel_points(sc);
-    let base = linear_input(sc);
     let ang = PI / h as f32;
     let alpha = edit.roughness;
     let f0 = edit.specular;
     let tile = edit.tile_size;
-    let out: Vec<(Vec3A, Option<f32>, Vec3A, Vec3A)> = (0..h * w)
+    let floor_e = |field: &IrradianceField| -> Vec<Option<Vec3A>> {
+        (0..h * w)
+            .into_par_iter()
+            .map(|k| {
+                let (p, _, _) = pts[k].filter(|_| is_floor(sc, &pts, k))?;
+                Some(field.at(&sc.room, p, Surface::Floor))
+            })
+            .collect()
+    };
+    let mut e_floor = floor_e(&field);
+    let mut k_src = 1.0;
+    if set.fit_sources {
+        let src = IrradianceField::for_scene(sc, &env.scaled_sources(1.0, false), set.grid_step);
+        let e_src = floor_e(&src);
+        k_src = source_scale(sc, &e_floor, &e_src);
+        for (e, s) in e_floor.iter_mut().zip(&e_src) {
+            if let (Some(e), Some(s)) = (e.as_mut(), s) {
+                *e += *s * (k_src - 1.0);
+            }
+        }
+    }
+    let albedo_in = implied_albedo(sc, &e_floor);
+    let floor: Vec<Option<FloorPixel>> = (0..h * w)
         .into_par_iter()
         .map(|k| {
-            let Some((p, _, Surface::Floor)) = pts[k] else {
-                return (base[k], None, Vec3A::ZERO, Vec3A::ZERO);
-            };
-            if sc.class[k] != pano_core::semantic::FLOOR {
-                return (base[k], None, Vec3A::ZERO, Vec3A::ZERO);
-            }
+            let e = e_floor[k]?;
+            let (p, _, _) = pts[k]?;
             let (i, j) = (k / w, k % w);
             let d = pixel_dir(i, j, h, w);
             let t = p.length();
@@ -97,86 +216,80 @@ pub fn floor_material(
             let fw = t * ang / v.z.max(0.05).sqrt();
             let a = tex.sample((p.x / tile) as f64, (p.y / tile) as f64, (fw / tile) as f64);
             let albedo = Vec3A::new(a.x, a.y, a.z);
-            let e = field.at(&sc.room, p, Surface::Floor);
             // Sun irradiance from the sun-to-ambient ratio of the input (albedo-free).
             let (am, s) = (sc.a[k], sc.s[k]);
-            let ratio = Vec3A::new(
-                if am.x > 1e-4 {
-                    (s.x / am.x).max(0.0)
-                } else {
-                    0.0
-                },
-                if am.y > 1e-4 {
-                    (s.y / am.y).max(0.0)
-                } else {
-                    0.0
-                },
-                if am.z > 1e-4 {
-                    (s.z / am.z).max(0.0)
-                } else {
-                    0.0
-                },
-            );
+            let r = |s: f32, a: f32| if a > 1e-4 { (s / a).max(0.0) } else { 0.0 };
+            let ratio = Vec3A::new(r(s.x, am.x), r(s.y, am.y), r(s.z, am.z));
             let e_sun = e * ratio;
             let kd = if edit.glossy() {
                 1.0 - schlick(f0, v.z.max(0.0))
             } else {
                 1.0
             };
-            let diffuse = albedo * (kd / PI) * (e + e_sun);
-            let mut c = diffuse;
+            let mut spec = Vec3A::ZERO;
             if edit.glossy() {
                 let n = set.spec_samples.max(1);
                 let key = k as u64 ^ 0x5EC0_F100;
-                let mut acc = Vec3A::ZERO;
                 for m in 0..n {
                     let Some((l, wgt)) = floor_lobe_sample(v, alpha, f0, m, n, key) else {
                         continue;
                     };
                     if let Some(hit) = sc.room.hit(p, l) {
-                        acc += radiance_at(&sc.hdr, hit.p) * wgt;
+                        spec += reflected_radiance(sc, hit.p, k_src) * wgt;
                     }
                 }
-                c += acc / n as f32;
+                spec /= n as f32;
             }
-            let lum_sun = e_sun.x + e_sun.y + e_sun.z;
-            (
-                c,
-                (lum_sun > 1e-3).then_some(lum_sun / 3.0),
-                diffuse - (sc.a[k] + sc.s[k]),
-                albedo * (kd / PI) * e,
-            )
+            Some(FloorPixel {
+                amb: albedo * (kd / PI) * e,
+                sun: albedo * (kd / PI) * e_sun,
+                spec,
+            })
         })
         .collect();
     // The other surfaces receive the new floor's bounce.
-    let delta: Vec<Vec3A> = out.iter().map(|o| o.2).collect();
-    let bounce = bounce_factors(sc, &delta, set.bounce_rows);
-    let mut sun: Vec<f32> = out.iter().filter_map(|o| o.1).collect();
-    sun.sort_by(f32::total_cmp);
-    let floor_pixels = pts
-        .iter()
-        .zip(&sc.class)
-        .filter(|(p, &c)| {
-            matches!(p, Some((_, _, Surface::Floor))) && c == pano_core::semantic::FLOOR
-        })
-        .count();
-    let lin: Vec<Vec3A> = (0..h * w)
-        .map(|k| {
-            let floor = matches!(pts[k], Some((_, _, Surface::Floor)))
-                && sc.class[k] == pano_core::semantic::FLOOR;
-            if floor {
-                // The new floor's ambient part also receives the changed bounce.
-                out[k].0 + out[k].3 * (bounce[k] - Vec3A::ONE)
-            } else if !reflects(sc.class[k]) {
-                out[k].0
-            } else {
-                sc.a[k] * bounce[k] + sc.s[k] + sc.p[k]
-            }
+    let delta: Vec<Vec3A> = (0..h * w)
+        .map(|k| match floor[k] {
+            Some(f) => f.amb + f.sun - (sc.a[k] + sc.s[k]),
+            None => Vec3A::ZERO,
         })
         .collect();
+    let bounce = bounce_factors(sc, &delta, set.bounce_rows, k_src);
+    let mut sun: Vec<f32> = floor
+        .iter()
+        .flatten()
+        .filter_map(|f| {
+            let l = f.sun.x + f.sun.y + f.sun.z;
+            (l > 1e-3).then_some(l / 3.0)
+        })
+        .collect();
+    sun.sort_by(f32::total_cmp);
+    let n = h * w;
+    let (mut amb, mut sunl, mut spec) = (
+        Vec::with_capacity(n),
+        Vec::with_capacity(n),
+        Vec::with_capacity(n),
+    );
+    for k in 0..n {
+        let (a, s, p) = match floor[k] {
+            // The new floor's ambient part also receives the changed bounce.
+            Some(f) => (f.amb * bounce[k], f.sun, f.spec),
+            None if reflects(sc.class[k]) => (sc.a[k] * bounce[k], sc.s[k], sc.p[k]),
+            None => (sc.a[k], sc.s[k], sc.p[k]),
+        };
+        amb.push(a);
+        sunl.push(s);
+        spec.push(p);
+    }
+    let lin: Vec<Vec3A> = (0..n).map(|k| amb[k] + sunl[k] + spec[k]).collect();
     Ok(FloorResult {
         rgb: encode(&lin, h, w),
-        floor_pixels,
+        ambient: amb,
+        sun: sunl,
+        spec,
+        floor_pixels: floor.iter().flatten().count(),
+        albedo_in: albedo_in.map(|a| a.to_array()),
+        source_scale: k_src,
         sun_scale: sun.get(sun.len() / 2).copied().unwrap_or(0.0),
     })
 }

@@ -32,6 +32,8 @@ pub struct EnvPatches {
     pub patches: Vec<Patch>,
     /// Whether each patch is window glass (mostly window pixels).
     pub window: Vec<bool>,
+    /// Whether each patch is a light source: window or lamp (mostly such pixels).
+    pub emit: Vec<bool>,
     /// The down-sampled panorama and its window mask, for distant lookups.
     small: Image,
     small_window: Vec<bool>,
@@ -44,20 +46,25 @@ impl EnvPatches {
         let (h, w) = (rows.max(4), 2 * rows.max(4));
         let small = resize_area(hdr, h, w);
         let mut win_count = vec![0u32; h * w];
+        let mut emit_count = vec![0u32; h * w];
         if let Some(cl) = class {
             for (k, &c) in cl.iter().enumerate().take(hdr.height * hdr.width) {
+                let (i, j) = (
+                    k / hdr.width * h / hdr.height,
+                    k % hdr.width * w / hdr.width,
+                );
                 if c == pano_core::semantic::WINDOW {
-                    let (i, j) = (
-                        k / hdr.width * h / hdr.height,
-                        k % hdr.width * w / hdr.width,
-                    );
                     win_count[i * w + j] += 1;
+                }
+                if c == pano_core::semantic::WINDOW || c == pano_core::semantic::LAMP {
+                    emit_count[i * w + j] += 1;
                 }
             }
         }
         let cell = ((hdr.height / h) * (hdr.width / w)).max(1) as u32;
         let small_window: Vec<bool> = win_count.iter().map(|&c| 2 * c > cell).collect();
         let mut window = Vec::with_capacity(h * w);
+        let mut emit = Vec::with_capacity(h * w);
         let dtheta = 2.0 * std::f32::consts::PI / w as f32;
         let dphi = std::f32::consts::PI / h as f32;
         let mut patches = Vec::with_capacity(h * w);
@@ -71,6 +78,7 @@ impl EnvPatches {
                 let cos_q = (-d.dot(hit.n)).max(0.05);
                 let px = small.pixel(i, j);
                 window.push(small_window[i * w + j]);
+                emit.push(2 * emit_count[i * w + j] > cell);
                 patches.push(Patch {
                     q: hit.p,
                     n: hit.n,
@@ -82,8 +90,47 @@ impl EnvPatches {
         EnvPatches {
             patches,
             window,
+            emit,
             small,
             small_window,
+        }
+    }
+
+    /// The same patches with every light source's radiance scaled by `k` (a source scale,
+    /// see `floor::source_scale`), or, with `others` false, everything else dark.
+    pub fn scaled_sources(&self, k: f32, others: bool) -> EnvPatches {
+        let mut small = self.small.clone();
+        let patches = self
+            .patches
+            .iter()
+            .zip(&self.emit)
+            .map(|(p, &e)| Patch {
+                radiance: if e {
+                    p.radiance * k
+                } else if others {
+                    p.radiance
+                } else {
+                    Vec3A::ZERO
+                },
+                ..*p
+            })
+            .collect();
+        // The distant lookups through windows are light sources too.
+        for (v, &win) in small
+            .data
+            .chunks_exact_mut(3)
+            .zip(&self.small_window)
+        {
+            if win {
+                v.iter_mut().for_each(|x| *x *= k);
+            }
+        }
+        EnvPatches {
+            patches,
+            window: self.window.clone(),
+            emit: self.emit.clone(),
+            small,
+            small_window: self.small_window.clone(),
         }
     }
 

@@ -169,7 +169,12 @@ impl Stage for FloorMaterialStage {
         staged(
             &self.p.name,
             &r.rgb,
-            &serde_json::json!({ "floor_material": edit, "sun_scale": r.sun_scale }),
+            &serde_json::json!({
+                "floor_material": edit,
+                "sun_scale": r.sun_scale,
+                "input_floor_albedo": r.albedo_in,
+                "source_scale": r.source_scale,
+            }),
         )
     }
 }

@@ -28,6 +28,12 @@ pub struct SunSettings {
     pub min_cos: f32,
     /// Rows of the grid of the bounce correction ([`crate::bounce`]).
     pub bounce_rows: usize,
+    /// Input sunlight is trusted only where its luminance is at least this fraction of the
+    /// ambient's (0: everywhere).
+    pub min_ratio: f32,
+    /// Whether the sun's colour is one colour (the input's sunlight-weighted `S / A`)
+    /// rather than each pixel's own channel ratios.
+    pub one_colour: bool,
 }
 
 impl Default for SunSettings {
@@ -37,6 +43,8 @@ impl Default for SunSettings {
             grid_step: 0.1,
             min_cos: 0.08,
             bounce_rows: 32,
+            min_ratio: 0.0,
+            one_colour: false,
         }
     }
 }
@@ -88,12 +96,48 @@ pub fn receives_sun(class: u8) -> bool {
 
 /// Per-pixel sun-to-ambient ratio `S / A` of the input on floor and walls (zero elsewhere).
 pub fn sun_ratio(sc: &Scene, pts: &[Option<(Vec3A, Vec3A, Surface)>]) -> Vec<Vec3A> {
+    sun_ratio_with(sc, pts, 0.0, false)
+}
+
+/// [`sun_ratio`], zero where the luminance ratio is below `min_ratio`, and with
+/// `one_colour` each pixel's luminance ratio times the one colour of the input's sunlight.
+pub fn sun_ratio_with(
+    sc: &Scene,
+    pts: &[Option<(Vec3A, Vec3A, Surface)>],
+    min_ratio: f32,
+    one_colour: bool,
+) -> Vec<Vec3A> {
+    let lum = |v: Vec3A| 0.2126 * v.x + 0.7152 * v.y + 0.0722 * v.z;
+    let ok = |k: usize| receives_sun(sc.class[k]) && pts[k].is_some();
+    // The sunlight's colour: sum of S over sum of A (per channel), at unit luminance.
+    let (mut ss, mut sa) = (Vec3A::ZERO, Vec3A::ZERO);
+    for k in (0..sc.h * sc.w).filter(|&k| ok(k)) {
+        let (a, s) = (sc.a[k].max(Vec3A::ZERO), sc.s[k].max(Vec3A::ZERO));
+        if lum(a) > 1e-4 && lum(s) >= min_ratio.max(0.05) * lum(a) {
+            ss += s;
+            sa += a;
+        }
+    }
+    let colour = if sa.min_element() > 1e-6 {
+        let c = ss / sa;
+        c / lum(c).max(1e-6)
+    } else {
+        Vec3A::ONE
+    };
     (0..sc.h * sc.w)
         .map(|k| {
-            if !receives_sun(sc.class[k]) || pts[k].is_none() {
+            if !ok(k) {
                 return Vec3A::ZERO;
             }
             let (a, s) = (sc.a[k], sc.s[k]);
+            let la = lum(a.max(Vec3A::ZERO));
+            let r = if la > 1e-4 { (lum(s) / la).max(0.0) } else { 0.0 };
+            if r < min_ratio || r <= 0.0 {
+                return Vec3A::ZERO;
+            }
+            if one_colour {
+                return colour * r;
+            }
             let f = |s: f32, a: f32| if a > 1e-4 { (s / a).max(0.0) } else { 0.0 };
             Vec3A::new(f(s.x, a.x), f(s.y, a.y), f(s.z, a.z))
         })
@@ -120,7 +164,7 @@ pub fn sun_change(
     let env = EnvPatches::new(&sc.hdr, Some(&sc.class), &sc.room, set.env_rows);
     let field = IrradianceField::for_scene(sc, &env, set.grid_step);
     let pts = pixel_points(sc);
-    let ratio = sun_ratio(sc, &pts);
+    let ratio = sun_ratio_with(sc, &pts, set.min_ratio, set.one_colour);
     let sunlight: Vec<Vec3A> = (0..sc.h * sc.w)
         .into_par_iter()
         .map(|k| {
@@ -157,7 +201,7 @@ pub fn sun_change(
             }
         })
         .collect();
-    let bounce = bounce_factors(sc, &delta, set.bounce_rows);
+    let bounce = bounce_factors(sc, &delta, set.bounce_rows, 1.0);
     let lin: Vec<Vec3A> = (0..sc.h * sc.w)
         .map(|k| {
             let s = if keep(k) { sc.s[k] } else { sunlight[k] };

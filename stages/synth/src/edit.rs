@@ -100,6 +100,15 @@ fn apply_sun(desc: &mut SceneDesc, el_deg: f64, az_deg: f64) {
     }
 }
 
+/// One edited re-render in camera units (the original's exposure and camera look).
+pub struct EditedRender {
+    /// `ambient + sun + spec`.
+    pub total: Image,
+    /// The components `[ambient, sun, spec]` (floor or sun edit, or none); `None` for
+    /// inserted objects, whose render is not split.
+    pub parts: Option<[Image; 3]>,
+}
+
 impl Synth {
     /// Renders scene `(seed, index)` once and the same room after each edit; returns the
     /// original scene (with all its ground truth) and each edited clean-camera HDR image
@@ -111,6 +120,18 @@ impl Synth {
         index: u64,
         edits: &[EditSpec],
     ) -> Result<(Scene, Vec<Image>), SynthError> {
+        let (scene, out) = self.render_edit_parts(seed, index, edits)?;
+        Ok((scene, out.into_iter().map(|r| r.total).collect()))
+    }
+
+    /// [`Synth::render_edits`] with the components of each relit room, each passed through
+    /// the same per-pixel camera gain as the total.
+    pub fn render_edit_parts(
+        &self,
+        seed: u64,
+        index: u64,
+        edits: &[EditSpec],
+    ) -> Result<(Scene, Vec<EditedRender>), SynthError> {
         let mut orig_lin = None;
         let (orig, pivot) = self.render_parts(seed, index, |l| orig_lin = Some(l.clone()))?;
         let orig_lin = orig_lin
@@ -132,30 +153,39 @@ impl Synth {
                     apply_sun(d, el, az);
                 }
             });
-            let total: Vec<Rgb> = if let Some(obj) = edit.objects {
-                insert_objects(&desc, &lm, obj, &orig_lin, h, w)
+            let parts: [Vec<Rgb>; 3] = if let Some(obj) = edit.objects {
+                let total = insert_objects(&desc, &lm, obj, &orig_lin, h, w);
+                [total, vec![Rgb::ZERO; h * w], vec![Rgb::ZERO; h * w]]
+            } else if relight {
+                let lin = render::render(&desc, &lm, &self.render_params());
+                [lin.ambient, lin.sun, lin.spec]
             } else {
-                let lin = if relight {
-                    render::render(&desc, &lm, &self.render_params())
-                } else {
-                    orig_lin.clone()
-                };
-                (0..h * w)
-                    .map(|k| lin.ambient[k] + lin.sun[k] + lin.spec[k])
-                    .collect()
+                let l = &orig_lin;
+                [l.ambient.clone(), l.sun.clone(), l.spec.clone()]
             };
             // The same camera: look (lens, tone curve about the original pivot), exposure.
             let gain = desc.camera_params.white_balance * orig.info.exposure;
             let target = desc.camera_params.exposure_target;
-            let mut data = Vec::with_capacity(h * w * 3);
-            for (k, t) in total.iter().enumerate() {
+            let mut imgs: [Vec<f32>; 4] = Default::default();
+            for v in imgs.iter_mut() {
+                v.reserve(h * w * 3);
+            }
+            for k in 0..h * w {
+                let t = parts[0][k] + parts[1][k] + parts[2][k];
                 let g = desc
                     .camera_fx
-                    .pixel_gain((k / w, k % w, h, w), *t, pivot, target);
-                let v = *t * g * gain;
-                data.extend_from_slice(&[v.x, v.y, v.z]);
+                    .pixel_gain((k / w, k % w, h, w), t, pivot, target)
+                    * gain;
+                for (img, c) in imgs.iter_mut().zip([t, parts[0][k], parts[1][k], parts[2][k]]) {
+                    let v = c * g;
+                    img.extend_from_slice(&[v.x, v.y, v.z]);
+                }
             }
-            out.push(Image::from_vec(h, w, 3, data));
+            let [t, a, s, p] = imgs.map(|v| Image::from_vec(h, w, 3, v));
+            out.push(EditedRender {
+                total: t,
+                parts: edit.objects.is_none().then_some([a, s, p]),
+            });
         }
         Ok((orig, out))
     }
@@ -203,7 +233,11 @@ impl Inserter<'_> {
     /// hemisphere with `gather` cosine-weighted rays (other object parts count as dark) and
     /// the window sun where the object does not shadow it.
     fn object_radiance(&self, p: DVec3, n: DVec3, a: Rgb, gather: usize, key: u64) -> Rgb {
-        let q = p + n * 1e-4;
+        // Off the surface by a thousandth of the camera height: ten times the inserted
+        // mesh's own ray `t` floor (1e-4 in edit units), so that a gather ray never starts
+        // inside that floor's reach of the triangle it leaves (a fixed 1e-4 m did, and left
+        // speckle on the objects).
+        let q = p + n * (1e-3 * self.fr.cz);
         let (t, b) = basis(n);
         let m = gather.max(1);
         let mut e = Rgb::ZERO;
