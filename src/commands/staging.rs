@@ -289,17 +289,22 @@ fn stage_case(
             .map_err(|e| note("floor_material", &e))
             .ok()
     });
-    let insert = sc.as_ref().filter(|_| c.gt_insert.is_some()).and_then(|sc| {
-        insert(sc, &c.mesh, &InsertSettings::default())
-            .map_err(|e| note("insert", &e))
-            .ok()
-            .map(|r| r.rgb)
-    });
+    let insert = sc
+        .as_ref()
+        .filter(|_| c.gt_insert.is_some())
+        .and_then(|sc| {
+            insert(sc, &c.mesh, &InsertSettings::default())
+                .map_err(|e| note("insert", &e))
+                .ok()
+                .map(|r| r.rgb)
+        });
     let sun = match (&sc, &c.sun, &c.gt_sun) {
-        (Some(sc), Some(s), Some(_)) => sun_change(sc, glam::Vec3A::from(s.dir()), &SunSettings::default())
-            .map_err(|e| note("sun_change", &e))
-            .ok()
-            .map(|r| r.rgb),
+        (Some(sc), Some(s), Some(_)) => {
+            sun_change(sc, glam::Vec3A::from(s.dir()), &SunSettings::default())
+                .map_err(|e| note("sun_change", &e))
+                .ok()
+                .map(|r| r.rgb)
+        }
         _ => None,
     };
     let score = |acc: &mut Acc, staged: Option<&Image>, gt: &Image| {
@@ -527,7 +532,11 @@ pub fn eval(a: EvalStagingArgs) -> anyhow::Result<ExitCode> {
                 parts,
                 &scene.semantic.data,
             );
-            eprintln!("  breakdown {}: {}", case.id, super::staging_breakdown::line(&f));
+            eprintln!(
+                "  breakdown {}: {}",
+                case.id,
+                super::staging_breakdown::line(&f)
+            );
             if case.floor.glossy() {
                 &mut bd_glossy
             } else {
@@ -570,8 +579,10 @@ pub fn eval(a: EvalStagingArgs) -> anyhow::Result<ExitCode> {
                 .work
                 .clone()
                 .unwrap_or_else(|| std::env::temp_dir().join("panodecomp-eval-staging"));
-            let inputs: Vec<(String, Image)> =
-                cases.iter().map(|c| (c.id.clone(), c.rgb.clone())).collect();
+            let inputs: Vec<(String, Image)> = cases
+                .iter()
+                .map(|c| (c.id.clone(), c.rgb.clone()))
+                .collect();
             let decs = super::staging_predicted::predict(pipeline, &inputs, &work)?;
             let mut rows = Rows::default();
             for (k, (c, dec)) in cases.iter().zip(&decs).enumerate() {
@@ -594,9 +605,8 @@ pub fn eval(a: EvalStagingArgs) -> anyhow::Result<ExitCode> {
     let s = Summary {
         seed: a.seed,
         size: format!("{}x{}", a.size.0, a.size.1),
-        oracle: oracle_rows.set(
-            "oracle (ground-truth components, semantics, layout, HDR, sun)".into(),
-        ),
+        oracle: oracle_rows
+            .set("oracle (ground-truth components, semantics, layout, HDR, sun)".into()),
         predicted,
     };
     print_rows("oracle", &s.oracle);

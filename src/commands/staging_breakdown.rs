@@ -113,7 +113,8 @@ pub fn floor_breakdown(
         ("source scale", r.source_scale as f64),
         (
             "input floor albedo (HDR)",
-            r.albedo_in.map_or(f64::NAN, |a| ((a[0] + a[1] + a[2]) / 3.0) as f64),
+            r.albedo_in
+                .map_or(f64::NAN, |a| ((a[0] + a[1] + a[2]) / 3.0) as f64),
         ),
     ]
 }

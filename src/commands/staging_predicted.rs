@@ -46,12 +46,17 @@ pub fn predict(
     let (mut p, yaml) = Pipeline::load(pipeline, &registry)
         .map_err(|e| anyhow::anyhow!("{e}"))
         .with_context(|| format!("loading {}", pipeline.display()))?;
-    p.stages.retain(|s| !STAGING_KINDS.contains(&s.kind.as_str()));
+    p.stages
+        .retain(|s| !STAGING_KINDS.contains(&s.kind.as_str()));
     for s in &p.stages {
         if let Some(i) = s.inputs.iter().find(|i| {
             !p.stages.iter().any(|t| &t.id == *i) && *i != panodecomp::pipeline::INPUT_STAGE
         }) {
-            bail!("stage `{}` of {} reads staging stage `{i}`", s.id, pipeline.display());
+            bail!(
+                "stage `{}` of {} reads staging stage `{i}`",
+                s.id,
+                pipeline.display()
+            );
         }
     }
     p.size = (first.height, first.width);
@@ -60,7 +65,14 @@ pub fn predict(
     let out = work.join("out");
     p.sink.dir = out.clone();
     // The files a decomposition is read from (two stages write `spec.png`: keep one out).
-    let wanted = ["hdr", "semantic", "layout", "sun_direction", "diffuse", "ambient"];
+    let wanted = [
+        "hdr",
+        "semantic",
+        "layout",
+        "sun_direction",
+        "diffuse",
+        "ambient",
+    ];
     let mut written = vec![panodecomp::pipeline::INPUT_STAGE.to_string()];
     written.extend(
         p.stages

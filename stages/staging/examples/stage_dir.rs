@@ -33,7 +33,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         semantic: read_gray8(&dir.join("semantic.png"))?,
         layout: serde_json::from_value(json("layout.json")?)?,
         hdr: img("hdr.exr")?,
-        sun: match (sun["present"].as_bool(), sun["elevation_deg"].as_f64(), sun["azimuth_deg"].as_f64()) {
+        sun: match (
+            sun["present"].as_bool(),
+            sun["elevation_deg"].as_f64(),
+            sun["azimuth_deg"].as_f64(),
+        ) {
             (Some(true), Some(e), Some(a)) => Some(report_angles_to_dir(e as f32, a as f32)),
             _ => None,
         },

@@ -37,12 +37,7 @@ fn to_image(v: &[Vec3A], h: usize, w: usize) -> Image {
 /// Per-pixel ambient scale factors for a radiance change `delta` (linear, per pixel, zero
 /// where nothing changed), on a patch grid of `rows x 2 rows`; the HDR map's light sources
 /// (window and lamp patches) count `source_scale` times their radiance.
-pub fn bounce_factors(
-    sc: &Scene,
-    delta: &[Vec3A],
-    rows: usize,
-    source_scale: f32,
-) -> Vec<Vec3A> {
+pub fn bounce_factors(sc: &Scene, delta: &[Vec3A], rows: usize, source_scale: f32) -> Vec<Vec3A> {
     let (h, w) = (sc.h, sc.w);
     let (gh, gw) = (rows.clamp(8, h), 2 * rows.clamp(8, h));
     let l_img = resize_area(&sc.hdr, gh, gw);

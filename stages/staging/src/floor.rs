@@ -98,8 +98,8 @@ fn is_floor(sc: &Scene, pts: &[Option<(Vec3A, Vec3A, Surface)>], k: usize) -> bo
 /// the mean of `pi A / E` (clipped pixels left out; `None` with too few pixels).
 pub fn implied_albedo(sc: &Scene, e: &[Option<Vec3A>]) -> Option<Vec3A> {
     let (mut sum, mut n) = (Vec3A::ZERO, 0usize);
-    for k in 0..sc.h * sc.w {
-        let Some(ek) = e[k] else { continue };
+    for (k, ek) in e.iter().enumerate() {
+        let Some(ek) = *ek else { continue };
         let input = sc.a[k] + sc.s[k] + sc.p[k];
         if input.max_element() >= 0.98 || ek.min_element() <= 1e-6 {
             continue;
@@ -123,8 +123,8 @@ pub fn implied_albedo(sc: &Scene, e: &[Option<Vec3A>]) -> Option<Vec3A> {
 pub fn source_scale(sc: &Scene, e: &[Option<Vec3A>], e_src: &[Option<Vec3A>]) -> f32 {
     let lum = |v: Vec3A| 0.2126 * v.x + 0.7152 * v.y + 0.0722 * v.z;
     let (mut n, mut sx, mut sy, mut sxx, mut sxy) = (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0.0f64);
-    for k in 0..sc.h * sc.w {
-        let (Some(ek), Some(sk)) = (e[k], e_src[k]) else {
+    for (k, (ek, sk)) in e.iter().zip(e_src).enumerate() {
+        let (Some(ek), Some(sk)) = (*ek, *sk) else {
             continue;
         };
         let input = sc.a[k] + sc.s[k] + sc.p[k];
@@ -162,7 +162,11 @@ fn reflected_radiance(sc: &Scene, q: Vec3A, k: f32) -> Vec3A {
     let (r, c) = dir_pixel(q, sc.h, sc.w);
     let (i, j) = ((r as usize).min(sc.h - 1), (c as usize).min(sc.w - 1));
     let class = sc.class[i * sc.w + j];
-    let gain = if class == WINDOW || class == LAMP { k } else { 1.0 };
+    let gain = if class == WINDOW || class == LAMP {
+        k
+    } else {
+        1.0
+    };
     radiance_at(&sc.hdr, q) * gain
 }
 

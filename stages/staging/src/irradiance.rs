@@ -116,11 +116,7 @@ impl EnvPatches {
             })
             .collect();
         // The distant lookups through windows are light sources too.
-        for (v, &win) in small
-            .data
-            .chunks_exact_mut(3)
-            .zip(&self.small_window)
-        {
+        for (v, &win) in small.data.chunks_exact_mut(3).zip(&self.small_window) {
             if win {
                 v.iter_mut().for_each(|x| *x *= k);
             }

@@ -131,7 +131,11 @@ pub fn sun_ratio_with(
             }
             let (a, s) = (sc.a[k], sc.s[k]);
             let la = lum(a.max(Vec3A::ZERO));
-            let r = if la > 1e-4 { (lum(s) / la).max(0.0) } else { 0.0 };
+            let r = if la > 1e-4 {
+                (lum(s) / la).max(0.0)
+            } else {
+                0.0
+            };
             if r < min_ratio || r <= 0.0 {
                 return Vec3A::ZERO;
             }

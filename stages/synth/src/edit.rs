@@ -170,13 +170,14 @@ impl Synth {
             for v in imgs.iter_mut() {
                 v.reserve(h * w * 3);
             }
-            for k in 0..h * w {
-                let t = parts[0][k] + parts[1][k] + parts[2][k];
+            let [pa, ps, pp] = &parts;
+            for (k, ((a, s), p)) in pa.iter().zip(ps).zip(pp).enumerate() {
+                let t = *a + *s + *p;
                 let g = desc
                     .camera_fx
                     .pixel_gain((k / w, k % w, h, w), t, pivot, target)
                     * gain;
-                for (img, c) in imgs.iter_mut().zip([t, parts[0][k], parts[1][k], parts[2][k]]) {
+                for (img, c) in imgs.iter_mut().zip([t, *a, *s, *p]) {
                     let v = c * g;
                     img.extend_from_slice(&[v.x, v.y, v.z]);
                 }
