@@ -1,7 +1,7 @@
 //! Where a project network's forward time goes, op by op: walks the U-Net of
 //! `pano_nn::bench::project_networks()[net]` at `height x 2 height` batch 1 (no autograd,
-//! random weights) and times every convolution, norm + activation, pooling, upsampling and
-//! concatenation, summed per kind of op:
+//! random weights) and times every convolution (per layer shape, with its GFLOP/s), norm + activation,
+//! pooling, upsampling and concatenation, summed per kind of op:
 //! `cargo run --release -p pano-nn --example net_ops -- [net] [height] [reps]`
 //! (defaults 1 = the segmentation network, 256, 5).
 
@@ -24,13 +24,15 @@ static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 /// Times each op as the network runs it, accumulating per kind.
 struct Profile {
     reps: usize,
-    ms: BTreeMap<&'static str, f64>,
+    ms: BTreeMap<String, f64>,
+    /// Multiply-adds of each 3x3 convolution kind (its GFLOP/s in the table).
+    macs: BTreeMap<String, u64>,
 }
 
 impl Profile {
     fn time(
         &mut self,
-        kind: &'static str,
+        kind: &str,
         f: impl Fn() -> pano_nn::Result<Tensor>,
     ) -> pano_nn::Result<Tensor> {
         let t = median_ms(
@@ -39,7 +41,7 @@ impl Profile {
             },
             self.reps,
         );
-        *self.ms.entry(kind).or_default() += t;
+        *self.ms.entry(kind.to_string()).or_default() += t;
         f()
     }
 
@@ -54,9 +56,10 @@ impl Profile {
             (Norm::None, Activation::Relu) => Act::Relu,
             _ => Act::Identity,
         };
-        let y = self.time("conv 3x3", || {
-            conv2d(x, &w, Some(&b), 1, cfg.padding, fused)
-        })?;
+        let (_, h, wd, _) = x.dims4()?;
+        let kind = format!("conv 3x3 {cin:>3}->{cout:<3} {h}x{wd}");
+        *self.macs.entry(kind.clone()).or_default() += (h * wd * cin * cout * 9) as u64;
+        let y = self.time(&kind, || conv2d(x, &w, Some(&b), 1, cfg.padding, fused))?;
         let groups = match cfg.norm {
             Norm::None => return Ok(y),
             Norm::Group(g) => g,
@@ -88,6 +91,7 @@ fn main() -> pano_nn::Result<()> {
     let mut p = Profile {
         reps,
         ms: BTreeMap::new(),
+        macs: BTreeMap::new(),
     };
     let x = Tensor::rand(0f32, 1f32, (1, h, 2 * h, cfg.in_channels), &Device::Cpu)?;
     let mut skips = Vec::new();
@@ -125,8 +129,19 @@ fn main() -> pano_nn::Result<()> {
         rayon::current_num_threads(),
         gflop / total * 1e3
     );
+    let conv: f64 = p.macs.keys().map(|k| p.ms[k]).sum();
+    println!(
+        "{:>28} {conv:8.2} ms {:5.1}%",
+        "conv 3x3 (all)",
+        100.0 * conv / total
+    );
     for (kind, ms) in &p.ms {
-        println!("{kind:>18} {ms:8.2} ms {:5.1}%", 100.0 * ms / total);
+        let rate = p
+            .macs
+            .get(kind)
+            .map(|&m| format!(" {:6.1} GFLOP/s", 2.0 * m as f64 / ms / 1e6))
+            .unwrap_or_default();
+        println!("{kind:>28} {ms:8.2} ms {:5.1}%{rate}", 100.0 * ms / total);
     }
     Ok(())
 }

@@ -2,7 +2,8 @@
 //! instead of 144, so about 4x fewer GEMM FLOPs than the direct convolution.
 //!
 //! Fused and cache-blocked: each task takes a strip of up to `T` 6x6 input tiles of one
-//! tile row, transforms them (`B^T d B`) into an L2-resident buffer laid out as 36
+//! tile row, transforms them (`B^T d B`; read in place from the unpadded input, only the
+//! tiles on the border gathered with the padding first) into an L2-resident buffer laid out as 36
 //! matrices `T x cin`, runs the 36 GEMMs against the pre-transformed weights
 //! (`G g G^T`, packed per panel) on the micro-kernels, and transforms back
 //! (`A^T m A`) with the bias and activation fused into the store. The transforms work on
@@ -542,14 +543,9 @@ mod x86 {
     }
 }
 
-/// `x` padded by `s.pad` with `padding` to whole tiles (zeros beyond the padded image,
-/// for the tiles that overhang it): `n x (4 ty + 2) x (4 tx + 2) x cin`.
-fn padded_tiles(x: &[f32], s: &WinoShape, padding: Padding) -> Scratch {
-    let (ty, tx) = s.tiles();
-    let (hp2, wp2) = (4 * ty + 2, 4 * tx + 2);
-    let mut xp = Scratch::take(s.n * hp2 * wp2 * s.cin);
-    conv::pad_images(x, (s.n, s.h, s.w, s.cin), s.pad, padding, hp2, wp2, &mut xp);
-    xp
+thread_local! {
+    /// One border tile's 6x6 input pixels, gathered with the padding (see `Kernels::input`).
+    static BORDER_TILE: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
 }
 
 /// The Winograd convolution: `out = act(conv3x3(pad(x)) + bias)` with weights already
@@ -570,7 +566,6 @@ pub fn conv3x3(
     act: Act,
     out: &mut [f32],
 ) {
-    let xp = padded_tiles(x, s, padding);
     let cpad = s.cout.div_ceil(isa.nr()) * isa.nr();
     let mut bpack = Scratch::zeroed(cpad);
     if let Some(b) = bias {
@@ -579,7 +574,8 @@ pub fn conv3x3(
     let k = Kernels::new(
         isa,
         s,
-        &xp,
+        x,
+        padding,
         u,
         bias.map(|_| &bpack[..]),
         act,
@@ -596,9 +592,9 @@ pub fn conv3x3(
 struct Kernels<'a> {
     isa: Isa,
     s: WinoShape,
-    xp: &'a [f32],
-    hp2: usize,
-    wp2: usize,
+    /// The unpadded input `n x h x w x cin`; the padding is applied as tiles are read.
+    x: &'a [f32],
+    padding: Padding,
     tx: usize,
     ty: usize,
     u: &'a [f32],
@@ -613,7 +609,8 @@ impl<'a> Kernels<'a> {
     fn new(
         isa: Isa,
         s: &WinoShape,
-        xp: &'a [f32],
+        x: &'a [f32],
+        padding: Padding,
         u: &'a [f32],
         bias: Option<&'a [f32]>,
         act: Act,
@@ -624,9 +621,8 @@ impl<'a> Kernels<'a> {
         Kernels {
             isa,
             s: *s,
-            xp,
-            hp2: 4 * ty + 2,
-            wp2: 4 * tx + 2,
+            x,
+            padding,
             tx,
             ty,
             u,
@@ -662,27 +658,68 @@ impl<'a> Kernels<'a> {
         (g / per_img, (g % per_img) / self.tx, g % self.tx)
     }
 
-    /// Transforms tile `g` into `v`: point `p` at `v + p*pstride`.
+    /// Transforms tile `g` into `v`: point `p` at `v + p*pstride`. The tile's 6x6 input
+    /// window starts `pad` pixels above and left of its outputs: inside the image it is read
+    /// in place; a tile on the border gathers its window first with the padding (zeros
+    /// beyond the padded image, for tiles that overhang it), so no padded copy of the whole
+    /// input is made.
     fn input(&self, g: usize, v: *mut f32, pstride: usize) {
         let (nn, tyi, txi) = self.tile(g);
-        let cin = self.s.cin;
-        let base = ((nn * self.hp2 + 4 * tyi) * self.wp2 + 4 * txi) * cin;
-        for (c0, l) in lane_blocks(self.isa, cin) {
-            // SAFETY: the 6x6 tile lies inside xp (hp2, wp2 cover every tile); the caller
-            // gives v room for 36 points at pstride.
-            unsafe {
-                let src = self.xp.as_ptr().add(base + c0);
-                with_lanes!(
-                    self.isa,
-                    l,
-                    input_tile,
-                    src,
-                    self.wp2 * cin,
-                    cin,
-                    v.add(c0),
-                    pstride
-                );
+        let (h, w, cin, pad) = (self.s.h, self.s.w, self.s.cin, self.s.pad);
+        let (pr, pc) = (4 * tyi, 4 * txi);
+        if pr >= pad && pc >= pad && pr - pad + A <= h && pc - pad + A <= w {
+            let base = ((nn * h + pr - pad) * w + pc - pad) * cin;
+            // SAFETY: the 6x6 window lies inside image nn of x.
+            unsafe { self.transform(self.x.as_ptr().add(base), w * cin, v, pstride) };
+            return;
+        }
+        BORDER_TILE.with(|buf| {
+            let mut buf = buf.borrow_mut();
+            if buf.len() < P * cin {
+                buf.resize(P * cin, 0.0);
             }
+            let source = |p: usize, n: usize, mode: conv::PadMode| {
+                if p < n + 2 * pad {
+                    mode.map(p as isize - pad as isize, n)
+                } else {
+                    None
+                }
+            };
+            for i in 0..A {
+                let sr = source(pr + i, h, self.padding.rows);
+                for j in 0..A {
+                    let d = &mut buf[(i * A + j) * cin..][..cin];
+                    match (sr, source(pc + j, w, self.padding.cols)) {
+                        (Some(r), Some(c)) => {
+                            d.copy_from_slice(&self.x[((nn * h + r) * w + c) * cin..][..cin])
+                        }
+                        _ => d.fill(0.0),
+                    }
+                }
+            }
+            // SAFETY: buf holds the 6x6 window at row stride 6 pixels.
+            unsafe { self.transform(buf.as_ptr(), A * cin, v, pstride) };
+        });
+    }
+
+    /// `B^T d B` of the 6x6 window at `src` (rows `rs` values apart, pixels `cin`) into `v`.
+    ///
+    /// # Safety
+    /// `src` must address 6 rows of 6 pixels of `cin` values; `v` room for 36 points at
+    /// `pstride`.
+    unsafe fn transform(&self, src: *const f32, rs: usize, v: *mut f32, pstride: usize) {
+        let cin = self.s.cin;
+        for (c0, l) in lane_blocks(self.isa, cin) {
+            with_lanes!(
+                self.isa,
+                l,
+                input_tile,
+                src.add(c0),
+                rs,
+                cin,
+                v.add(c0),
+                pstride
+            );
         }
     }
 
@@ -824,12 +861,12 @@ pub fn weight_grad(
     dy: &[f32],
     dw: &mut [f32],
 ) {
-    let xp = padded_tiles(x, s, padding);
     let g = GradKernels {
         k: Kernels::new(
             isa,
             s,
-            &xp,
+            x,
+            padding,
             &[],
             None,
             Act::Identity,

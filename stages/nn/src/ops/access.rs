@@ -52,3 +52,26 @@ pub(crate) fn check_f32(t: &Tensor, what: &str) -> crate::Result<()> {
     }
     Ok(())
 }
+
+/// A new vector of `len` values, all written by `fill`, without zero-filling it first:
+/// the forward ops' outputs are overwritten entirely by their kernels, and the zero-fill
+/// of a fresh buffer (one serial `memset` per op, about 9% of a project network's forward
+/// time) is wasted work. `fill` must write every one of the `len` values and read none
+/// before writing it; in debug builds the buffer starts as NaN so that a value left out
+/// shows in the tests.
+pub(crate) fn overwritten(
+    len: usize,
+    fill: impl FnOnce(&mut [f32]) -> candle_core::Result<()>,
+) -> candle_core::Result<Vec<f32>> {
+    let mut v: Vec<f32> = Vec::with_capacity(len);
+    if cfg!(debug_assertions) {
+        v.resize(len, f32::NAN);
+    }
+    // SAFETY: the capacity holds `len` values; `f32` has no invalid bit patterns and the
+    // contract above has `fill` write each value before anything reads it, so the
+    // vector's `len` values are initialised when `set_len` declares them.
+    let out = unsafe { std::slice::from_raw_parts_mut(v.as_mut_ptr(), len) };
+    fill(out)?;
+    unsafe { v.set_len(len) };
+    Ok(v)
+}

@@ -1,7 +1,7 @@
 //! Element-wise activations (ReLU, LeakyReLU, sigmoid, tanh) as candle custom ops with a
 //! backward pass computed from the output, parallel over chunks.
 
-use super::access::{check_f32, slice, tensor, with_values};
+use super::access::{check_f32, overwritten, slice, tensor, with_values};
 use crate::error::Result;
 use candle_core::{CpuStorage, CustomOp1, Layout, Shape, Tensor};
 use rayon::prelude::*;
@@ -77,11 +77,13 @@ impl CustomOp1 for ActOp {
 
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
         let x = slice(s, l)?;
-        let mut out = vec![0.0f32; x.len()];
         let a = self.0;
-        out.par_chunks_mut(CHUNK)
-            .zip(x.par_chunks(CHUNK))
-            .for_each(|(o, x)| o.iter_mut().zip(x).for_each(|(o, &x)| *o = a.f(x)));
+        let out = overwritten(x.len(), |out| {
+            out.par_chunks_mut(CHUNK)
+                .zip(x.par_chunks(CHUNK))
+                .for_each(|(o, x)| o.iter_mut().zip(x).for_each(|(o, &x)| *o = a.f(x)));
+            Ok(())
+        })?;
         Ok((CpuStorage::F32(out), l.shape().clone()))
     }
 

@@ -1,7 +1,7 @@
 //! Concatenation of NHWC tensors along the channel axis (the U-Net skip connections), as
 //! a custom op whose backward splits the gradient, parallel over pixel rows.
 
-use super::access::{check_f32, dims4, slice, tensor, with_values};
+use super::access::{check_f32, dims4, overwritten, slice, tensor, with_values};
 use crate::error::{NnError, Result};
 use candle_core::{CpuStorage, CustomOp2, Layout, Shape, Tensor};
 use rayon::prelude::*;
@@ -24,19 +24,21 @@ impl CustomOp2 for Cat2 {
         let (_, _, _, cb) = dims4(l2, "cat")?;
         let (a, b) = (slice(s1, l1)?, slice(s2, l2)?);
         let c = ca + cb;
-        let mut out = vec![0.0f32; n * h * w * c];
-        out.par_chunks_mut(w * c)
-            .zip(a.par_chunks(w * ca).zip(b.par_chunks(w * cb)))
-            .for_each(|(o, (a, b))| {
-                for ((o, a), b) in o
-                    .chunks_exact_mut(c)
-                    .zip(a.chunks_exact(ca))
-                    .zip(b.chunks_exact(cb))
-                {
-                    o[..ca].copy_from_slice(a);
-                    o[ca..].copy_from_slice(b);
-                }
-            });
+        let out = overwritten(n * h * w * c, |out| {
+            out.par_chunks_mut(w * c)
+                .zip(a.par_chunks(w * ca).zip(b.par_chunks(w * cb)))
+                .for_each(|(o, (a, b))| {
+                    for ((o, a), b) in o
+                        .chunks_exact_mut(c)
+                        .zip(a.chunks_exact(ca))
+                        .zip(b.chunks_exact(cb))
+                    {
+                        o[..ca].copy_from_slice(a);
+                        o[ca..].copy_from_slice(b);
+                    }
+                });
+            Ok(())
+        })?;
         Ok((CpuStorage::F32(out), Shape::from_dims(&[n, h, w, c])))
     }
 

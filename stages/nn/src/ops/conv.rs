@@ -2,7 +2,7 @@
 //! weights, and its backward (input, weight and bias gradients) on the fast drivers, in
 //! fp32 or in mixed bf16 precision ([`crate::precision`]).
 
-use super::access::{check_f32, dims4, slice, tensor, with_values};
+use super::access::{check_f32, dims4, overwritten, slice, tensor, with_values};
 use super::activation::grad_before_leaky;
 use crate::error::{NnError, Result};
 use crate::kernels::conv::{ConvShape, Padding};
@@ -99,17 +99,19 @@ impl Conv2dOp {
             Some((st, l)) => Some(slice(st, l)?),
             None => None,
         };
-        let mut out = vec![0.0f32; s.out_len()];
-        conv::forward(
-            self.precision.path(),
-            xs,
-            &s,
-            self.padding,
-            ws,
-            bs,
-            self.act,
-            &mut out,
-        )?;
+        // Every output value is written by the driver.
+        let out = overwritten(s.out_len(), |out| {
+            Ok(conv::forward(
+                self.precision.path(),
+                xs,
+                &s,
+                self.padding,
+                ws,
+                bs,
+                self.act,
+                out,
+            )?)
+        })?;
         Ok((
             CpuStorage::F32(out),
             Shape::from_dims(&[s.n, s.ho(), s.wo(), s.cout]),

@@ -6,7 +6,7 @@
 //! channels) and combined in f64; normalisation is then one multiply-add per value with
 //! per-(image, channel) coefficients.
 
-use super::access::{check_f32, dims4, slice, tensor, with_values};
+use super::access::{check_f32, dims4, overwritten, slice, tensor, with_values};
 use super::activation::{grad_before_leaky, Activation};
 use crate::error::{NnError, Result};
 use candle_core::{CpuStorage, CustomOp3, Layout, Shape, Tensor};
@@ -156,37 +156,39 @@ impl CustomOp3 for GroupNorm {
             }
         }
         let slope = act_slope(self.act);
-        let mut out = vec![0.0f32; x.len()];
-        // Chunks of whole pixels within one image, so each has one coefficient row.
-        out.par_chunks_mut(hw * c)
-            .zip(x.par_chunks(hw * c))
-            .enumerate()
-            .flat_map(|(nn, (o, xs))| {
-                o.par_chunks_mut(PIX * c)
-                    .zip(xs.par_chunks(PIX * c))
-                    .map(move |pair| (nn, pair))
-            })
-            .for_each(|(nn, (o, xs))| {
-                let row = &coef[3 * nn * c..3 * (nn + 1) * c];
-                let (mean, rest) = row.split_at(c);
-                let (scale, shift) = rest.split_at(c);
-                for (o, xp) in o.chunks_exact_mut(c).zip(xs.chunks_exact(c)) {
-                    let it = o.iter_mut().zip(xp).zip(mean.iter().zip(scale).zip(shift));
-                    match slope {
-                        None => {
-                            for ((o, &v), ((&m, &a), &b)) in it {
-                                *o = (v - m) * a + b;
+        let out = overwritten(x.len(), |out| {
+            // Chunks of whole pixels within one image, so each has one coefficient row.
+            out.par_chunks_mut(hw * c)
+                .zip(x.par_chunks(hw * c))
+                .enumerate()
+                .flat_map(|(nn, (o, xs))| {
+                    o.par_chunks_mut(PIX * c)
+                        .zip(xs.par_chunks(PIX * c))
+                        .map(move |pair| (nn, pair))
+                })
+                .for_each(|(nn, (o, xs))| {
+                    let row = &coef[3 * nn * c..3 * (nn + 1) * c];
+                    let (mean, rest) = row.split_at(c);
+                    let (scale, shift) = rest.split_at(c);
+                    for (o, xp) in o.chunks_exact_mut(c).zip(xs.chunks_exact(c)) {
+                        let it = o.iter_mut().zip(xp).zip(mean.iter().zip(scale).zip(shift));
+                        match slope {
+                            None => {
+                                for ((o, &v), ((&m, &a), &b)) in it {
+                                    *o = (v - m) * a + b;
+                                }
                             }
-                        }
-                        Some(s) => {
-                            for ((o, &v), ((&m, &a), &b)) in it {
-                                let y = (v - m) * a + b;
-                                *o = if y <= 0.0 { y * s } else { y };
+                            Some(s) => {
+                                for ((o, &v), ((&m, &a), &b)) in it {
+                                    let y = (v - m) * a + b;
+                                    *o = if y <= 0.0 { y * s } else { y };
+                                }
                             }
                         }
                     }
-                }
-            });
+                });
+            Ok(())
+        })?;
         Ok((CpuStorage::F32(out), l1.shape().clone()))
     }
 

@@ -1,7 +1,7 @@
 //! Max-pooling of NHWC tensors with any window `k` and stride `s` (`k >= s`, no padding),
 //! as a custom op; the backward routes each gradient to the first maximum of its window.
 
-use super::access::{check_f32, dims4, slice, tensor, with_values};
+use super::access::{check_f32, dims4, overwritten, slice, tensor, with_values};
 use crate::error::{NnError, Result};
 use crate::kernels::scratch::SharedMut;
 use candle_core::{CpuStorage, CustomOp1, Layout, Shape, Tensor};
@@ -27,50 +27,56 @@ impl CustomOp1 for MaxPool {
         let (n, h, w, c) = dims4(l, "max_pool2d")?;
         let x = slice(st, l)?;
         let (ho, wo) = self.out_hw(h, w);
-        let mut out = vec![0.0f32; n * ho * wo * c];
-        if out.is_empty() {
-            return Ok((CpuStorage::F32(out), Shape::from_dims(&[n, ho, wo, c])));
+        let len = n * ho * wo * c;
+        if len == 0 {
+            return Ok((
+                CpuStorage::F32(Vec::new()),
+                Shape::from_dims(&[n, ho, wo, c]),
+            ));
         }
-        out.par_chunks_mut(wo * c).enumerate().for_each(|(row, o)| {
-            let (nn, oh) = (row / ho, row % ho);
-            if (self.k, self.s) == (2, 2) {
-                // The U-Net's 2x2 pooling: four zipped rows of pixels (vectorised), the
-                // same comparisons in the same order as the general loop below.
-                let r0 = &x[(nn * h + 2 * oh) * w * c..][..w * c];
-                let r1 = &x[(nn * h + 2 * oh + 1) * w * c..][..w * c];
-                for (ow, o) in o.chunks_exact_mut(c).enumerate() {
-                    let (a, b) = (&r0[2 * ow * c..][..2 * c], &r1[2 * ow * c..][..2 * c]);
-                    let (a0, a1) = a.split_at(c);
-                    let (b0, b1) = b.split_at(c);
-                    let taps = a0.iter().zip(a1).zip(b0.iter().zip(b1));
-                    for (o, ((&p, &q), (&r, &s))) in o.iter_mut().zip(taps) {
-                        let mut m = f32::NEG_INFINITY;
-                        for v in [p, q, r, s] {
-                            if v > m {
-                                m = v;
+        let out = overwritten(len, |out| {
+            out.par_chunks_mut(wo * c).enumerate().for_each(|(row, o)| {
+                let (nn, oh) = (row / ho, row % ho);
+                if (self.k, self.s) == (2, 2) {
+                    // The U-Net's 2x2 pooling: four zipped rows of pixels (vectorised), the
+                    // same comparisons in the same order as the general loop below.
+                    let r0 = &x[(nn * h + 2 * oh) * w * c..][..w * c];
+                    let r1 = &x[(nn * h + 2 * oh + 1) * w * c..][..w * c];
+                    for (ow, o) in o.chunks_exact_mut(c).enumerate() {
+                        let (a, b) = (&r0[2 * ow * c..][..2 * c], &r1[2 * ow * c..][..2 * c]);
+                        let (a0, a1) = a.split_at(c);
+                        let (b0, b1) = b.split_at(c);
+                        let taps = a0.iter().zip(a1).zip(b0.iter().zip(b1));
+                        for (o, ((&p, &q), (&r, &s))) in o.iter_mut().zip(taps) {
+                            let mut m = f32::NEG_INFINITY;
+                            for v in [p, q, r, s] {
+                                if v > m {
+                                    m = v;
+                                }
                             }
+                            *o = m;
                         }
-                        *o = m;
+                    }
+                    return;
+                }
+                for (ow, o) in o.chunks_exact_mut(c).enumerate() {
+                    o.fill(f32::NEG_INFINITY);
+                    for dy in 0..self.k {
+                        for dx in 0..self.k {
+                            let iy = oh * self.s + dy;
+                            let ix = ow * self.s + dx;
+                            let src = &x[((nn * h + iy) * w + ix) * c..][..c];
+                            o.iter_mut().zip(src).for_each(|(o, &v)| {
+                                if v > *o {
+                                    *o = v
+                                }
+                            });
+                        }
                     }
                 }
-                return;
-            }
-            for (ow, o) in o.chunks_exact_mut(c).enumerate() {
-                o.fill(f32::NEG_INFINITY);
-                for dy in 0..self.k {
-                    for dx in 0..self.k {
-                        let iy = oh * self.s + dy;
-                        let ix = ow * self.s + dx;
-                        let src = &x[((nn * h + iy) * w + ix) * c..][..c];
-                        o.iter_mut().zip(src).for_each(|(o, &v)| {
-                            if v > *o {
-                                *o = v
-                            }
-                        });
-                    }
-                }
-            }
-        });
+            });
+            Ok(())
+        })?;
         Ok((CpuStorage::F32(out), Shape::from_dims(&[n, ho, wo, c])))
     }
 

@@ -2,7 +2,7 @@
 //! and bilinear 2x (`align_corners = false`) whose columns either wrap (panorama) or
 //! clamp; rows always clamp.
 
-use super::access::{check_f32, dims4, slice, tensor, with_values};
+use super::access::{check_f32, dims4, overwritten, slice, tensor, with_values};
 use crate::error::{NnError, Result};
 use crate::kernels::conv::PadMode;
 use candle_core::{CpuStorage, CustomOp1, Layout, Shape, Tensor};
@@ -19,16 +19,18 @@ impl CustomOp1 for Nearest {
         let (n, h, w, c) = dims4(l, "upsample_nearest")?;
         let f = self.0;
         let x = slice(st, l)?;
-        let mut out = vec![0.0f32; n * h * f * w * f * c];
-        out.par_chunks_mut(w * f * c)
-            .enumerate()
-            .for_each(|(row, o)| {
-                let (nn, oy) = (row / (h * f), row % (h * f));
-                let src = &x[(nn * h + oy / f) * w * c..][..w * c];
-                for (ox, o) in o.chunks_exact_mut(c).enumerate() {
-                    o.copy_from_slice(&src[(ox / f) * c..][..c]);
-                }
-            });
+        let out = overwritten(n * h * f * w * f * c, |out| {
+            out.par_chunks_mut(w * f * c)
+                .enumerate()
+                .for_each(|(row, o)| {
+                    let (nn, oy) = (row / (h * f), row % (h * f));
+                    let src = &x[(nn * h + oy / f) * w * c..][..w * c];
+                    for (ox, o) in o.chunks_exact_mut(c).enumerate() {
+                        o.copy_from_slice(&src[(ox / f) * c..][..c]);
+                    }
+                });
+            Ok(())
+        })?;
         Ok((
             CpuStorage::F32(out),
             Shape::from_dims(&[n, h * f, w * f, c]),
@@ -109,22 +111,24 @@ impl CustomOp1 for Bilinear2x {
         let x = slice(st, l)?;
         let ty = taps_2x(h, PadMode::Replicate);
         let tx = taps_2x(w, self.0);
-        let mut out = vec![0.0f32; n * 4 * h * w * c];
-        out.par_chunks_mut(2 * w * c)
-            .enumerate()
-            .for_each(|(row, o)| {
-                let (nn, oy) = (row / (2 * h), row % (2 * h));
-                for (ox, o) in o.chunks_exact_mut(c).enumerate() {
-                    o.fill(0.0);
-                    for &(iy, wy) in &ty[oy] {
-                        for &(ix, wx) in &tx[ox] {
-                            let wt = wy * wx;
-                            let s = &x[((nn * h + iy) * w + ix) * c..][..c];
-                            o.iter_mut().zip(s).for_each(|(o, &v)| *o += wt * v);
+        let out = overwritten(n * 4 * h * w * c, |out| {
+            out.par_chunks_mut(2 * w * c)
+                .enumerate()
+                .for_each(|(row, o)| {
+                    let (nn, oy) = (row / (2 * h), row % (2 * h));
+                    for (ox, o) in o.chunks_exact_mut(c).enumerate() {
+                        o.fill(0.0);
+                        for &(iy, wy) in &ty[oy] {
+                            for &(ix, wx) in &tx[ox] {
+                                let wt = wy * wx;
+                                let s = &x[((nn * h + iy) * w + ix) * c..][..c];
+                                o.iter_mut().zip(s).for_each(|(o, &v)| *o += wt * v);
+                            }
                         }
                     }
-                }
-            });
+                });
+            Ok(())
+        })?;
         Ok((
             CpuStorage::F32(out),
             Shape::from_dims(&[n, 2 * h, 2 * w, c]),
