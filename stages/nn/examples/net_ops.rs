@@ -13,7 +13,7 @@ use pano_nn::kernels::conv::PadMode;
 use pano_nn::kernels::Act;
 use pano_nn::layers::{Norm, UNetConfig, Upsample};
 use pano_nn::ops::{
-    activation, cat_channels, conv2d, group_norm_act, max_pool2d, upsample_bilinear2x,
+    activation, cat_channels, conv2d, group_norm_act_in_place, max_pool2d, upsample_bilinear2x,
     upsample_nearest, Activation,
 };
 use std::collections::BTreeMap;
@@ -68,8 +68,11 @@ impl Profile {
         let (gm, bt) = (Tensor::ones(cout, candle_core::DType::F32, &dev)?, {
             Tensor::zeros(cout, candle_core::DType::F32, &dev)?
         });
+        // In place, as inference runs it: normalising the same buffer over and over is the
+        // same work each time.
+        let y = y.copy()?;
         self.time("group norm + act", || {
-            group_norm_act(&y, groups, &gm, &bt, 1e-5, cfg.act)
+            group_norm_act_in_place(y.clone(), groups, &gm, &bt, 1e-5, cfg.act)
         })
     }
 }

@@ -297,6 +297,32 @@ fn group_norm_with_fused_activation_matches_candle() {
 }
 
 #[test]
+fn group_norm_in_place_equals_the_op_and_refuses_tensors_with_gradients() {
+    let (g, b) = (common::rand_t(&[12], 3), common::rand_t(&[12], 4));
+    for act in [
+        ops::Activation::LeakyRelu(0.01),
+        ops::Activation::Identity,
+        ops::Activation::Sigmoid,
+    ] {
+        let x = common::rand_t(&[2, 9, 1100, 12], 5);
+        let want = common::values(&ops::group_norm_act(&x, 4, &g, &b, 1e-5, act).unwrap());
+        // A copy with its own storage: the in-place op overwrites what it is given.
+        let got = ops::group_norm_act_in_place(x.copy().unwrap(), 4, &g, &b, 1e-5, act).unwrap();
+        assert_eq!(common::values(&got), want, "{act:?}");
+    }
+    let v = common::var(&[1, 4, 4, 12], 6);
+    assert!(ops::group_norm_act_in_place(
+        v.as_tensor().clone(),
+        4,
+        &g,
+        &b,
+        1e-5,
+        ops::Activation::Relu
+    )
+    .is_err());
+}
+
+#[test]
 fn group_norm_is_accurate_for_a_large_mean() {
     // 1000 + noise of std ~0.006: a naive E[x^2] - E[x]^2 in f32 would lose the variance.
     let x = (common::rand_t(&[1, 16, 16, 4], 8) * 0.01).unwrap() + 1000.0;

@@ -79,13 +79,27 @@ fn weights_round_trip_through_safetensors() {
 
 #[test]
 fn inference_matches_training_forward_without_a_graph() {
-    let (_vm, net) = build(&small(3, 3));
-    let x = common::rand_t(&[1, 8, 16, 3], 2);
-    let a = net.forward(&x).unwrap();
-    let b = net.infer(&x).unwrap();
-    assert!(a.track_op());
-    assert!(!b.track_op());
-    assert_eq!(common::values(&a), common::values(&b));
+    // With group norm, inference normalises each conv output in place.
+    for norm in [Norm::None, Norm::Group(2)] {
+        let (_vm, net) = build(&UNetConfig {
+            norm,
+            ..small(3, 3)
+        });
+        let x = common::rand_t(&[1, 8, 16, 3], 2);
+        let a = net.forward(&x).unwrap();
+        let b = net.infer(&x).unwrap();
+        assert!(a.track_op());
+        assert!(!b.track_op());
+        assert_eq!(common::values(&a), common::values(&b), "{norm:?}");
+        // Frozen parameters, input gradient (a perceptual loss): nothing in place there.
+        let xv = common::var(&[1, 8, 16, 3], 3);
+        let feats = net.encoder_features(xv.as_tensor(), false).unwrap();
+        let loss = feats[1].sqr().unwrap().sum_all().unwrap();
+        let g = loss.backward().unwrap();
+        let gx = g.get(xv.as_tensor()).expect("gradient to the input");
+        let gn: f32 = gx.sqr().unwrap().sum_all().unwrap().to_scalar().unwrap();
+        assert!(gn.is_finite() && gn > 0.0, "{norm:?}");
+    }
 }
 
 #[test]

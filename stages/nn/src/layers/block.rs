@@ -72,6 +72,9 @@ impl ConvBlock {
     pub fn forward_t(&self, x: &Tensor, track: bool) -> Result<Tensor> {
         let y = self.conv.forward_t(x, track)?;
         match &self.norm {
+            // Without a gradient to any input (inference) nothing else reads the conv
+            // output: normalise it in place.
+            Some(n) if !y.track_op() => n.infer_act_in_place(y, self.post),
             Some(n) => n.forward_act(&y, track, self.post),
             None => activation(&y, self.post),
         }

@@ -2,7 +2,7 @@
 //! (`weight` = scale, `bias` = shift, as PyTorch names them).
 
 use crate::error::Result;
-use crate::ops::{group_norm_act, Activation};
+use crate::ops::{group_norm_act, group_norm_act_in_place, Activation};
 use candle_core::Tensor;
 use candle_nn::{Init, VarBuilder};
 use serde::{Deserialize, Serialize};
@@ -62,5 +62,11 @@ impl NormLayer {
             (self.gamma.detach(), self.beta.detach())
         };
         group_norm_act(x, self.groups, &g, &b, self.eps, act)
+    }
+
+    /// Inference: the layer and `act` applied in place over `x` (see
+    /// [`group_norm_act_in_place`]).
+    pub fn infer_act_in_place(&self, x: Tensor, act: Activation) -> Result<Tensor> {
+        group_norm_act_in_place(x, self.groups, &self.gamma, &self.beta, self.eps, act)
     }
 }

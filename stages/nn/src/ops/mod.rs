@@ -16,6 +16,6 @@ pub mod upsample;
 pub use activation::{activation, leaky_relu, relu, sigmoid, tanh, Activation};
 pub use concat::cat_channels;
 pub use conv::{conv2d, Conv2dOp};
-pub use norm::{group_norm, group_norm_act, instance_norm};
+pub use norm::{group_norm, group_norm_act, group_norm_act_in_place, instance_norm};
 pub use pool::max_pool2d;
 pub use upsample::{upsample_bilinear2x, upsample_nearest};

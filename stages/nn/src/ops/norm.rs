@@ -9,7 +9,7 @@
 use super::access::{check_f32, dims4, overwritten, slice, tensor, with_values};
 use super::activation::{grad_before_leaky, Activation};
 use crate::error::{NnError, Result};
-use candle_core::{CpuStorage, CustomOp3, Layout, Shape, Tensor};
+use candle_core::{CpuStorage, CustomOp3, InplaceOp3, Layout, Shape, Tensor};
 use rayon::prelude::*;
 
 /// Pixels per parallel chunk.
@@ -119,6 +119,86 @@ fn act_slope(a: Activation) -> Option<f32> {
     }
 }
 
+impl GroupNorm {
+    /// The forward kernel on an `n x hw x c` input: statistics of `src`, then
+    /// `act((x - mean) * istd * gamma + beta)` written to `dst` (`src = None`: `dst` holds
+    /// the input and is normalised in place).
+    #[allow(clippy::too_many_arguments)]
+    fn normalise(
+        &self,
+        (n, hw, c): (usize, usize, usize),
+        gamma: &[f32],
+        beta: &[f32],
+        src: Option<&[f32]>,
+        dst: &mut [f32],
+    ) {
+        let g = self.groups;
+        let cg = c / g;
+        if dst.is_empty() {
+            return;
+        }
+        let st = stats(src.unwrap_or(&*dst), n, hw, c, g, self.eps);
+        // y = (x - mean[n][c]) * a[n][c] + beta[c] (subtracting first keeps precision when
+        // the mean is large), per image from three per-channel coefficient rows.
+        let mut coef = vec![0.0f32; 3 * n * c];
+        for nn in 0..n {
+            let row = &mut coef[3 * nn * c..3 * (nn + 1) * c];
+            let (mean, rest) = row.split_at_mut(c);
+            let (scale, shift) = rest.split_at_mut(c);
+            for ch in 0..c {
+                let (m, istd) = st[nn * g + ch / cg];
+                mean[ch] = m;
+                scale[ch] = istd * gamma[ch];
+                shift[ch] = beta[ch];
+            }
+        }
+        let slope = act_slope(self.act);
+        // One pixel: `o` from `x` (the same values as `o` when in place).
+        let pixel = |o: &mut [f32], x: Option<&[f32]>, row: &[f32]| {
+            let (mean, rest) = row.split_at(c);
+            let (scale, shift) = rest.split_at(c);
+            let coefs = mean.iter().zip(scale).zip(shift);
+            let f = |v: f32, ((&m, &a), &b): ((&f32, &f32), &f32)| {
+                let y = (v - m) * a + b;
+                match slope {
+                    None => y,
+                    Some(s) if y <= 0.0 => y * s,
+                    Some(_) => y,
+                }
+            };
+            match x {
+                Some(x) => o
+                    .iter_mut()
+                    .zip(x)
+                    .zip(coefs)
+                    .for_each(|((o, &v), k)| *o = f(v, k)),
+                None => o.iter_mut().zip(coefs).for_each(|(o, k)| *o = f(*o, k)),
+            }
+        };
+        let coef = &coef;
+        // Chunks of whole pixels within one image, so each has one coefficient row.
+        let run = |nn: usize, o: &mut [f32], x: Option<&[f32]>| {
+            let row = &coef[3 * nn * c..3 * (nn + 1) * c];
+            match x {
+                Some(x) => o
+                    .chunks_exact_mut(c)
+                    .zip(x.chunks_exact(c))
+                    .for_each(|(o, x)| pixel(o, Some(x), row)),
+                None => o.chunks_exact_mut(c).for_each(|o| pixel(o, None, row)),
+            }
+        };
+        let tasks = dst.par_chunks_mut(hw * c).enumerate().flat_map(|(nn, o)| {
+            o.par_chunks_mut(PIX * c)
+                .enumerate()
+                .map(move |(k, o)| (nn, k, o))
+        });
+        tasks.for_each(|(nn, k, o)| {
+            let x = src.map(|x| &x[nn * hw * c + k * PIX * c..][..o.len()]);
+            run(nn, o, x)
+        });
+    }
+}
+
 impl CustomOp3 for GroupNorm {
     fn name(&self) -> &'static str {
         "pano-group-norm"
@@ -135,58 +215,8 @@ impl CustomOp3 for GroupNorm {
     ) -> candle_core::Result<(CpuStorage, Shape)> {
         let (n, h, w, c) = dims4(l1, "group_norm")?;
         let (x, gamma, beta) = (slice(s1, l1)?, slice(s2, l2)?, slice(s3, l3)?);
-        let (g, hw) = (self.groups, h * w);
-        let cg = c / g;
-        if x.is_empty() {
-            return Ok((CpuStorage::F32(Vec::new()), l1.shape().clone()));
-        }
-        let st = stats(x, n, hw, c, g, self.eps);
-        // y = (x - mean[n][c]) * a[n][c] + beta[c] (subtracting first keeps precision when
-        // the mean is large), per image from three per-channel coefficient rows.
-        let mut coef = vec![0.0f32; 3 * n * c];
-        for nn in 0..n {
-            let row = &mut coef[3 * nn * c..3 * (nn + 1) * c];
-            let (mean, rest) = row.split_at_mut(c);
-            let (scale, shift) = rest.split_at_mut(c);
-            for ch in 0..c {
-                let (m, istd) = st[nn * g + ch / cg];
-                mean[ch] = m;
-                scale[ch] = istd * gamma[ch];
-                shift[ch] = beta[ch];
-            }
-        }
-        let slope = act_slope(self.act);
         let out = overwritten(x.len(), |out| {
-            // Chunks of whole pixels within one image, so each has one coefficient row.
-            out.par_chunks_mut(hw * c)
-                .zip(x.par_chunks(hw * c))
-                .enumerate()
-                .flat_map(|(nn, (o, xs))| {
-                    o.par_chunks_mut(PIX * c)
-                        .zip(xs.par_chunks(PIX * c))
-                        .map(move |pair| (nn, pair))
-                })
-                .for_each(|(nn, (o, xs))| {
-                    let row = &coef[3 * nn * c..3 * (nn + 1) * c];
-                    let (mean, rest) = row.split_at(c);
-                    let (scale, shift) = rest.split_at(c);
-                    for (o, xp) in o.chunks_exact_mut(c).zip(xs.chunks_exact(c)) {
-                        let it = o.iter_mut().zip(xp).zip(mean.iter().zip(scale).zip(shift));
-                        match slope {
-                            None => {
-                                for ((o, &v), ((&m, &a), &b)) in it {
-                                    *o = (v - m) * a + b;
-                                }
-                            }
-                            Some(s) => {
-                                for ((o, &v), ((&m, &a), &b)) in it {
-                                    let y = (v - m) * a + b;
-                                    *o = if y <= 0.0 { y * s } else { y };
-                                }
-                            }
-                        }
-                    }
-                });
+            self.normalise((n, h * w, c), gamma, beta, Some(x), out);
             Ok(())
         })?;
         Ok((CpuStorage::F32(out), l1.shape().clone()))
@@ -301,6 +331,37 @@ impl CustomOp3 for GroupNorm {
     }
 }
 
+/// The same op in place, for inference: the conv output it normalises is not kept, so
+/// its values are overwritten rather than copied into a new tensor (no graph, no
+/// backward).
+impl InplaceOp3 for GroupNorm {
+    fn name(&self) -> &'static str {
+        "pano-group-norm-inplace"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &mut CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> candle_core::Result<()> {
+        let (n, h, w, c) = dims4(l1, "group_norm")?;
+        let (gamma, beta) = (slice(s2, l2)?, slice(s3, l3)?);
+        let Some((a, b)) = l1.contiguous_offsets() else {
+            candle_core::bail!("pano-nn ops need contiguous tensors");
+        };
+        let x = match s1 {
+            CpuStorage::F32(v) => &mut v[a..b],
+            _ => candle_core::bail!("group_norm: f32 tensors only"),
+        };
+        self.normalise((n, h * w, c), gamma, beta, None, x);
+        Ok(())
+    }
+}
+
 /// Group normalisation of an NHWC tensor: channels split into `groups` consecutive groups,
 /// each normalised over (height, width, its channels) per image, then `* gamma + beta`
 /// per channel (`gamma`, `beta` of shape `(c)`).
@@ -324,6 +385,44 @@ pub fn group_norm_act(
     eps: f64,
     act: Activation,
 ) -> Result<Tensor> {
+    let (op, fused) = group_norm_op(x, groups, gamma, beta, eps, act)?;
+    let y = x
+        .contiguous()?
+        .apply_op3(&gamma.contiguous()?, &beta.contiguous()?, op)?;
+    finish_act(y, fused, act)
+}
+
+/// [`group_norm_act`] for inference, in place: `x` (a tensor nothing else reads, such as
+/// a convolution's fresh output, and that needs no gradient) is overwritten with the
+/// result, which is returned. Saves writing the result to a new buffer.
+pub fn group_norm_act_in_place(
+    x: Tensor,
+    groups: usize,
+    gamma: &Tensor,
+    beta: &Tensor,
+    eps: f64,
+    act: Activation,
+) -> Result<Tensor> {
+    let (op, fused) = group_norm_op(&x, groups, gamma, beta, eps, act)?;
+    if x.track_op() {
+        return Err(NnError::Unsupported(
+            "group_norm in place on a tensor that needs a gradient".into(),
+        ));
+    }
+    let x = x.contiguous()?;
+    x.inplace_op3(&gamma.contiguous()?, &beta.contiguous()?, &op)?;
+    finish_act(x, fused, act)
+}
+
+/// The op for `x` after checking the shapes, and whether `act` is fused into it.
+fn group_norm_op(
+    x: &Tensor,
+    groups: usize,
+    gamma: &Tensor,
+    beta: &Tensor,
+    eps: f64,
+    act: Activation,
+) -> Result<(GroupNorm, bool)> {
     check_f32(x, "group_norm")?;
     let (_, _, _, c) = x.dims4()?;
     if groups == 0 || !c.is_multiple_of(groups) {
@@ -346,9 +445,11 @@ pub fn group_norm_act(
         eps,
         act: if fused { act } else { Activation::Identity },
     };
-    let y = x
-        .contiguous()?
-        .apply_op3(&gamma.contiguous()?, &beta.contiguous()?, op)?;
+    Ok((op, fused))
+}
+
+/// `y`, with `act` applied when it was not fused into the op.
+fn finish_act(y: Tensor, fused: bool, act: Activation) -> Result<Tensor> {
     if fused {
         Ok(y)
     } else {
