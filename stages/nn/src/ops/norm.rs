@@ -152,39 +152,39 @@ impl GroupNorm {
                 shift[ch] = beta[ch];
             }
         }
-        let slope = act_slope(self.act);
-        // One pixel: `o` from `x` (the same values as `o` when in place).
-        let pixel = |o: &mut [f32], x: Option<&[f32]>, row: &[f32]| {
-            let (mean, rest) = row.split_at(c);
-            let (scale, shift) = rest.split_at(c);
-            let coefs = mean.iter().zip(scale).zip(shift);
-            let f = |v: f32, ((&m, &a), &b): ((&f32, &f32), &f32)| {
-                let y = (v - m) * a + b;
-                match slope {
-                    None => y,
-                    Some(s) if y <= 0.0 => y * s,
-                    Some(_) => y,
-                }
-            };
-            match x {
-                Some(x) => o
-                    .iter_mut()
-                    .zip(x)
-                    .zip(coefs)
-                    .for_each(|((o, &v), k)| *o = f(v, k)),
-                None => o.iter_mut().zip(coefs).for_each(|(o, k)| *o = f(*o, k)),
-            }
-        };
+        // Identity as a slope of 1 (`y * 1.0 == y` exactly): one branch-free loop body.
+        let slope = act_slope(self.act).unwrap_or(1.0);
         let coef = &coef;
-        // Chunks of whole pixels within one image, so each has one coefficient row.
+        // Chunks of whole pixels within one image, so each has one coefficient row; `o`
+        // from `x`, or from itself in place. Zipped iterators so the channel loop
+        // vectorises.
         let run = |nn: usize, o: &mut [f32], x: Option<&[f32]>| {
             let row = &coef[3 * nn * c..3 * (nn + 1) * c];
+            let (mean, rest) = row.split_at(c);
+            let (scale, shift) = rest.split_at(c);
+            // `max(y, slope * y)` equals `y <= 0 ? slope * y : y` bit for bit for slopes
+            // in [0, 1] (zeros and NaN included) and, unlike the branch, vectorises.
+            let f = |v: f32, m: f32, a: f32, b: f32| {
+                let y = (v - m) * a + b;
+                y.max(y * slope)
+            };
             match x {
-                Some(x) => o
-                    .chunks_exact_mut(c)
-                    .zip(x.chunks_exact(c))
-                    .for_each(|(o, x)| pixel(o, Some(x), row)),
-                None => o.chunks_exact_mut(c).for_each(|o| pixel(o, None, row)),
+                Some(x) => {
+                    for (o, xp) in o.chunks_exact_mut(c).zip(x.chunks_exact(c)) {
+                        let it = o.iter_mut().zip(xp).zip(mean.iter().zip(scale).zip(shift));
+                        for ((o, &v), ((&m, &a), &b)) in it {
+                            *o = f(v, m, a, b);
+                        }
+                    }
+                }
+                None => {
+                    for o in o.chunks_exact_mut(c) {
+                        let it = o.iter_mut().zip(mean.iter().zip(scale).zip(shift));
+                        for (o, ((&m, &a), &b)) in it {
+                            *o = f(*o, m, a, b);
+                        }
+                    }
+                }
             }
         };
         let tasks = dst.par_chunks_mut(hw * c).enumerate().flat_map(|(nn, o)| {
