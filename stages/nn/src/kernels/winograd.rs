@@ -606,6 +606,7 @@ struct Kernels<'a> {
 }
 
 impl<'a> Kernels<'a> {
+    #[allow(clippy::too_many_arguments)]
     fn new(
         isa: Isa,
         s: &WinoShape,
