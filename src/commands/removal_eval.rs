@@ -277,23 +277,24 @@ fn eval_ambient(a: AmbientEvalArgs) -> anyhow::Result<ExitCode> {
     for s in &samples {
         let d = dnet.remove(&s.rgb, &s.spec)?;
         let n = subtract(&d, &s.sunlight);
+        // The predicted sunlit region, as the network re-paints it without the hint.
+        let (pred_only, pred_region) = anet.remove(&d, &s.sunlight, &s.semantic, None)?;
         let mut nr = n.clone();
-        let region = pano_learn::ambient::sunlit_region(&s.sunlight);
-        apply_shading_ratio(&mut nr, &d, &s.sunlight, &s.semantic, &region, &ratio);
+        apply_shading_ratio(&mut nr, &d, &s.sunlight, &s.semantic, &pred_region, &ratio);
         naive_ratio.push(nr);
         naive.push(n);
-        net_pred.push(anet.remove(&d, &s.sunlight, &s.semantic, None)?.0);
+        net_pred.push(pred_only);
         let hint = coarse_hint(&s.rgb, &s.semantic);
         let (a, region) = anet.remove(&d, &s.sunlight, &s.semantic, hint.as_ref())?;
         let mut shipped = a.clone();
         apply_shading_ratio(&mut shipped, &d, &s.sunlight, &s.semantic, &region, &ratio);
-        let mut unsat = a.clone();
-        let keep = pano_learn::shading_ratio::RatioParams {
+        let mut filled = a.clone();
+        let fill = pano_learn::shading_ratio::RatioParams {
             fill_saturated: true,
             ..ratio
         };
-        apply_shading_ratio(&mut unsat, &d, &s.sunlight, &s.semantic, &region, &keep);
-        net_ratio_fill.push(unsat);
+        apply_shading_ratio(&mut filled, &d, &s.sunlight, &s.semantic, &region, &fill);
+        net_ratio_fill.push(filled);
         net_only.push(a);
         net.push(shipped);
         diffuse.push(d);

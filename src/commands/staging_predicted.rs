@@ -7,9 +7,9 @@
 //! reads ground truth: the inputs are the camera images only.
 
 use anyhow::{bail, Context};
-use pano_core::geometry::report_angles_to_dir;
 use pano_core::io::{self, ReadOptions};
 use pano_core::Image;
+use pano_staging::components::sun_of_report;
 use pano_staging::Decomposition;
 use panodecomp::job::{self, JobRecord};
 use panodecomp::pipeline::Pipeline;
@@ -126,14 +126,7 @@ fn read(dir: &Path, input: &Image) -> anyhow::Result<Decomposition> {
         serde_json::from_slice(&b).with_context(|| format!("parsing {}", p.display()))
     };
     let sun = json("sun.json")?;
-    let sun = match (
-        sun["present"].as_bool(),
-        sun["elevation_deg"].as_f64(),
-        sun["azimuth_deg"].as_f64(),
-    ) {
-        (Some(true), Some(el), Some(az)) => Some(report_angles_to_dir(el as f32, az as f32)),
-        _ => None,
-    };
+    let sun = sun_of_report(&sun);
     let sem = dir.join("semantic.png");
     Ok(Decomposition {
         input: input.clone(),

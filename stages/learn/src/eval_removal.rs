@@ -97,8 +97,9 @@ pub struct AmbientRow {
     pub sunlit_scenes: usize,
 }
 
-/// An input value at or above this (any channel) is saturated.
-pub const SATURATED: f32 = 0.97;
+/// An input value at or above this (any channel) is saturated: the shading ratio's
+/// threshold, so that the split matches the pixels it leaves to the network.
+pub const SATURATED: f32 = crate::shading_ratio::SATURATED;
 
 /// The saturated pixels of an sRGB image (any channel at or above [`SATURATED`]).
 pub fn saturated_pixels(img: &Image) -> Grid<bool> {

@@ -20,6 +20,10 @@ use pano_core::filters::{connected_components, dilate, Connectivity, Structure};
 use pano_core::semantic::{FLOOR, WALL};
 use pano_core::{Grid, Image};
 
+/// The default saturation level: a diffuse value at or above this (any channel) has lost
+/// its ratio.
+pub const SATURATED: f32 = 0.97;
+
 /// How the ratio is measured and applied.
 #[derive(Clone, Copy, Debug)]
 pub struct RatioParams {
@@ -41,7 +45,7 @@ pub struct RatioParams {
 impl Default for RatioParams {
     fn default() -> Self {
         RatioParams {
-            saturated: 0.97,
+            saturated: SATURATED,
             ring_px: 3,
             min_pixels: 12,
             fill_iterations: 60,

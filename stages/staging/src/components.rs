@@ -10,6 +10,21 @@ use pano_core::color::{linear_to_srgb, srgb_to_linear};
 use pano_core::layout::Layout;
 use pano_core::{semantic, Grid, Image};
 
+/// The sun direction of a `sun.json` report (the `sun_direction` stage's output): `None`
+/// when it says the sun is absent or lacks its angles.
+pub fn sun_of_report(report: &serde_json::Value) -> Option<[f32; 3]> {
+    match (
+        report["present"].as_bool(),
+        report["elevation_deg"].as_f64(),
+        report["azimuth_deg"].as_f64(),
+    ) {
+        (Some(true), Some(el), Some(az)) => Some(pano_core::geometry::report_angles_to_dir(
+            el as f32, az as f32,
+        )),
+        _ => None,
+    }
+}
+
 /// Everything upstream stages give a staging edit (all at the same size).
 #[derive(Clone, Debug)]
 pub struct Decomposition {

@@ -4,6 +4,7 @@
 //! `staged/NAME/rgb.png` and `staged/NAME/edit.json` (CONVENTIONS).
 
 use crate::albedo::albedo;
+use crate::components::sun_of_report;
 use crate::edit::{FloorMaterialEdit, ObjectEdit, SunEdit};
 use crate::error::StagingError;
 use crate::floor::{floor_material, load_texture, FloorSettings};
@@ -13,7 +14,6 @@ use crate::sun::{sun_change, SunSettings};
 use crate::Decomposition;
 use pano_contract::artifacts::{decode_grid_u8, decode_image};
 use pano_contract::{failed, ArtifactType, Artifacts, Kind, Port, Stage, StageError, StageInput};
-use pano_core::geometry::report_angles_to_dir;
 use pano_core::layout::Layout;
 use pano_core::Image;
 use serde::{Deserialize, Serialize};
@@ -41,14 +41,7 @@ fn decomposition_ports() -> Vec<Port> {
 fn decomposition(input: &StageInput<'_>) -> Result<Decomposition, StageError> {
     let layout: Layout = serde_json::from_slice(input.get("layout")?).map_err(bad)?;
     let sun: serde_json::Value = serde_json::from_slice(input.get("sun")?).map_err(bad)?;
-    let sun = match (
-        sun["present"].as_bool(),
-        sun["elevation_deg"].as_f64(),
-        sun["azimuth_deg"].as_f64(),
-    ) {
-        (Some(true), Some(el), Some(az)) => Some(report_angles_to_dir(el as f32, az as f32)),
-        _ => None,
-    };
+    let sun = sun_of_report(&sun);
     let image = |port: &str| -> Result<Image, StageError> {
         decode_image(input.get(port)?, port).map_err(failed)
     };
