@@ -267,13 +267,18 @@ fn eval_ambient(a: AmbientEvalArgs) -> anyhow::Result<ExitCode> {
     // The network's rows without the shading ratio; the shipped row adds it to the same
     // network output.
     let ratio = anet.ratio.take().unwrap_or_default();
+    let fill = pano_learn::shading_ratio::RatioParams {
+        fill_saturated: true,
+        ..ratio
+    };
     let mut diffuse = Vec::new();
     let mut naive = Vec::new();
+    let mut naive_ratio = Vec::new();
+    let mut free_ratio = Vec::new();
     let mut net_pred = Vec::new();
     let mut net_only = Vec::new();
-    let mut net = Vec::new();
-    let mut naive_ratio = Vec::new();
     let mut net_ratio_fill = Vec::new();
+    let mut net = Vec::new();
     for s in &samples {
         let d = dnet.remove(&s.rgb, &s.spec)?;
         let n = subtract(&d, &s.sunlight);
@@ -285,14 +290,17 @@ fn eval_ambient(a: AmbientEvalArgs) -> anyhow::Result<ExitCode> {
         naive.push(n);
         net_pred.push(pred_only);
         let hint = coarse_hint(&s.rgb, &s.semantic);
+        // The network free to brighten the naive estimate too (session 5's shipped mode).
+        let darken = anet.darken_only;
+        anet.darken_only = false;
+        let (mut free, _) = anet.remove(&d, &s.sunlight, &s.semantic, hint.as_ref())?;
+        anet.darken_only = darken;
         let (a, region) = anet.remove(&d, &s.sunlight, &s.semantic, hint.as_ref())?;
+        apply_shading_ratio(&mut free, &d, &s.sunlight, &s.semantic, &region, &ratio);
+        free_ratio.push(free);
         let mut shipped = a.clone();
         apply_shading_ratio(&mut shipped, &d, &s.sunlight, &s.semantic, &region, &ratio);
         let mut filled = a.clone();
-        let fill = pano_learn::shading_ratio::RatioParams {
-            fill_saturated: true,
-            ..ratio
-        };
         apply_shading_ratio(&mut filled, &d, &s.sunlight, &s.semantic, &region, &fill);
         net_ratio_fill.push(filled);
         net_only.push(a);
@@ -304,6 +312,7 @@ fn eval_ambient(a: AmbientEvalArgs) -> anyhow::Result<ExitCode> {
     let rows = [
         ambient_row("naive I_diff - I_sunl", &naive, &gts, &inputs),
         ambient_row("naive + shading ratio", &naive_ratio, &gts, &inputs),
+        ambient_row("free network + ratio", &free_ratio, &gts, &inputs),
         ambient_row("network, predicted region", &net_pred, &gts, &inputs),
         ambient_row("network, + coarse region", &net_only, &gts, &inputs),
         ambient_row("+ ratio, saturated filled", &net_ratio_fill, &gts, &inputs),

@@ -92,6 +92,10 @@ pub struct AmbientArgs {
     /// the rest.
     #[arg(long, default_value_t = 0.0)]
     sunlit_weight: f32,
+    /// Train the network as the `ambient` stage runs it by default: it may only darken the
+    /// naive estimate `I_diff - I_sunl`.
+    #[arg(long)]
+    darken_only: bool,
 }
 
 fn run_for(c: &RemovalCommon, name: &str) -> TrainRun {
@@ -299,6 +303,7 @@ pub fn train_ambient(a: AmbientArgs) -> anyhow::Result<ExitCode> {
         batch: c.net.batch,
         gradient_weight: a.gradient_weight,
         sunlit_weight: a.sunlit_weight,
+        darken_only: a.darken_only,
     };
     let mut net = fresh(
         c,

@@ -6,7 +6,7 @@
 //! to remove there); inside it is `naive + net(x)`, so the network can both inpaint (where
 //! the sunlit pixels are saturated and the naive estimate is useless) and keep the naive
 //! shading-ratio-like estimate where it is right. At inference the result is clamped to
-//! `[0, I_diff]`.
+//! `[0, I_diff - I_sunl]` (the network only darkens, [`AmbientNet::darken_only`]).
 
 use crate::components::{
     component_mask, mask_dilation, mask_image, one_hot_image, stack_tensor, subtract, tensor_image,
@@ -82,11 +82,17 @@ pub fn ambient_input_in(
     ])
 }
 
-/// The ambient image of a `(n, h, w, 14)` input with autograd: `naive + mask * net(x)`.
-pub fn ambient_forward(net: &Net, x: &Tensor) -> Result<Tensor> {
+/// The ambient image of a `(n, h, w, 14)` input with autograd: `naive + mask * net(x)`,
+/// or with `darken_only` `naive + mask * min(net(x), 0)`, the training form of
+/// [`AmbientNet::darken_only`].
+pub fn ambient_forward(net: &Net, x: &Tensor, darken_only: bool) -> Result<Tensor> {
     let naive = x.narrow(3, 3, 3)?.affine(1.0, 0.5)?;
     let mask = x.narrow(3, 6, 1)?;
-    Ok((naive + net.forward(x)?.broadcast_mul(&mask)?)?)
+    let mut delta = net.forward(x)?;
+    if darken_only {
+        delta = delta.neg()?.relu()?.neg()?;
+    }
+    Ok((naive + delta.broadcast_mul(&mask)?)?)
 }
 
 /// The ambient network ready for inference, with the shading-ratio estimate
@@ -95,6 +101,14 @@ pub fn ambient_forward(net: &Net, x: &Tensor) -> Result<Tensor> {
 pub struct AmbientNet {
     pub net: Net,
     pub ratio: Option<RatioParams>,
+    /// Clamp the network's output to `[0, naive]` instead of `[0, I_diff]`: it may remove
+    /// more light than the predicted sunlight, never put light back. On by default: the
+    /// predicted sunlight under-removes (the naive estimate is too bright on average in the
+    /// truly sunlit region), and where the network brightens it is wrong more often than
+    /// right. Chosen on the development splits (seeds 7100 and 7200, 43 sunny rooms), with
+    /// the shading ratio: 17.19 / 15.19 dB in the sunlit region against 17.02 / 14.54 for
+    /// the free network, and 16.89 / 15.02 for naive subtraction.
+    pub darken_only: bool,
 }
 
 impl AmbientNet {
@@ -109,6 +123,7 @@ impl AmbientNet {
         Ok(AmbientNet {
             net,
             ratio: Some(RatioParams::default()),
+            darken_only: true,
         })
     }
 
@@ -147,7 +162,12 @@ impl AmbientNet {
             if inside {
                 for c in 0..3 {
                     let i = 3 * k + c;
-                    out.data[i] = (out.data[i] + delta.data[i]).clamp(0.0, diffuse.data[i]);
+                    let top = if self.darken_only {
+                        out.data[i]
+                    } else {
+                        diffuse.data[i]
+                    };
+                    out.data[i] = (out.data[i] + delta.data[i]).clamp(0.0, top);
                 }
             }
         }

@@ -499,6 +499,9 @@ pub struct AmbientParams {
     /// Extra weight of the ground-truth sunlit pixels (weight `1 + sunlit_weight` there,
     /// 1 on the rest of the region).
     pub sunlit_weight: f32,
+    /// Train the network in the form it runs in by default: it may only darken the naive
+    /// estimate ([`crate::ambient::AmbientNet::darken_only`]).
+    pub darken_only: bool,
 }
 
 /// The diffuse image the ambient network sees in training: the naive removal of the
@@ -564,7 +567,7 @@ pub fn ambient_loss(
     let x = Tensor::cat(&xs, 0)?;
     let mask = batch_of(&masks.iter().collect::<Vec<_>>(), 0.0)?;
     let gt = batch_of(&gts.iter().collect::<Vec<_>>(), 0.0)?;
-    let pred = ambient_forward(net, &x)?;
+    let pred = ambient_forward(net, &x, p.darken_only)?;
     let l1 = weighted_mean(&(&pred - &gt)?.abs()?, &mask)?.affine(1.0 / 3.0, 0.0)?;
     if p.gradient_weight > 0.0 {
         let lg = gradient_l1(&pred, &gt, &mask)?.affine(1.0 / 3.0, 0.0)?;

@@ -25,6 +25,9 @@ pub struct AmbientParams {
     /// Replace the network's output by the shading-ratio estimate on the unsaturated
     /// sunlit pixels (`pano_learn::shading_ratio`).
     pub shading_ratio: bool,
+    /// The network may only darken the naive estimate `I_diff - I_sunl`
+    /// ([`AmbientNet::darken_only`]).
+    pub darken_only: bool,
     /// Precision of the network's convolutions (part of the cache key).
     pub precision: Precision,
 }
@@ -35,6 +38,7 @@ impl Default for AmbientParams {
             model: "models/ambient.safetensors".into(),
             coarse_region: true,
             shading_ratio: true,
+            darken_only: true,
             precision: Precision::default(),
         }
     }
@@ -49,7 +53,7 @@ impl Kind for AmbientKind {
         "ambient"
     }
     fn version(&self) -> u32 {
-        3
+        4
     }
     fn description(&self) -> &'static str {
         "sunlight removal: semantic-aware inpainting of the sunlit region, shading ratio on its unsaturated pixels: ambient.png, sunlight.png"
@@ -79,6 +83,7 @@ impl Kind for AmbientKind {
         if !p.shading_ratio {
             ambient.ratio = None;
         }
+        ambient.darken_only = p.darken_only;
         Ok(Box::new(AmbientStage {
             net: ambient,
             coarse_region: p.coarse_region,
