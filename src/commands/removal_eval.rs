@@ -264,8 +264,8 @@ fn eval_ambient(a: AmbientEvalArgs) -> anyhow::Result<ExitCode> {
     let c = &a.common;
     let (_, samples) = held_out(c)?;
     let (dnet, mut anet) = load_shipped(&c.models)?;
-    // The network's rows without the shading ratio; the shipped row adds it to the same
-    // network output.
+    // The shipped stage is the network alone (no shading ratio, `AmbientNet`'s default);
+    // the ratio rows add it to the same network output.
     let ratio = anet.ratio.take().unwrap_or_default();
     let fill = pano_learn::shading_ratio::RatioParams {
         fill_saturated: true,
@@ -274,9 +274,9 @@ fn eval_ambient(a: AmbientEvalArgs) -> anyhow::Result<ExitCode> {
     let mut diffuse = Vec::new();
     let mut naive = Vec::new();
     let mut naive_ratio = Vec::new();
-    let mut free_ratio = Vec::new();
+    let mut free_net = Vec::new();
     let mut net_pred = Vec::new();
-    let mut net_only = Vec::new();
+    let mut net_ratio = Vec::new();
     let mut net_ratio_fill = Vec::new();
     let mut net = Vec::new();
     for s in &samples {
@@ -290,21 +290,27 @@ fn eval_ambient(a: AmbientEvalArgs) -> anyhow::Result<ExitCode> {
         naive.push(n);
         net_pred.push(pred_only);
         let hint = coarse_hint(&s.rgb, &s.semantic);
-        // The network free to brighten the naive estimate too (session 5's shipped mode).
+        // The network free to brighten the naive estimate too (session 5's mode).
         let darken = anet.darken_only;
         anet.darken_only = false;
-        let (mut free, _) = anet.remove(&d, &s.sunlight, &s.semantic, hint.as_ref())?;
+        let (free, _) = anet.remove(&d, &s.sunlight, &s.semantic, hint.as_ref())?;
         anet.darken_only = darken;
+        free_net.push(free);
         let (a, region) = anet.remove(&d, &s.sunlight, &s.semantic, hint.as_ref())?;
-        apply_shading_ratio(&mut free, &d, &s.sunlight, &s.semantic, &region, &ratio);
-        free_ratio.push(free);
-        let mut shipped = a.clone();
-        apply_shading_ratio(&mut shipped, &d, &s.sunlight, &s.semantic, &region, &ratio);
+        let mut with_ratio = a.clone();
+        apply_shading_ratio(
+            &mut with_ratio,
+            &d,
+            &s.sunlight,
+            &s.semantic,
+            &region,
+            &ratio,
+        );
+        net_ratio.push(with_ratio);
         let mut filled = a.clone();
         apply_shading_ratio(&mut filled, &d, &s.sunlight, &s.semantic, &region, &fill);
         net_ratio_fill.push(filled);
-        net_only.push(a);
-        net.push(shipped);
+        net.push(a);
         diffuse.push(d);
     }
     let gts: Vec<&Components> = samples.iter().map(gt).collect::<anyhow::Result<_>>()?;
@@ -312,11 +318,11 @@ fn eval_ambient(a: AmbientEvalArgs) -> anyhow::Result<ExitCode> {
     let rows = [
         ambient_row("naive I_diff - I_sunl", &naive, &gts, &inputs),
         ambient_row("naive + shading ratio", &naive_ratio, &gts, &inputs),
-        ambient_row("free network + ratio", &free_ratio, &gts, &inputs),
+        ambient_row("network free to brighten", &free_net, &gts, &inputs),
         ambient_row("network, predicted region", &net_pred, &gts, &inputs),
-        ambient_row("network, + coarse region", &net_only, &gts, &inputs),
+        ambient_row("network + shading ratio", &net_ratio, &gts, &inputs),
         ambient_row("+ ratio, saturated filled", &net_ratio_fill, &gts, &inputs),
-        ambient_row("+ shading ratio (shipped)", &net, &gts, &inputs),
+        ambient_row("network (shipped)", &net, &gts, &inputs),
     ];
     println!(
         "held-out split: {} scenes, {} with a sunlit region; inputs: shipped diffuse, predicted sunlight and semantics",
@@ -349,8 +355,8 @@ fn eval_ambient(a: AmbientEvalArgs) -> anyhow::Result<ExitCode> {
                 &format!("{} diffuse", samples[k].id),
             ));
             panels.push(panel(&naive[k], ph, "naive diffuse - sunlight"));
-            panels.push(panel(&net_only[k], ph, "inpainting network"));
-            panels.push(panel(&net[k], ph, "+ shading ratio (shipped)"));
+            panels.push(panel(&net_ratio[k], ph, "network + shading ratio"));
+            panels.push(panel(&net[k], ph, "inpainting network (shipped)"));
             panels.push(panel(&gts[k].ambient, ph, "ground truth ambient"));
         }
         pano_core::io::write_png8(p, &tile(&panels, 5))?;

@@ -95,19 +95,27 @@ pub fn ambient_forward(net: &Net, x: &Tensor, darken_only: bool) -> Result<Tenso
     Ok((naive + delta.broadcast_mul(&mask)?)?)
 }
 
-/// The ambient network ready for inference, with the shading-ratio estimate
-/// ([`crate::shading_ratio`]) that replaces its output on the unsaturated sunlit pixels
-/// (`None`: the network alone).
+/// The ambient network ready for inference, optionally with the shading-ratio estimate
+/// ([`crate::shading_ratio`]) replacing its output on the unsaturated sunlit pixels.
+///
+/// Defaults (the shipped stage): darken-only, no shading ratio. Chosen on the development
+/// splits (seeds 7100 and 7200, 20 + 40 rooms, 8 + 29 sunny) by the smaller of the two
+/// margins over naive `I_diff - I_sunl` (inside the truly sunlit region, over the image),
+/// summed over both splits, for the session-10 candidates (`models/README.md`, "Removal"):
+/// the committed network (trained darken-only, sunlit weight 12) gives 17.71 / 28.97 and
+/// 14.73 / 28.15 dB alone against 17.46 / 28.74 and 14.07 / 27.64 for naive subtraction
+/// (margins 0.23 and 0.51), and 17.57 / 29.25 and 14.45 / 28.22 with the shading ratio
+/// (margins 0.11 and 0.38): the ratio gains over the image and loses inside the region.
 pub struct AmbientNet {
     pub net: Net,
+    /// `None` (the default): the network alone.
     pub ratio: Option<RatioParams>,
     /// Clamp the network's output to `[0, naive]` instead of `[0, I_diff]`: it may remove
     /// more light than the predicted sunlight, never put light back. On by default: the
     /// predicted sunlight under-removes (the naive estimate is too bright on average in the
-    /// truly sunlit region), and where the network brightens it is wrong more often than
-    /// right. Chosen on the development splits (seeds 7100 and 7200, 43 sunny rooms), with
-    /// the shading ratio: 17.19 / 15.19 dB in the sunlit region against 17.02 / 14.54 for
-    /// the free network, and 16.89 / 15.02 for naive subtraction.
+    /// truly sunlit region), and where a network free to brighten does so it is wrong more
+    /// often than right (dev, with the committed network trained darken-only: the free
+    /// network with the ratio gives 16.66 / 13.93 dB in the region).
     pub darken_only: bool,
 }
 
@@ -122,7 +130,7 @@ impl AmbientNet {
         }
         Ok(AmbientNet {
             net,
-            ratio: Some(RatioParams::default()),
+            ratio: None,
             darken_only: true,
         })
     }

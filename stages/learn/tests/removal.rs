@@ -3,8 +3,9 @@
 //! gives them (the committed effects network's specular and sunlight, the student's
 //! post-processed semantics):
 //! - the shipped diffuse network beats the naive `I - I_spec` by a stated PSNR margin;
-//! - the shipped ambient stage (network + shading ratio) beats the naive `I_diff - I_sunl`
-//!   over the whole image (inside the sunlit region it does not yet: printed);
+//! - the shipped ambient stage (the darken-only inpainting network) beats the naive
+//!   `I_diff - I_sunl` inside the truly sunlit region by a stated PSNR margin, and over the
+//!   whole image;
 //! - the guided high-resolution components beat bicubic upsampling against the ground
 //!   truth rendered at the high resolution.
 
@@ -25,6 +26,9 @@ mod common;
 
 /// Margin (dB, mean over rooms) by which the shipped diffuse model beats naive subtraction.
 const DIFFUSE_MARGIN_DB: f64 = 0.3;
+/// Session 10, the 5 sunny rooms of the 6 here: 15.31 against 15.11 dB (24 held-out rooms
+/// of `panodecomp eval ambient`: 17.36 against 16.82).
+const AMBIENT_SUNLIT_MARGIN_DB: f64 = 0.1;
 
 fn model(name: &str) -> Net {
     let p = Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -81,9 +85,8 @@ fn decompose(m: &Models, rgb: &Image) -> (Image, Image, Image, Image) {
 }
 
 /// The shipped diffuse network beats naive specular subtraction by a margin, and the
-/// shipped ambient stage beats naive sunlight subtraction over the whole image. Inside the
-/// sunlit region it does not yet (session 5, 5 sunny rooms here: 14.55 against 15.11 dB;
-/// 24 held-out rooms: 15.89 against 15.96), so that figure is printed, not asserted.
+/// shipped ambient stage beats naive sunlight subtraction inside the truly sunlit region
+/// (ground-truth sunlight >= 4/255) by a margin and over the whole image.
 #[test]
 fn removal_models_beat_naive_subtraction_on_held_out_rooms() {
     let m = models();
@@ -121,6 +124,13 @@ fn removal_models_beat_naive_subtraction_on_held_out_rooms() {
         naive_d / k
     );
     assert!(sunlit >= 2, "only {sunlit} held-out rooms have sunlight");
+    let ks = sunlit as f64;
+    assert!(
+        net_a / ks >= naive_a / ks + AMBIENT_SUNLIT_MARGIN_DB,
+        "ambient {:.2} dB vs naive {:.2} dB inside the sunlit region",
+        net_a / ks,
+        naive_a / ks
+    );
     assert!(
         net_whole > naive_whole,
         "ambient {:.2} dB vs naive {:.2} dB over the image",
