@@ -7,6 +7,13 @@
 //! lamps, which emit), the edit's radiance change is propagated for a few bounces, and a
 //! point's ambient scales by `(E + dE) / E`. The factor is smooth, so it lives on the patch
 //! grid and is interpolated per pixel.
+//!
+//! [`BounceOptions`] says how the unedited irradiance `E` is gathered: the floor edit takes
+//! it from the diffuse part of the map only (the synthetic renderer's radiosity, like any
+//! radiosity solve, bounces diffuse light; a glossy floor's reflections of the windows are
+//! not a light source of the room) and lets the factor range over `[0.25, 4]`; the sun edit
+//! keeps its measured settings. Light sources count at their radiance in the map (the floor
+//! edit's source scale, tried here too, made the dev split's bounce worse).
 
 use crate::components::{sample_field, Scene};
 use crate::irradiance::EnvPatches;
@@ -26,6 +33,53 @@ const BOUNCES: usize = 4;
 pub const BOUNCE_MIN: f32 = 0.5;
 pub const BOUNCE_MAX: f32 = 2.0;
 
+/// How [`bounce_factors`] gathers the unedited irradiance and bounds the factor.
+#[derive(Clone, Copy, Debug)]
+pub struct BounceOptions {
+    /// Gather `E` from the diffuse part of the map only: each pixel's HDR radiance times
+    /// its `(A + S) / (A + S + P)`, so that specular reflections (of windows, on a glossy
+    /// floor) are not counted as light the room reflects diffusely.
+    pub diffuse_only: bool,
+    /// Bounds of the per-channel factor.
+    pub min: f32,
+    pub max: f32,
+}
+
+impl Default for BounceOptions {
+    /// The sun edit's settings (`docs/staging.md`): the map as it is, `[0.5, 2]`.
+    fn default() -> Self {
+        BounceOptions {
+            diffuse_only: false,
+            min: BOUNCE_MIN,
+            max: BOUNCE_MAX,
+        }
+    }
+}
+
+/// The floor edit's bounds of the factor (`docs/staging.md`, dev split): a new floor can
+/// change the ceiling's ambient by more than [`BOUNCE_MIN`]..[`BOUNCE_MAX`] (a dark wood
+/// replacing a bright floor leaves the ceiling a third of its light in the re-render).
+pub const FLOOR_BOUNCE_MIN: f32 = 0.25;
+pub const FLOOR_BOUNCE_MAX: f32 = 4.0;
+
+/// The diffuse part of the HDR map (`hdr * (A + S) / (A + S + P)` per pixel and channel).
+fn diffuse_hdr(sc: &Scene) -> Image {
+    let mut d = sc.hdr.clone();
+    for (k, px) in d.data.chunks_exact_mut(3).enumerate() {
+        let (Some(a), Some(s), Some(p)) = (sc.a.get(k), sc.s.get(k), sc.p.get(k)) else {
+            break;
+        };
+        let t = *a + *s + *p;
+        let dif = (*a + *s).max(Vec3A::ZERO);
+        for (c, v) in px.iter_mut().enumerate() {
+            if t[c] > 1e-6 && p[c] > 0.0 {
+                *v *= (dif[c] / t[c]).clamp(0.0, 1.0);
+            }
+        }
+    }
+    d
+}
+
 fn to_image(v: &[Vec3A], h: usize, w: usize) -> Image {
     let mut data = Vec::with_capacity(h * w * 3);
     for x in v {
@@ -35,12 +89,16 @@ fn to_image(v: &[Vec3A], h: usize, w: usize) -> Image {
 }
 
 /// Per-pixel ambient scale factors for a radiance change `delta` (linear, per pixel, zero
-/// where nothing changed), on a patch grid of `rows x 2 rows`; the HDR map's light sources
-/// (window and lamp patches) count `source_scale` times their radiance.
-pub fn bounce_factors(sc: &Scene, delta: &[Vec3A], rows: usize, source_scale: f32) -> Vec<Vec3A> {
+/// where nothing changed), on a patch grid of `rows x 2 rows`, gathered and bounded as `opt`
+/// says.
+pub fn bounce_factors(sc: &Scene, delta: &[Vec3A], rows: usize, opt: &BounceOptions) -> Vec<Vec3A> {
     let (h, w) = (sc.h, sc.w);
     let (gh, gw) = (rows.clamp(8, h), 2 * rows.clamp(8, h));
-    let l_img = resize_area(&sc.hdr, gh, gw);
+    let l_img = if opt.diffuse_only {
+        resize_area(&diffuse_hdr(sc), gh, gw)
+    } else {
+        resize_area(&sc.hdr, gh, gw)
+    };
     let d_img = resize_area(&to_image(delta, h, w), gh, gw);
     // Emitting patches (mostly window or lamp pixels) reflect nothing.
     let mut emit = vec![0u32; gh * gw];
@@ -89,14 +147,7 @@ pub fn bounce_factors(sc: &Scene, delta: &[Vec3A], rows: usize, source_scale: f3
             .collect()
     };
     let l: Vec<Vec3A> = (0..gh * gw)
-        .map(|k| {
-            let v = px(&l_img, k).max(Vec3A::ZERO);
-            if emit[k] * 2 > cell {
-                v * source_scale
-            } else {
-                v
-            }
-        })
+        .map(|k| px(&l_img, k).max(Vec3A::ZERO))
         .collect();
     let dl0: Vec<Vec3A> = (0..gh * gw).map(|k| px(&d_img, k)).collect();
     let e = gather(&l);
@@ -130,7 +181,7 @@ pub fn bounce_factors(sc: &Scene, delta: &[Vec3A], rows: usize, source_scale: f3
         .map(|k| {
             let f = |e: f32, de: f32| {
                 if e > 1e-6 {
-                    ((e + de) / e).clamp(BOUNCE_MIN, BOUNCE_MAX)
+                    ((e + de) / e).clamp(opt.min, opt.max)
                 } else {
                     1.0
                 }

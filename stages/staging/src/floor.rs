@@ -8,14 +8,19 @@
 //! - specular (wood, tile): the GGX lobe integrated over the HDR map seen from the floor
 //!   point (room hits of the lobe's directions looked up in the panorama); none on carpet.
 //!
-//! The HDR map's light sources (windows, lamps) are first rescaled so that the input floor's
-//! implied albedo is uniform ([`source_scale`]): tone curves compress them, and without it
-//! the new floor came out about 30% too dark on the dev split (`docs/staging.md`).
+//! The HDR map's light sources (windows, lamps) are first rescaled so that the implied
+//! albedo of the input floor and walls is uniform ([`source_scale`]): tone curves compress
+//! them, and without it the new floor came out about 30% too dark on the dev split
+//! (`docs/staging.md`). The irradiance is then raised by [`IRRADIANCE_GAIN`], the light the
+//! map still lacks on average (calibrated on the dev split).
 //!
 //! Other surfaces keep their direct sun and specular; their ambient takes the new floor's
-//! changed bounce ([`crate::bounce`], with the same source scale).
+//! changed bounce ([`crate::bounce`]). The change the bounce solve propagates is the one a
+//! radiosity solve sees: the new floor's diffuse radiance without the view-dependent
+//! Fresnel loss `kd` (which only the camera's view of the floor has), and the floor hidden
+//! from the camera by furniture, whose albedo changes too, at its rendered irradiance.
 
-use crate::bounce::{bounce_factors, reflects};
+use crate::bounce::{bounce_factors, reflects, BounceOptions, FLOOR_BOUNCE_MAX, FLOOR_BOUNCE_MIN};
 use crate::components::{encode, radiance_at, Scene};
 use crate::edit::FloorMaterialEdit;
 use crate::error::StagingError;
@@ -27,6 +32,13 @@ use pano_core::Image;
 use pano_synth::texture::Texture;
 use rayon::prelude::*;
 use std::f32::consts::PI;
+
+/// The factor on the floor irradiance rendered from the HDR map (after the source scale):
+/// the map misses light the camera does not see (lamp sides, the sky a floor point sees
+/// through a window above the camera's view) and its tone curve compresses more than the
+/// source scale restores. Chosen on the dev split (seed 7100, 40 scenes, `docs/staging.md`):
+/// 1.0 / 1.1 / 1.15 / 1.2 / 1.3 gave 27.06 / 27.87 / 28.03 / 28.03 / 27.23 dB.
+pub const IRRADIANCE_GAIN: f32 = 1.15;
 
 /// Sampling settings.
 #[derive(Clone, Copy, Debug)]
@@ -79,6 +91,8 @@ struct FloorPixel {
     amb: Vec3A,
     sun: Vec3A,
     spec: Vec3A,
+    /// The diffuse layer's share of the light (`1 - F(cos)`, 1 on a matte floor).
+    kd: f32,
 }
 
 /// Loads the edit's texture (sRGB JPEG/PNG, converted to linear albedo with its mips).
@@ -110,49 +124,93 @@ pub fn implied_albedo(sc: &Scene, e: &[Option<Vec3A>]) -> Option<Vec3A> {
     (n >= 16).then(|| sum / n as f32)
 }
 
-/// The scale of the HDR map's light sources (windows, lamps) that makes the input floor's
-/// implied albedo uniform. An HDR map is least reliable where it is brightest: a camera's
-/// tone curve compresses its highlights, an LDR-to-HDR estimate guesses them, and sources
-/// the camera does not see are missing; the reflecting surfaces are mid-tones and
-/// trustworthy. With `E = E_r + E_s` (reflected and source parts of the rendered
-/// irradiance) and `f = E_s / E` the source fraction, the implied albedo `pi A / E` of a
-/// floor of albedo `rho` lit by `E_r + k E_s` is `rho (1 + (k - 1) f)`: a straight line in
-/// `f` whose slope over its intercept gives `k - 1`. Fitted by least squares over the floor
-/// pixels (luminance, clipped pixels left out); 1 when `f` varies too little to tell, and
-/// clamped to `[0.2, 5]`.
-pub fn source_scale(sc: &Scene, e: &[Option<Vec3A>], e_src: &[Option<Vec3A>]) -> f32 {
+/// The scale of the HDR map's light sources (windows, lamps) that makes the implied albedo
+/// of the input floor and walls uniform. An HDR map is least reliable where it is
+/// brightest: a camera's tone curve compresses its highlights, an LDR-to-HDR estimate
+/// guesses them, and sources the camera does not see are missing; the reflecting surfaces
+/// are mid-tones and trustworthy. With `E = E_r + E_s` (reflected and source parts of the
+/// rendered irradiance) and `f = E_s / E` the source fraction, the implied albedo
+/// `pi A / E` of a surface of albedo `rho` lit by `E_r + k E_s` is `rho (1 + (k - 1) f)`.
+/// One `k` is shared by the floor (`e`, `e_src` per floor pixel) and every wall (its
+/// pixels, from the fields `field` and `src`), each surface with its own `rho`: `k`
+/// minimises the squared residual of every surface relative to its mean implied albedo,
+/// searched on a log grid over `[0.25, 4]`. A joint fit is steadier than the floor's alone,
+/// whose slope over intercept could run to its clamp (`k = 5`, a floor 3x too bright on
+/// `synth_s7100_000026` of the dev split). Clipped pixels are left out; surfaces with fewer
+/// than 64 pixels too; 1 when nothing is left.
+pub fn source_scale(
+    sc: &Scene,
+    pts: &[Option<(Vec3A, Vec3A, Surface)>],
+    e: &[Option<Vec3A>],
+    e_src: &[Option<Vec3A>],
+    field: &IrradianceField,
+    src: &IrradianceField,
+) -> f32 {
     let lum = |v: Vec3A| 0.2126 * v.x + 0.7152 * v.y + 0.0722 * v.z;
-    let (mut n, mut sx, mut sy, mut sxx, mut sxy) = (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0.0f64);
-    for (k, (ek, sk)) in e.iter().zip(e_src).enumerate() {
-        let (Some(ek), Some(sk)) = (*ek, *sk) else {
-            continue;
-        };
+    // (source fraction, implied albedo) per pixel; group 0 the floor, 1 + k wall k.
+    let mut groups: Vec<Vec<(f64, f64)>> = vec![Vec::new(); sc.room.wall_count() + 1];
+    for k in 0..sc.h * sc.w {
         let input = sc.a[k] + sc.s[k] + sc.p[k];
+        if input.max_element() >= 0.98 {
+            continue;
+        }
+        let (g, ek, sk) = match (e.get(k).copied().flatten(), e_src.get(k).copied().flatten()) {
+            (Some(ek), Some(sk)) => (0, ek, sk),
+            _ => match pts[k] {
+                Some((p, _, Surface::Wall(wk))) if sc.class[k] == pano_core::semantic::WALL => (
+                    wk + 1,
+                    field.at(&sc.room, p, Surface::Wall(wk)),
+                    src.at(&sc.room, p, Surface::Wall(wk)),
+                ),
+                _ => continue,
+            },
+        };
         let le = lum(ek);
-        if input.max_element() >= 0.98 || le <= 1e-6 {
+        if le <= 1e-6 {
             continue;
         }
         let x = (lum(sk) / le).clamp(0.0, 1.0) as f64;
         let y = (PI * lum(sc.a[k].max(Vec3A::ZERO)) / le) as f64;
-        n += 1.0;
-        sx += x;
-        sy += y;
-        sxx += x * x;
-        sxy += x * y;
+        groups[g].push((x, y));
     }
-    if n < 64.0 {
+    groups.retain(|g| g.len() >= 64);
+    let n: usize = groups.iter().map(Vec::len).sum();
+    if n < 64 {
         return 1.0;
     }
-    let var = sxx / n - (sx / n).powi(2);
-    if var < 0.03f64.powi(2) {
-        return 1.0;
+    // Residual of the shared `k`, each surface's `rho` fitted in closed form.
+    let cost = |k: f64| -> f64 {
+        let c = k - 1.0;
+        let mut total = 0.0;
+        for g in &groups {
+            let (mut num, mut den, mut sum) = (0.0, 0.0, 0.0);
+            for &(x, y) in g {
+                let m = 1.0 + c * x;
+                num += y * m;
+                den += m * m;
+                sum += y;
+            }
+            let rho = num / den.max(1e-12);
+            let mean = sum / g.len() as f64;
+            let r: f64 = g
+                .iter()
+                .map(|&(x, y)| (y - rho * (1.0 + c * x)).powi(2))
+                .sum();
+            total += r / (mean * mean).max(1e-12);
+        }
+        total
+    };
+    let steps = 160;
+    let (lo, hi) = (0.25f64.ln(), 4.0f64.ln());
+    let mut best = (f64::INFINITY, 1.0);
+    for i in 0..=steps {
+        let k = (lo + (hi - lo) * i as f64 / steps as f64).exp();
+        let v = cost(k);
+        if v < best.0 {
+            best = (v, k);
+        }
     }
-    let slope = (sxy / n - sx / n * sy / n) / var;
-    let icpt = sy / n - slope * sx / n;
-    if icpt <= 1e-6 {
-        return 5.0;
-    }
-    ((1.0 + slope / icpt) as f32).clamp(0.2, 5.0)
+    best.1 as f32
 }
 
 /// HDR radiance of room point `q` seen by a reflection ray: the panorama at `q`, light
@@ -197,16 +255,28 @@ pub fn floor_material(
     };
     let mut e_floor = floor_e(&field);
     let mut k_src = 1.0;
+    let mut src_field = None;
     if set.fit_sources {
         let src = IrradianceField::for_scene(sc, &env.scaled_sources(1.0, false), set.grid_step);
         let e_src = floor_e(&src);
-        k_src = source_scale(sc, &e_floor, &e_src);
+        k_src = source_scale(sc, &pts, &e_floor, &e_src, &field, &src);
         for (e, s) in e_floor.iter_mut().zip(&e_src) {
             if let (Some(e), Some(s)) = (e.as_mut(), s) {
                 *e += *s * (k_src - 1.0);
             }
         }
+        src_field = Some(src);
     }
+    for e in e_floor.iter_mut().flatten() {
+        *e *= IRRADIANCE_GAIN;
+    }
+    // The irradiance at any floor point, as the floor pixels got it.
+    let floor_irradiance = |p: Vec3A| {
+        let src = src_field.as_ref().map_or(Vec3A::ZERO, |f| {
+            f.at(&sc.room, p, Surface::Floor) * (k_src - 1.0)
+        });
+        (field.at(&sc.room, p, Surface::Floor) + src) * IRRADIANCE_GAIN
+    };
     let albedo_in = implied_albedo(sc, &e_floor);
     let floor: Vec<Option<FloorPixel>> = (0..h * w)
         .into_par_iter()
@@ -248,17 +318,41 @@ pub fn floor_material(
                 amb: albedo * (kd / PI) * e,
                 sun: albedo * (kd / PI) * e_sun,
                 spec,
+                kd,
             })
         })
         .collect();
-    // The other surfaces receive the new floor's bounce.
+    // The other surfaces receive the new floor's bounce: its diffuse radiance change
+    // without the camera's Fresnel loss, and on the floor furniture hides from the camera
+    // the change of the mean albedo at the rendered irradiance.
+    let tex_mean = Vec3A::new(tex.mean.x, tex.mean.y, tex.mean.z);
     let delta: Vec<Vec3A> = (0..h * w)
+        .into_par_iter()
         .map(|k| match floor[k] {
-            Some(f) => f.amb + f.sun - (sc.a[k] + sc.s[k]),
+            Some(f) => (f.amb + f.sun) / f.kd.max(0.2) - (sc.a[k] + sc.s[k]),
+            None if sc.class[k] == pano_core::semantic::OTHER => {
+                let hidden = sc
+                    .room
+                    .hit(Vec3A::ZERO, pixel_dir(k / w, k % w, h, w))
+                    .filter(|hit| hit.surface == Surface::Floor);
+                match (albedo_in, hidden) {
+                    (Some(a_in), Some(hit)) => (tex_mean - a_in) * (floor_irradiance(hit.p) / PI),
+                    _ => Vec3A::ZERO,
+                }
+            }
             None => Vec3A::ZERO,
         })
         .collect();
-    let bounce = bounce_factors(sc, &delta, set.bounce_rows, k_src);
+    let bounce = bounce_factors(
+        sc,
+        &delta,
+        set.bounce_rows,
+        &BounceOptions {
+            diffuse_only: true,
+            min: FLOOR_BOUNCE_MIN,
+            max: FLOOR_BOUNCE_MAX,
+        },
+    );
     let mut sun: Vec<f32> = floor
         .iter()
         .flatten()

@@ -10,7 +10,7 @@
 //! specular components are kept, the ambient scaled by the moved patches' changed bounce
 //! ([`crate::bounce`]).
 
-use crate::bounce::{bounce_factors, reflects};
+use crate::bounce::{bounce_factors, reflects, BounceOptions};
 use crate::components::{encode, sample_field, Scene};
 use crate::error::StagingError;
 use crate::irradiance::{pixel_points, EnvPatches, IrradianceField};
@@ -205,7 +205,7 @@ pub fn sun_change(
             }
         })
         .collect();
-    let bounce = bounce_factors(sc, &delta, set.bounce_rows, 1.0);
+    let bounce = bounce_factors(sc, &delta, set.bounce_rows, &BounceOptions::default());
     let lin: Vec<Vec3A> = (0..sc.h * sc.w)
         .map(|k| {
             let s = if keep(k) { sc.s[k] } else { sunlight[k] };
