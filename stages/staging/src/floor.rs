@@ -149,14 +149,14 @@ pub fn source_scale(
     let lum = |v: Vec3A| 0.2126 * v.x + 0.7152 * v.y + 0.0722 * v.z;
     // (source fraction, implied albedo) per pixel; group 0 the floor, 1 + k wall k.
     let mut groups: Vec<Vec<(f64, f64)>> = vec![Vec::new(); sc.room.wall_count() + 1];
-    for k in 0..sc.h * sc.w {
+    for (k, pt) in pts.iter().enumerate() {
         let input = sc.a[k] + sc.s[k] + sc.p[k];
         if input.max_element() >= 0.98 {
             continue;
         }
         let (g, ek, sk) = match (e.get(k).copied().flatten(), e_src.get(k).copied().flatten()) {
             (Some(ek), Some(sk)) => (0, ek, sk),
-            _ => match pts[k] {
+            _ => match *pt {
                 Some((p, _, Surface::Wall(wk))) if sc.class[k] == pano_core::semantic::WALL => (
                     wk + 1,
                     field.at(&sc.room, p, Surface::Wall(wk)),
@@ -171,7 +171,9 @@ pub fn source_scale(
         }
         let x = (lum(sk) / le).clamp(0.0, 1.0) as f64;
         let y = (PI * lum(sc.a[k].max(Vec3A::ZERO)) / le) as f64;
-        groups[g].push((x, y));
+        if let Some(group) = groups.get_mut(g) {
+            group.push((x, y));
+        }
     }
     groups.retain(|g| g.len() >= 64);
     let n: usize = groups.iter().map(Vec::len).sum();
