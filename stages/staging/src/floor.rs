@@ -137,7 +137,8 @@ pub fn implied_albedo(sc: &Scene, e: &[Option<Vec3A>]) -> Option<Vec3A> {
 /// searched on a log grid over `[0.25, 4]`. A joint fit is steadier than the floor's alone,
 /// whose slope over intercept could run to its clamp (`k = 5`, a floor 3x too bright on
 /// `synth_s7100_000026` of the dev split). Clipped pixels are left out; surfaces with fewer
-/// than 64 pixels too; 1 when nothing is left.
+/// than 64 pixels too; 1 when nothing is left or the source fraction varies too little
+/// within the surfaces to tell (standard deviation under 0.03, as before).
 pub fn source_scale(
     sc: &Scene,
     pts: &[Option<(Vec3A, Vec3A, Surface)>],
@@ -180,6 +181,18 @@ pub fn source_scale(
     if n < 64 {
         return 1.0;
     }
+    // With a source fraction that hardly varies within the surfaces, every `k` fits alike.
+    let spread: f64 = groups
+        .iter()
+        .map(|g| {
+            let m = g.iter().map(|p| p.0).sum::<f64>() / g.len() as f64;
+            g.iter().map(|p| (p.0 - m).powi(2)).sum::<f64>()
+        })
+        .sum::<f64>()
+        / n as f64;
+    if spread < 0.03f64.powi(2) {
+        return 1.0;
+    }
     // Residual of the shared `k`, each surface's `rho` fitted in closed form.
     let cost = |k: f64| -> f64 {
         let c = k - 1.0;
@@ -204,7 +217,8 @@ pub fn source_scale(
     };
     let steps = 160;
     let (lo, hi) = (0.25f64.ln(), 4.0f64.ln());
-    let mut best = (f64::INFINITY, 1.0);
+    // Another `k` has to fit strictly better than 1.
+    let mut best = (cost(1.0), 1.0);
     for i in 0..=steps {
         let k = (lo + (hi - lo) * i as f64 / steps as f64).exp();
         let v = cost(k);
