@@ -86,7 +86,8 @@ fn decompose(m: &Models, rgb: &Image) -> (Image, Image, Image, Image) {
 
 /// The shipped diffuse network beats naive specular subtraction by a margin, and the
 /// shipped ambient stage beats naive sunlight subtraction inside the truly sunlit region
-/// (ground-truth sunlight >= 4/255) by a margin and over the whole image.
+/// (ground-truth sunlight >= 4/255) by a margin and over the whole image; it never
+/// brightens the naive estimate, and it does darken it somewhere.
 #[test]
 fn removal_models_beat_naive_subtraction_on_held_out_rooms() {
     let m = models();
@@ -94,11 +95,20 @@ fn removal_models_beat_naive_subtraction_on_held_out_rooms() {
     let (mut naive_d, mut net_d) = (0.0, 0.0);
     let (mut naive_a, mut net_a, mut sunlit) = (0.0, 0.0, 0);
     let (mut naive_whole, mut net_whole) = (0.0, 0.0);
+    let mut darkened = 0usize;
     for s in &rooms {
         let (d, a, spec, sun) = decompose(&m, &s.rgb);
         naive_d += psnr(&subtract(&s.rgb, &spec), &s.diffuse, None).expect("psnr");
         net_d += psnr(&d, &s.diffuse, None).expect("psnr");
-        naive_whole += psnr(&subtract(&d, &sun), &s.ambient, None).expect("psnr");
+        let naive = subtract(&d, &sun);
+        // Darken-only: the stage never puts light back above the naive estimate.
+        for (x, n) in a.data.iter().zip(&naive.data) {
+            assert!(x <= n, "ambient {x} above the naive estimate {n}");
+            if n - x > 1.0 / 255.0 {
+                darkened += 1;
+            }
+        }
+        naive_whole += psnr(&naive, &s.ambient, None).expect("psnr");
         net_whole += psnr(&a, &s.ambient, None).expect("psnr");
         let region = component_mask(&s.sunlight, 4.0 / 255.0, 0);
         if let Some(n) = psnr(&subtract(&d, &sun), &s.ambient, Some(&region)) {
@@ -124,6 +134,10 @@ fn removal_models_beat_naive_subtraction_on_held_out_rooms() {
         naive_d / k
     );
     assert!(sunlit >= 2, "only {sunlit} held-out rooms have sunlight");
+    assert!(
+        darkened > 0,
+        "the ambient network never darkens: it is the naive estimate"
+    );
     let ks = sunlit as f64;
     assert!(
         net_a / ks >= naive_a / ks + AMBIENT_SUNLIT_MARGIN_DB,
