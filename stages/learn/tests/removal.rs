@@ -25,9 +25,12 @@ use std::path::Path;
 mod common;
 
 /// Margin (dB, mean over rooms) by which the shipped diffuse model beats naive subtraction.
-const DIFFUSE_MARGIN_DB: f64 = 0.3;
-/// Session 10, the 5 sunny rooms of the 6 here: 15.31 against 15.11 dB (24 held-out rooms
-/// of `panodecomp eval ambient`: 17.36 against 16.82).
+/// Session 10, the 6 rooms here: 35.30 against 33.95 (24 held-out rooms of `panodecomp eval
+/// diffuse`: 34.65 against 33.17).
+const DIFFUSE_MARGIN_DB: f64 = 1.0;
+/// Margin (dB, mean over the sunny rooms) inside the truly sunlit region. Session 10, the 5
+/// sunny rooms of the 6 here: 15.33 against 15.11 dB (24 held-out rooms of `panodecomp eval
+/// ambient`: 17.52 against 16.94).
 const AMBIENT_SUNLIT_MARGIN_DB: f64 = 0.1;
 
 fn model(name: &str) -> Net {
