@@ -290,13 +290,12 @@ fn eval_ambient(a: AmbientEvalArgs) -> anyhow::Result<ExitCode> {
         naive.push(n);
         net_pred.push(pred_only);
         let hint = coarse_hint(&s.rgb, &s.semantic);
-        // The network free to brighten the naive estimate too (session 5's mode).
-        let darken = anet.darken_only;
-        anet.darken_only = false;
-        let (free, _) = anet.remove(&d, &s.sunlight, &s.semantic, hint.as_ref())?;
-        anet.darken_only = darken;
-        free_net.push(free);
-        let (a, region) = anet.remove(&d, &s.sunlight, &s.semantic, hint.as_ref())?;
+        // One network call for the shipped clamp and for the network free to brighten the
+        // naive estimate too (session 5's clamp).
+        let corr = anet.correction(&d, &s.sunlight, &s.semantic, hint.as_ref())?;
+        free_net.push(corr.apply(&d, false));
+        let a = corr.apply(&d, anet.darken_only);
+        let region = corr.region;
         let mut with_ratio = a.clone();
         apply_shading_ratio(
             &mut with_ratio,

@@ -135,11 +135,10 @@ impl AmbientNet {
         })
     }
 
-    /// The ambient image (in `[0, I_diff]`) of a diffuse image given the predicted
-    /// sunlight and semantics, with the region it re-painted: the predicted sunlit region,
-    /// widened by `hint` when given (the coarse sunlight mask of the predicted sun
-    /// direction: where the effects network misses sunlight, the network still removes it
-    /// there, as it learnt to in training on regions widened by the true sunlit pixels).
+    /// The ambient image of a diffuse image given the predicted sunlight and semantics,
+    /// with the region it re-painted ([`AmbientNet::correction`]): the network's
+    /// correction clamped as [`AmbientNet::darken_only`] says, then the shading ratio when
+    /// set.
     pub fn remove(
         &self,
         diffuse: &Image,
@@ -147,6 +146,26 @@ impl AmbientNet {
         semantic: &Grid<u8>,
         hint: Option<&Grid<bool>>,
     ) -> Result<(Image, Grid<bool>)> {
+        let c = self.correction(diffuse, sunlight, semantic, hint)?;
+        let mut out = c.apply(diffuse, self.darken_only);
+        if let Some(p) = &self.ratio {
+            apply_shading_ratio(&mut out, diffuse, sunlight, semantic, &c.region, p);
+        }
+        Ok((out, c.region))
+    }
+
+    /// The network's correction of the naive estimate, before any clamp: the re-painted
+    /// region is the predicted sunlit region, widened by `hint` when given (the coarse
+    /// sunlight mask of the predicted sun direction: where the effects network misses
+    /// sunlight, the network still removes it there, as it learnt to in training on regions
+    /// widened by the true sunlit pixels).
+    pub fn correction(
+        &self,
+        diffuse: &Image,
+        sunlight: &Image,
+        semantic: &Grid<u8>,
+        hint: Option<&Grid<bool>>,
+    ) -> Result<Correction> {
         self.net.check_size(diffuse.height, diffuse.width)?;
         let mut region = sunlit_region(sunlight);
         if let Some(h) = hint {
@@ -160,17 +179,42 @@ impl AmbientNet {
                 *a |= *b;
             }
         }
-        let x = ambient_input_in(diffuse, sunlight, semantic, &region)?;
-        let mut out = subtract(diffuse, sunlight);
-        if region.count() == 0 {
-            return Ok((out, region));
-        }
-        let delta = tensor_image(&self.net.infer(&x)?)?;
-        for (k, &inside) in region.data.iter().enumerate() {
+        let naive = subtract(diffuse, sunlight);
+        let delta = if region.count() == 0 {
+            None
+        } else {
+            let x = ambient_input_in(diffuse, sunlight, semantic, &region)?;
+            Some(tensor_image(&self.net.infer(&x)?)?)
+        };
+        Ok(Correction {
+            naive,
+            delta,
+            region,
+        })
+    }
+}
+
+/// The naive estimate `I_diff - I_sunl`, the network's correction of it (`None` when the
+/// region is empty) and the re-painted region, from one network call.
+pub struct Correction {
+    pub naive: Image,
+    pub delta: Option<Image>,
+    pub region: Grid<bool>,
+}
+
+impl Correction {
+    /// The ambient image: `naive + delta` inside the region, clamped to `[0, naive]` when
+    /// `darken_only`, else to `[0, I_diff]`; the naive estimate outside.
+    pub fn apply(&self, diffuse: &Image, darken_only: bool) -> Image {
+        let mut out = self.naive.clone();
+        let Some(delta) = &self.delta else {
+            return out;
+        };
+        for (k, &inside) in self.region.data.iter().enumerate() {
             if inside {
                 for c in 0..3 {
                     let i = 3 * k + c;
-                    let top = if self.darken_only {
+                    let top = if darken_only {
                         out.data[i]
                     } else {
                         diffuse.data[i]
@@ -179,9 +223,6 @@ impl AmbientNet {
                 }
             }
         }
-        if let Some(p) = &self.ratio {
-            apply_shading_ratio(&mut out, diffuse, sunlight, semantic, &region, p);
-        }
-        Ok((out, region))
+        out
     }
 }

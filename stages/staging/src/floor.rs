@@ -40,6 +40,12 @@ use std::f32::consts::PI;
 /// 1.0 / 1.1 / 1.15 / 1.2 / 1.3 gave 27.06 / 27.87 / 28.03 / 28.03 / 27.23 dB.
 pub const IRRADIANCE_GAIN: f32 = 1.15;
 
+/// The floor irradiance the edit uses: the map's `e` with its source part `src` rescaled
+/// by `k` ([`source_scale`]), times [`IRRADIANCE_GAIN`].
+fn scaled(e: Vec3A, src: Vec3A, k: f32) -> Vec3A {
+    (e + src * (k - 1.0)) * IRRADIANCE_GAIN
+}
+
 /// Sampling settings.
 #[derive(Clone, Copy, Debug)]
 pub struct FloorSettings {
@@ -278,20 +284,21 @@ pub fn floor_material(
         k_src = source_scale(sc, &pts, &e_floor, &e_src, &field, &src);
         for (e, s) in e_floor.iter_mut().zip(&e_src) {
             if let (Some(e), Some(s)) = (e.as_mut(), s) {
-                *e += *s * (k_src - 1.0);
+                *e = scaled(*e, *s, k_src);
             }
         }
         src_field = Some(src);
-    }
-    for e in e_floor.iter_mut().flatten() {
-        *e *= IRRADIANCE_GAIN;
+    } else {
+        for e in e_floor.iter_mut().flatten() {
+            *e = scaled(*e, Vec3A::ZERO, k_src);
+        }
     }
     // The irradiance at any floor point, as the floor pixels got it.
     let floor_irradiance = |p: Vec3A| {
-        let src = src_field.as_ref().map_or(Vec3A::ZERO, |f| {
-            f.at(&sc.room, p, Surface::Floor) * (k_src - 1.0)
-        });
-        (field.at(&sc.room, p, Surface::Floor) + src) * IRRADIANCE_GAIN
+        let src = src_field
+            .as_ref()
+            .map_or(Vec3A::ZERO, |f| f.at(&sc.room, p, Surface::Floor));
+        scaled(field.at(&sc.room, p, Surface::Floor), src, k_src)
     };
     let albedo_in = implied_albedo(sc, &e_floor);
     let floor: Vec<Option<FloorPixel>> = (0..h * w)
