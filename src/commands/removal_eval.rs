@@ -373,6 +373,7 @@ fn working_size(full: &Image, height: usize) -> Image {
 }
 
 fn eval_hires(a: RemovalEvalCommon) -> anyhow::Result<ExitCode> {
+    let hp = HiresParams::default();
     let pred = predictors(&a)?;
     let (dnet, anet) = load_shipped(&a.models)?;
     let dirs: Vec<PathBuf> = pano_learn::data::scene_dirs(&a.data)?
@@ -412,7 +413,7 @@ fn eval_hires(a: RemovalEvalCommon) -> anyhow::Result<ExitCode> {
         let gt_lo = (gt_small.diffuse.clone(), gt_small.ambient.clone());
         for (src, (dl, al)) in [(0, (&diffuse, &ambient)), (1, (&gt_lo.0, &gt_lo.1))] {
             let t = Instant::now();
-            let hi = upsample_components(&full, &rgb, dl, al, &HiresParams::default());
+            let hi = upsample_components(&full, &rgb, dl, al, &hp);
             if src == 0 {
                 times.push(t.elapsed().as_secs_f64());
             }
@@ -465,7 +466,7 @@ fn eval_hires(a: RemovalEvalCommon) -> anyhow::Result<ExitCode> {
         rayon::current_num_threads(),
         times.len()
     );
-    let report = json!({"data": a.data.display().to_string(), "scenes": dirs.len(),
+    let report = json!({"data": a.data.display().to_string(), "scenes": dirs.len(), 
         "size": format!("{}x{}", size.0, size.1), "rows": rows, "seconds_per_panorama": mean_t,
         "threads": rayon::current_num_threads()});
     finish(&a, "ambient", "hires", report)

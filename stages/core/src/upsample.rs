@@ -140,7 +140,8 @@ impl Default for GuidedParams {
     }
 }
 
-fn zip_map(a: &Image, b: &Image, f: impl Fn(f32, f32) -> f32) -> Image {
+/// `f` of two same-sized images' matching values.
+pub fn zip_map(a: &Image, b: &Image, f: impl Fn(f32, f32) -> f32) -> Image {
     Image::from_vec(
         a.height,
         a.width,

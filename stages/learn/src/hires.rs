@@ -3,19 +3,27 @@
 //! resolution (at most 1024x2048) guided by the original image, so that the floor texture
 //! stays that of the photo. The paper's Deep Guided Decoder takes about 30 minutes per
 //! image; this is the fast guided filter's joint upsampling ([`guided_upsample`]):
-//! - diffuse: the local linear model `diffuse ~ a I + b`, fitted at the working size
-//!   against the working-size photo, applied to the full-resolution photo;
+//! - specular: its own bicubic upsampling plus the photo's fine detail where the
+//!   specular follows the photo: the local linear model `spec ~ a I + b`, fitted at the
+//!   working size against the working-size photo, gives `a`, and the detail is
+//!   `a (I - I_smooth)`, the full-resolution photo minus the working-size photo
+//!   upsampled. Floor texture varies too little against the regularisation `eps` to move
+//!   into the specular; the edges of a highlight do;
+//! - diffuse: the full-resolution photo minus that specular, so it keeps every fine
+//!   detail of the photo that is not a highlight's;
 //! - ambient: the same model, `ambient ~ a diffuse + b`, guided by the high-resolution
 //!   diffuse image, pasted onto it inside the (upsampled) region the ambient stage
 //!   re-painted; the high-resolution diffuse everywhere else;
-//! - spec = I - diffuse and sunlight = diffuse - ambient, on 8-bit codes
+//! - sunlight = diffuse - ambient, and spec again as I - diffuse, on 8-bit codes
 //!   ([`additive_8bit`]), so the files add up exactly.
 //!
 //! [`bicubic`] is the baseline it is measured against: every component upsampled alone.
 
 use crate::components::{additive_8bit, mask_image, Components};
 use pano_core::resize::resize_area;
-use pano_core::upsample::{guided_upsample_map, resample, GuidedParams, Kernel};
+use pano_core::upsample::{
+    guided_upsample, guided_upsample_map, resample, zip_map, GuidedParams, Kernel,
+};
 use pano_core::{Grid, Image};
 use serde::{Deserialize, Serialize};
 
@@ -26,7 +34,7 @@ pub use pano_core::upsample::{hires_height, HIRES_MAX_HEIGHT as MAX_HEIGHT};
 pub struct HiresParams {
     /// Box radius of the local linear models, in working-size pixels.
     pub radius: usize,
-    /// Regularisation of the diffuse model's slope.
+    /// Regularisation of the models' slope.
     pub eps: f32,
 }
 
@@ -71,11 +79,22 @@ pub fn upsample_components(
     // The guide at the working size is the photo as the working size sees it.
     let guide_lo = resize_area(full, rgb.height, rgb.width);
     let row = full.width * 3;
-    let diffuse_hi = guided_upsample_map(&guide_lo, diffuse, full, &gp, |i, r| {
-        for (d, &v) in r.iter_mut().zip(&full.data[i * row..]) {
-            *d = d.clamp(0.0, v);
-        }
-    });
+    let (h, w) = (full.height, full.width);
+    let spec_lo = zip_map(rgb, diffuse, |i, d| (i - d).max(0.0));
+    // a (I - I_smooth) = (a I + b) - (a I_smooth + b): the guided model at the two guides.
+    let smooth_guide = resample(&guide_lo, h, w, Kernel::Bilinear);
+    let sharp = guided_upsample(&guide_lo, &spec_lo, full, &gp);
+    let smooth = guided_upsample(&guide_lo, &spec_lo, &smooth_guide, &gp);
+    let mut diffuse_hi = resample(&spec_lo, h, w, Kernel::Bicubic);
+    for (((d, &v), &a), &b) in diffuse_hi
+        .data
+        .iter_mut()
+        .zip(&full.data)
+        .zip(&sharp.data)
+        .zip(&smooth.data)
+    {
+        *d = v - (*d + a - b).clamp(0.0, v);
+    }
     let region = repainted(diffuse, ambient);
     let ambient_hi = if region.count() == 0 {
         diffuse_hi.clone()

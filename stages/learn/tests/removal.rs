@@ -162,7 +162,7 @@ fn guided_hires_components_beat_bicubic() {
     // Two held-out rooms at 512x1024 (their own ground truth at that size); the pipeline
     // works at 256x512 from the photo area-resized in linear light, as `decode` does.
     let rooms = common::render(9001, 2, 512, 2);
-    let (mut guided, mut cubic) = ([0.0f64; 2], [0.0f64; 2]);
+    let (mut guided, mut cubic) = ([0.0f64; 4], [0.0f64; 4]);
     for s in &rooms {
         let lin = s.rgb.map(color::srgb_to_linear);
         let rgb = resize_area(&lin, 256, 512).map(|v| color::quantize8(color::linear_to_srgb(v)));
@@ -173,6 +173,8 @@ fn guided_hires_components_beat_bicubic() {
         for (k, (x, y, g)) in [
             (&hi.diffuse, &bc.diffuse, &gt.diffuse),
             (&hi.ambient, &bc.ambient, &gt.ambient),
+            (&hi.spec, &bc.spec, &gt.spec),
+            (&hi.sunlight, &bc.sunlight, &gt.sunlight),
         ]
         .into_iter()
         .enumerate()
@@ -194,7 +196,17 @@ fn guided_hires_components_beat_bicubic() {
         );
     }
     eprintln!(
-        "hires PSNR diffuse / ambient: guided {guided:?}, bicubic {cubic:?} (sums over 2 rooms)"
+        "hires PSNR diffuse / ambient / spec / sunlight: guided {guided:?}, bicubic {cubic:?} (sums over 2 rooms)"
     );
-    assert!(guided[0] > cubic[0] && guided[1] > cubic[1]);
+    for (k, name) in ["diffuse", "ambient", "spec", "sunlight"]
+        .iter()
+        .enumerate()
+    {
+        assert!(
+            guided[k] > cubic[k],
+            "{name}: guided {:.3} dB, bicubic {:.3} dB (sums over 2 rooms)",
+            guided[k],
+            cubic[k]
+        );
+    }
 }
