@@ -35,7 +35,8 @@ impl Kind for HiresKind {
         "hires"
     }
     fn version(&self) -> u32 {
-        1
+        // 2: the specular from its own guided detail model, the diffuse the photo minus it.
+        2
     }
     fn description(&self) -> &'static str {
         "components at the original resolution by guided upsampling: hires/{rgb,spec,sunlight,diffuse,ambient}.png"
