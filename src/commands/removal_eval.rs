@@ -264,8 +264,8 @@ fn eval_ambient(a: AmbientEvalArgs) -> anyhow::Result<ExitCode> {
     let c = &a.common;
     let (_, samples) = held_out(c)?;
     let (dnet, mut anet) = load_shipped(&c.models)?;
-    // The shipped stage is the network alone (no shading ratio, `AmbientNet`'s default);
-    // the ratio rows add it to the same network output.
+    // The shipped stage is the network with the shading ratio (`AmbientNet`'s default);
+    // every row but the naive ones starts from the same network output.
     let ratio = anet.ratio.take().unwrap_or_default();
     let fill = pano_learn::shading_ratio::RatioParams {
         fill_saturated: true,
@@ -295,20 +295,9 @@ fn eval_ambient(a: AmbientEvalArgs) -> anyhow::Result<ExitCode> {
         let corr = anet.correction(&d, &s.sunlight, &s.semantic, hint.as_ref())?;
         free_net.push(corr.apply(&d, false));
         let a = corr.apply(&d, anet.darken_only);
-        let region = corr.region;
-        let mut with_ratio = a.clone();
-        apply_shading_ratio(
-            &mut with_ratio,
-            &d,
-            &s.sunlight,
-            &s.semantic,
-            &region,
-            &ratio,
-        );
-        net_ratio.push(with_ratio);
-        let mut filled = a.clone();
-        apply_shading_ratio(&mut filled, &d, &s.sunlight, &s.semantic, &region, &fill);
-        net_ratio_fill.push(filled);
+        let dk = anet.darken_only;
+        net_ratio.push(corr.ambient(&d, &s.sunlight, &s.semantic, dk, Some(&ratio)));
+        net_ratio_fill.push(corr.ambient(&d, &s.sunlight, &s.semantic, dk, Some(&fill)));
         net.push(a);
         diffuse.push(d);
     }
@@ -319,9 +308,9 @@ fn eval_ambient(a: AmbientEvalArgs) -> anyhow::Result<ExitCode> {
         ambient_row("naive + shading ratio", &naive_ratio, &gts, &inputs),
         ambient_row("network free to brighten", &free_net, &gts, &inputs),
         ambient_row("network, predicted region", &net_pred, &gts, &inputs),
-        ambient_row("network + shading ratio", &net_ratio, &gts, &inputs),
+        ambient_row("network alone", &net, &gts, &inputs),
         ambient_row("+ ratio, saturated filled", &net_ratio_fill, &gts, &inputs),
-        ambient_row("network (shipped)", &net, &gts, &inputs),
+        ambient_row("network + ratio (shipped)", &net_ratio, &gts, &inputs),
     ];
     println!(
         "held-out split: {} scenes, {} with a sunlit region; inputs: shipped diffuse, predicted sunlight and semantics",
@@ -354,8 +343,12 @@ fn eval_ambient(a: AmbientEvalArgs) -> anyhow::Result<ExitCode> {
                 &format!("{} diffuse", samples[k].id),
             ));
             panels.push(panel(&naive[k], ph, "naive diffuse - sunlight"));
-            panels.push(panel(&net_ratio[k], ph, "network + shading ratio"));
-            panels.push(panel(&net[k], ph, "inpainting network (shipped)"));
+            panels.push(panel(&net[k], ph, "inpainting network alone"));
+            panels.push(panel(
+                &net_ratio[k],
+                ph,
+                "network + shading ratio (shipped)",
+            ));
             panels.push(panel(&gts[k].ambient, ph, "ground truth ambient"));
         }
         pano_core::io::write_png8(p, &tile(&panels, 5))?;

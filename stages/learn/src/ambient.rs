@@ -98,17 +98,19 @@ pub fn ambient_forward(net: &Net, x: &Tensor, darken_only: bool) -> Result<Tenso
 /// The ambient network ready for inference, optionally with the shading-ratio estimate
 /// ([`crate::shading_ratio`]) replacing its output on the unsaturated sunlit pixels.
 ///
-/// Defaults (the shipped stage): darken-only, no shading ratio. Chosen on the development
-/// splits (seeds 7100 and 7200, 20 + 40 rooms, 8 + 29 sunny) by the smaller of the two
-/// margins over naive `I_diff - I_sunl` (inside the truly sunlit region, over the image),
-/// summed over both splits, for the session-10 candidates (`models/README.md`, "Removal"):
-/// the committed network (trained darken-only, sunlit weight 12) gives 17.71 / 28.97 and
-/// 14.73 / 28.15 dB alone against 17.46 / 28.74 and 14.07 / 27.64 for naive subtraction
-/// (margins 0.23 and 0.51), and 17.57 / 29.25 and 14.45 / 28.22 with the shading ratio
-/// (margins 0.11 and 0.38): the ratio gains over the image and loses inside the region.
+/// Defaults (the shipped stage): darken-only, with the shading ratio. Chosen on the
+/// development splits (seeds 7100 and 7200, 20 + 40 rooms, 8 + 29 sunny) by the smaller of
+/// the two margins over naive `I_diff - I_sunl` (inside the truly sunlit region, over the
+/// image), summed over both splits (`models/README.md`, "Removal"). Session 10 chose the
+/// network alone against the session-4 diffuse network; under the shipped round-7 diffuse
+/// network (session 11, `panodecomp eval ambient --data DEV --models models`) the network
+/// alone gives 17.71 / 29.23 and 15.05 / 28.37 dB against 17.47 / 29.18 and 14.38 / 28.07
+/// for naive subtraction (margins 0.05 + 0.30), and 18.00 / 29.61 and 14.84 / 28.54 with
+/// the shading ratio (margins 0.43 + 0.46).
 pub struct AmbientNet {
     pub net: Net,
-    /// `None` (the default): the network alone.
+    /// The shading ratio on the unsaturated sunlit pixels (the default); `None`: the
+    /// network alone.
     pub ratio: Option<RatioParams>,
     /// Clamp the network's output to `[0, naive]` instead of `[0, I_diff]`: it may remove
     /// more light than the predicted sunlight, never put light back. On by default: the
@@ -130,7 +132,7 @@ impl AmbientNet {
         }
         Ok(AmbientNet {
             net,
-            ratio: None,
+            ratio: Some(RatioParams::default()),
             darken_only: true,
         })
     }
@@ -138,7 +140,7 @@ impl AmbientNet {
     /// The ambient image of a diffuse image given the predicted sunlight and semantics,
     /// with the region it re-painted ([`AmbientNet::correction`]): the network's
     /// correction clamped as [`AmbientNet::darken_only`] says, then the shading ratio when
-    /// set.
+    /// set ([`Correction::ambient`]).
     pub fn remove(
         &self,
         diffuse: &Image,
@@ -147,10 +149,13 @@ impl AmbientNet {
         hint: Option<&Grid<bool>>,
     ) -> Result<(Image, Grid<bool>)> {
         let c = self.correction(diffuse, sunlight, semantic, hint)?;
-        let mut out = c.apply(diffuse, self.darken_only);
-        if let Some(p) = &self.ratio {
-            apply_shading_ratio(&mut out, diffuse, sunlight, semantic, &c.region, p);
-        }
+        let out = c.ambient(
+            diffuse,
+            sunlight,
+            semantic,
+            self.darken_only,
+            self.ratio.as_ref(),
+        );
         Ok((out, c.region))
     }
 
@@ -222,6 +227,27 @@ impl Correction {
                     out.data[i] = (out.data[i] + delta.data[i]).clamp(0.0, top);
                 }
             }
+        }
+        out
+    }
+
+    /// The ambient image: [`Correction::apply`], then the shading-ratio estimate on the
+    /// unsaturated sunlit pixels when `ratio` is given. Darken-only bounds the network's
+    /// correction, not the ratio: where the predicted sunlight is too strong, the ratio of
+    /// the patch to its shaded ring gives a brighter ambient than the naive estimate.
+    /// (Bounding the ratio by the naive estimate too loses its gain on the development
+    /// splits: 17.67 / 29.17 and 14.99 / 28.26 dB against 18.00 / 29.61 and 14.84 / 28.54.)
+    pub fn ambient(
+        &self,
+        diffuse: &Image,
+        sunlight: &Image,
+        semantic: &Grid<u8>,
+        darken_only: bool,
+        ratio: Option<&RatioParams>,
+    ) -> Image {
+        let mut out = self.apply(diffuse, darken_only);
+        if let Some(p) = ratio {
+            apply_shading_ratio(&mut out, diffuse, sunlight, semantic, &self.region, p);
         }
         out
     }

@@ -65,8 +65,18 @@ fn components(s: &pano_synth::Scene) -> Components {
     }
 }
 
-/// (diffuse, ambient, predicted spec, predicted sunlight) of a working-size photo.
-fn decompose(m: &Models, rgb: &Image) -> (Image, Image, Image, Image) {
+/// The stages' outputs on one working-size photo.
+struct Decomposed {
+    diffuse: Image,
+    /// The ambient stage's output (network, then shading ratio).
+    ambient: Image,
+    /// The ambient network's clamped correction alone, before the shading ratio.
+    network_ambient: Image,
+    spec: Image,
+    sunlight: Image,
+}
+
+fn decompose(m: &Models, rgb: &Image) -> Decomposed {
     // As the pipeline runs it: `effects` at height 128 (decompose.yaml).
     let e = m.effects.predict_at(rgb, Some(128)).expect("effects");
     let (sem, _) = m.student.segment_pano(rgb).expect("semantics");
@@ -80,17 +90,24 @@ fn decompose(m: &Models, rgb: &Image) -> (Image, Image, Image, Image) {
             .ok()?;
         Some(search.sunlight_mask(&c, &pano_lighting::SunMaskParams::default()))
     });
-    let (a, _) = m
+    let c = m
         .ambient
-        .remove(&d, &e.sunlight, &sem, hint.as_ref())
+        .correction(&d, &e.sunlight, &sem, hint.as_ref())
         .expect("ambient");
-    (d, a, e.spec, e.sunlight)
+    let net = &m.ambient;
+    Decomposed {
+        ambient: c.ambient(&d, &e.sunlight, &sem, net.darken_only, net.ratio.as_ref()),
+        network_ambient: c.apply(&d, net.darken_only),
+        diffuse: d,
+        spec: e.spec,
+        sunlight: e.sunlight,
+    }
 }
 
 /// The shipped diffuse network beats naive specular subtraction by a margin, and the
 /// shipped ambient stage beats naive sunlight subtraction inside the truly sunlit region
-/// (ground-truth sunlight >= 4/255) by a margin and over the whole image; it never
-/// brightens the naive estimate, and it does darken it somewhere.
+/// (ground-truth sunlight >= 4/255) by a margin and over the whole image; its network
+/// never brightens the naive estimate, and it does darken it somewhere.
 #[test]
 fn removal_models_beat_naive_subtraction_on_held_out_rooms() {
     let m = models();
@@ -100,12 +117,19 @@ fn removal_models_beat_naive_subtraction_on_held_out_rooms() {
     let (mut naive_whole, mut net_whole) = (0.0, 0.0);
     let mut darkened = 0usize;
     for s in &rooms {
-        let (d, a, spec, sun) = decompose(&m, &s.rgb);
+        let Decomposed {
+            diffuse: d,
+            ambient: a,
+            network_ambient,
+            spec,
+            sunlight: sun,
+        } = decompose(&m, &s.rgb);
         naive_d += psnr(&subtract(&s.rgb, &spec), &s.diffuse, None).expect("psnr");
         net_d += psnr(&d, &s.diffuse, None).expect("psnr");
         let naive = subtract(&d, &sun);
-        // Darken-only: the stage never puts light back above the naive estimate.
-        for (x, n) in a.data.iter().zip(&naive.data) {
+        // Darken-only: the network never puts light back above the naive estimate (the
+        // shading ratio after it may, from its own evidence).
+        for (x, n) in network_ambient.data.iter().zip(&naive.data) {
             assert!(x <= n, "ambient {x} above the naive estimate {n}");
             if n - x > 1.0 / 255.0 {
                 darkened += 1;
@@ -166,7 +190,11 @@ fn guided_hires_components_beat_bicubic() {
     for s in &rooms {
         let lin = s.rgb.map(color::srgb_to_linear);
         let rgb = resize_area(&lin, 256, 512).map(|v| color::quantize8(color::linear_to_srgb(v)));
-        let (d, a, _, _) = decompose(&m, &rgb);
+        let Decomposed {
+            diffuse: d,
+            ambient: a,
+            ..
+        } = decompose(&m, &rgb);
         let hi = upsample_components(&s.rgb, &rgb, &d, &a, &HiresParams::default());
         let bc = bicubic(&s.rgb, &additive_8bit(&rgb, d.clone(), a.clone()));
         let gt = components(s);

@@ -23,9 +23,9 @@ pub struct AmbientParams {
     /// semantics and coarse sun direction) when it is wired.
     pub coarse_region: bool,
     /// Replace the network's output by the shading-ratio estimate on the unsaturated
-    /// sunlit pixels (`pano_learn::shading_ratio`). Off by default: it gains over the
-    /// image and loses inside the sunlit region on the development splits
-    /// ([`AmbientNet`]).
+    /// sunlit pixels (`pano_learn::shading_ratio`). On by default: with the shipped
+    /// diffuse network it gains both inside the sunlit region and over the image on the
+    /// development splits ([`AmbientNet`]).
     pub shading_ratio: bool,
     /// The network may only darken the naive estimate `I_diff - I_sunl`
     /// ([`AmbientNet::darken_only`]).
@@ -39,7 +39,7 @@ impl Default for AmbientParams {
         AmbientParams {
             model: "models/ambient.safetensors".into(),
             coarse_region: true,
-            shading_ratio: false,
+            shading_ratio: true,
             darken_only: true,
             precision: Precision::default(),
         }
@@ -55,10 +55,11 @@ impl Kind for AmbientKind {
         "ambient"
     }
     fn version(&self) -> u32 {
-        5
+        // 6: the shading ratio on by default.
+        6
     }
     fn description(&self) -> &'static str {
-        "sunlight removal: semantic-aware inpainting (darkening only) of the sunlit region, optionally the shading ratio on its unsaturated pixels: ambient.png, sunlight.png"
+        "sunlight removal: semantic-aware inpainting (darkening only) of the sunlit region and the shading ratio on its unsaturated pixels: ambient.png, sunlight.png"
     }
     fn inputs(&self) -> Vec<Port> {
         vec![
@@ -82,8 +83,8 @@ impl Kind for AmbientKind {
             .map_err(failed)?
             .with_precision(p.precision);
         let mut ambient = AmbientNet::new(net).map_err(failed)?;
-        if p.shading_ratio {
-            ambient.ratio = Some(crate::shading_ratio::RatioParams::default());
+        if !p.shading_ratio {
+            ambient.ratio = None;
         }
         ambient.darken_only = p.darken_only;
         Ok(Box::new(AmbientStage {
