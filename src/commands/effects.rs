@@ -72,6 +72,9 @@ pub struct TrainEffectsArgs {
     /// Supervised L1: extra weight where a ground-truth component is visible (0 = plain).
     #[arg(long, default_value_t = 0.0)]
     effect_weight: f32,
+    /// Supervised variants: weight of the ground-truth mask cross-entropy (0 = none).
+    #[arg(long, default_value_t = 0.0)]
+    mask_weight: f32,
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Continue from the checkpoint in --out.
@@ -154,6 +157,7 @@ pub fn train(a: TrainEffectsArgs) -> anyhow::Result<ExitCode> {
         d_channels: a.d_channels,
         d_lr: a.d_lr,
         effect_weight: a.effect_weight,
+        mask_weight: a.mask_weight,
         ..EffectsTrainParams::paper(variant)
     };
     let (g, init_sha) = match &a.init {

@@ -111,6 +111,31 @@ pub struct EffectsTrainParams {
     /// unweighted L1 is ruled by the empty background, which pulls faint effects to 0.
     #[serde(default)]
     pub effect_weight: f32,
+    /// Supervised variants: weight of a per-pixel binary cross-entropy between each
+    /// predicted component and its ground-truth mask (largest channel at or above
+    /// [`SPEC_LABEL`] / [`SUN_LABEL`]), with the component's largest channel `x` read as
+    /// the probability `1 - exp(-x / t)`. The L1 terms hardly move a sigmoid output that
+    /// sits near 0 (its slope there is its value), so a faint specular is learnt as 0; the
+    /// cross-entropy's gradient on the pre-activation stays of order 1 there.
+    #[serde(default)]
+    pub mask_weight: f32,
+}
+
+/// Ground-truth specular label: largest channel at or above 8/255 (`gt_spec_mask.png`'s
+/// code, without its 3x3 mean).
+pub const SPEC_LABEL: f64 = 8.0 / 255.0;
+/// Ground-truth sunlight label: largest channel above 4/255.
+pub const SUN_LABEL: f64 = 4.0 / 255.0;
+
+/// Mean binary cross-entropy of `pred`'s largest channel, read as the probability
+/// `1 - exp(-x / t)`, against the mask `gt >= t` (NHWC tensors): `-m log p + (1 - m) x / t`.
+fn mask_bce(pred: &Tensor, gt: &Tensor, t: f64) -> Result<Tensor> {
+    let m = gt.max_keepdim(3)?.ge(t)?.to_dtype(DType::F32)?;
+    let x = (pred.max_keepdim(3)? / t)?;
+    let p = x.neg()?.exp()?.affine(-1.0, 1.0)?.clamp(1e-6f32, 1.0f32)?;
+    let pos = (&m * p.log()?)?.neg()?;
+    let neg = (m.affine(-1.0, 1.0)? * x)?;
+    Ok((pos + neg)?.mean_all()?)
 }
 
 impl EffectsTrainParams {
@@ -125,6 +150,7 @@ impl EffectsTrainParams {
             d_channels: 16,
             d_lr: 2e-4,
             effect_weight: 0.0,
+            mask_weight: 0.0,
         }
     }
 }
@@ -502,6 +528,11 @@ impl EffectsTrainer {
             (pano_nn::loss::l1(&s, gs)? + pano_nn::loss::l1(&u, gl)?)?
         };
         l.supervised += scalar(&loss)?;
+        if self.params.mask_weight > 0.0 {
+            let bce = (mask_bce(&s, gs, SPEC_LABEL)? + mask_bce(&u, gl, SUN_LABEL)?)?;
+            l.mask_label += scalar(&bce)?;
+            return Ok((loss + (bce * self.params.mask_weight as f64)?)?);
+        }
         Ok(loss)
     }
 
@@ -696,4 +727,35 @@ pub fn write_effects_plots(csv: &Path, loss_png: &Path, gan_png: &Path) -> Resul
         pano_core::io::write_png8(gan_png, &img)?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A (1, 1, 2, 3) NHWC tensor of two pixels.
+    fn px(a: [f32; 3], b: [f32; 3]) -> Tensor {
+        let v: Vec<f32> = a.iter().chain(&b).copied().collect();
+        Tensor::from_vec(v, (1, 1, 2, 3), &Device::Cpu).expect("tensor")
+    }
+
+    #[test]
+    fn mask_cross_entropy_rewards_the_component_inside_its_mask_only() {
+        let t = SPEC_LABEL;
+        // Pixel 0 is in the mask (a specular of 20/255), pixel 1 is not.
+        let gt = px([0.0, 20.0 / 255.0, 0.0], [1.0 / 255.0; 3]);
+        let loss = |a: f32, b: f32| {
+            mask_bce(&px([a; 3], [b; 3]), &gt, t)
+                .and_then(|l| Ok(l.to_scalar::<f32>()?))
+                .expect("bce")
+        };
+        // Brighter inside the mask: lower loss; brighter outside: higher.
+        assert!(loss(0.1, 0.0) < loss(0.01, 0.0));
+        assert!(loss(0.1, 0.05) > loss(0.1, 0.0));
+        // The exact value: -log(1 - exp(-x0 / t)) / 2 + (x1 / t) / 2.
+        let (x0, x1) = (0.05f64, 0.02f64);
+        let want = (-(1.0 - (-x0 / t).exp()).ln() + x1 / t) / 2.0;
+        let got = loss(x0 as f32, x1 as f32) as f64;
+        assert!((got - want).abs() < 1e-4, "{got} vs {want}");
+    }
 }
