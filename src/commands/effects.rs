@@ -86,6 +86,10 @@ pub struct TrainEffectsArgs {
     /// instead of a fresh network.
     #[arg(long)]
     init: Option<PathBuf>,
+    /// The mirrored network: it also reads the panorama flipped upside down (a plain
+    /// --init is widened, its new input weights zero).
+    #[arg(long)]
+    mirror: bool,
 }
 
 fn load_split(
@@ -162,13 +166,24 @@ pub fn train(a: TrainEffectsArgs) -> anyhow::Result<ExitCode> {
     };
     let (g, init_sha) = match &a.init {
         None => (
-            EffectsNet::fresh(a.net.channels.clone(), a.net.bottleneck, a.seed)?,
+            EffectsNet::fresh(a.net.channels.clone(), a.net.bottleneck, a.mirror, a.seed)?,
             None,
         ),
         Some(p) => {
-            let spec = pano_learn::net::NetSpec::effects(a.net.channels.clone(), a.net.bottleneck);
+            let (c, b) = (a.net.channels.clone(), a.net.bottleneck);
+            let plain = pano_learn::net::NetSpec::effects(c.clone(), b, false);
+            let mirrored = pano_learn::net::NetSpec::effects(c, b, true);
+            let spec = match Net::load(p) {
+                Ok(n) if n.spec == plain => plain,
+                _ => mirrored,
+            };
             let (net, sha) = load_init(p, &spec)?;
-            (EffectsNet::new(net)?, Some(sha))
+            let g = EffectsNet::new(net)?;
+            match (a.mirror, g.mirrored()) {
+                (true, false) => (g.widened_to_mirrored()?, Some(sha)),
+                (false, true) => bail!("--init {} is mirrored: pass --mirror", p.display()),
+                _ => (g, Some(sha)),
+            }
         }
     };
     let mut trainer = EffectsTrainer::new(g, params.clone(), a.net.lr, a.seed)?;

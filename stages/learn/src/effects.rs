@@ -3,7 +3,11 @@
 //! 8-bit sRGB-encoded, additive space of CONVENTIONS (`I = diffuse + spec`,
 //! `diffuse = ambient + sunlight`).
 //!
-//! The network reads RGB (minus 0.5) and the elevation channel of [`crate::data`], and
+//! The network reads RGB (minus 0.5) and the elevation channel of [`crate::data`] and,
+//! in its mirrored form ([`MIRRORED_INPUTS`] channels), the panorama flipped upside down
+//! after them: a glossy floor reflects what is above the horizon at the mirrored
+//! elevation of the same column, further away in the image than a small U-Net's
+//! receptive field reaches; the flipped copy puts it at the floor pixel itself. It
 //! writes six sigmoid channels: specular RGB, then sunlight RGB. At inference the outputs
 //! are made physically consistent: `0 <= spec <= I` and `0 <= sunlight <= I - spec`, so
 //! `I - spec` and `I - spec - sunlight` are valid images for the removal stages.
@@ -20,6 +24,11 @@ use pano_core::{resize, Image};
 
 /// Output channels of the effects network: specular RGB, then sunlight RGB.
 pub const OUTPUTS: usize = 6;
+
+/// Input channels of the plain network: RGB and elevation.
+pub const INPUTS: usize = 4;
+/// Input channels of the mirrored network: RGB, elevation, and RGB flipped upside down.
+pub const MIRRORED_INPUTS: usize = 7;
 
 /// Initial bias of the output logits: sigmoid(-4) = 0.018, so a fresh network starts
 /// from (almost) no lighting effect instead of half the image.
@@ -39,34 +48,107 @@ pub struct EffectsNet {
 
 impl NetSpec {
     /// The effects network: RGB + elevation in, specular and sunlight (sigmoid) out.
-    pub fn effects(channels: Vec<usize>, bottleneck: usize) -> NetSpec {
+    /// The effects network; `mirrored`: with the flipped copy of the input
+    /// ([`MIRRORED_INPUTS`]).
+    pub fn effects(channels: Vec<usize>, bottleneck: usize, mirrored: bool) -> NetSpec {
         let mut s = NetSpec::segmentation(channels, bottleneck);
+        s.unet.in_channels = if mirrored { MIRRORED_INPUTS } else { INPUTS };
         s.unet.out_channels = OUTPUTS;
         s.unet.out_act = pano_nn::ops::Activation::Sigmoid;
         s
     }
 }
 
-/// Network input of an sRGB panorama: RGB - 0.5 and the elevation channel, `(1, h, w, 4)`.
-pub fn effects_input(rgb: &Image) -> Result<Tensor> {
-    input_tensor(rgb, Some(&pano_elevation(rgb.height, rgb.width)))
+/// Network input of an sRGB panorama: RGB - 0.5 and the elevation channel, `(1, h, w, 4)`;
+/// `mirrored`: then RGB - 0.5 of the panorama flipped upside down, `(1, h, w, 7)`.
+pub fn effects_input(rgb: &Image, mirrored: bool) -> Result<Tensor> {
+    let x = input_tensor(rgb, Some(&pano_elevation(rgb.height, rgb.width)))?;
+    if !mirrored {
+        return Ok(x);
+    }
+    let flipped = input_tensor(&flip_vertical(rgb), None)?;
+    Ok(Tensor::cat(&[x, flipped], 3)?)
+}
+
+/// The image upside down: row `i` is row `h - 1 - i`.
+fn flip_vertical(img: &Image) -> Image {
+    let row = img.width * img.channels;
+    let mut out = img.clone();
+    for (dst, src) in out
+        .data
+        .chunks_exact_mut(row.max(1))
+        .zip(img.data.chunks_exact(row.max(1)).rev())
+    {
+        dst.copy_from_slice(src);
+    }
+    out
 }
 
 impl EffectsNet {
     /// Wraps a loaded network, refusing one that is not an effects network.
     pub fn new(net: Net) -> Result<EffectsNet> {
         let u = &net.spec.unet;
-        if u.in_channels != 4 || u.out_channels != OUTPUTS || !net.spec.elevation_input {
+        if ![INPUTS, MIRRORED_INPUTS].contains(&u.in_channels)
+            || u.out_channels != OUTPUTS
+            || !net.spec.elevation_input
+        {
             return Err(LearnError::Model(
-                "not a lighting-effects network (RGB + elevation -> 6 channels)".into(),
+                "not a lighting-effects network (RGB + elevation [+ flipped RGB] -> 6 channels)"
+                    .into(),
             ));
         }
         Ok(EffectsNet { net })
     }
 
+    /// Whether the network reads the flipped copy of its input.
+    pub fn mirrored(&self) -> bool {
+        self.net.spec.unet.in_channels == MIRRORED_INPUTS
+    }
+
+    /// The same network reading the flipped copy too: every parameter copied, the first
+    /// convolution's weights for the new input channels zero, so it computes exactly
+    /// what this one does until training moves them (fine-tuning a plain network).
+    pub fn widened_to_mirrored(&self) -> Result<EffectsNet> {
+        if self.mirrored() {
+            return Err(LearnError::Model("the network is already mirrored".into()));
+        }
+        let mut spec = self.net.spec.clone();
+        spec.unet.in_channels = MIRRORED_INPUTS;
+        let wide = Net::new(spec, 0)?;
+        {
+            let poisoned = || LearnError::Model("poisoned VarMap".into());
+            let src = self.net.vm.data().lock().map_err(|_| poisoned())?;
+            let dst = wide.vm.data().lock().map_err(|_| poisoned())?;
+            for (name, var) in dst.iter() {
+                let old = src
+                    .get(name)
+                    .ok_or_else(|| LearnError::Model(format!("{name} missing")))?
+                    .as_tensor()
+                    .clone();
+                let new = if old.dims() == var.dims() {
+                    old
+                } else {
+                    // The first convolution, (cout, cin, k, k): zero weights for the
+                    // flipped channels, appended after the old inputs.
+                    let (co, ci, kh, kw) = old.dims4()?;
+                    let zeros =
+                        Tensor::zeros((co, MIRRORED_INPUTS - ci, kh, kw), old.dtype(), &Device::Cpu)?;
+                    Tensor::cat(&[old, zeros], 1)?
+                };
+                var.set(&new)?;
+            }
+        }
+        EffectsNet::new(wide)
+    }
+
     /// A freshly initialised network (seeded), its output biased toward no effect.
-    pub fn fresh(channels: Vec<usize>, bottleneck: usize, seed: u64) -> Result<EffectsNet> {
-        let net = Net::new(NetSpec::effects(channels, bottleneck), seed)?;
+    pub fn fresh(
+        channels: Vec<usize>,
+        bottleneck: usize,
+        mirrored: bool,
+        seed: u64,
+    ) -> Result<EffectsNet> {
+        let net = Net::new(NetSpec::effects(channels, bottleneck, mirrored), seed)?;
         {
             let data = net
                 .vm
@@ -91,7 +173,7 @@ impl EffectsNet {
     /// The components of an sRGB panorama at its own size.
     pub fn predict(&self, rgb: &Image) -> Result<Effects> {
         self.net.check_size(rgb.height, rgb.width)?;
-        let y = self.net.infer(&effects_input(rgb)?)?;
+        let y = self.net.infer(&effects_input(rgb, self.mirrored())?)?;
         let y = y.flatten_all()?.to_vec1::<f32>()?;
         let n = rgb.height * rgb.width;
         let (mut spec, mut sun) = (Vec::with_capacity(3 * n), Vec::with_capacity(3 * n));
@@ -132,4 +214,47 @@ pub fn consistent(rgb: &Image, mut spec: Image, mut sunlight: Image) -> Effects 
         *l = l.clamp(0.0, (i - *s).max(0.0));
     }
     Effects { spec, sunlight }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn textured(h: usize, w: usize) -> Image {
+        let mut img = Image::new(h, w, 3);
+        for (k, v) in img.data.iter_mut().enumerate() {
+            *v = ((k * 37 % 101) as f32) / 100.0;
+        }
+        img
+    }
+
+    #[test]
+    fn a_widened_network_computes_what_the_plain_one_did() {
+        let plain = EffectsNet::fresh(vec![8, 16], 16, false, 5).expect("net");
+        let wide = plain.widened_to_mirrored().expect("widen");
+        assert!(wide.mirrored() && !plain.mirrored());
+        let img = textured(16, 32);
+        let (a, b) = (plain.predict(&img).expect("a"), wide.predict(&img).expect("b"));
+        for (x, y) in a.spec.data.iter().zip(&b.spec.data) {
+            assert!((x - y).abs() < 1e-5, "{x} vs {y}");
+        }
+        for (x, y) in a.sunlight.data.iter().zip(&b.sunlight.data) {
+            assert!((x - y).abs() < 1e-5, "{x} vs {y}");
+        }
+    }
+
+    #[test]
+    fn the_mirrored_input_carries_the_flipped_panorama() {
+        let img = textured(4, 8);
+        let x = effects_input(&img, true).expect("input");
+        assert_eq!(x.dims(), &[1, 4, 8, MIRRORED_INPUTS]);
+        let v = x.flatten_all().and_then(|t| t.to_vec1::<f32>()).expect("values");
+        // Pixel (0, 2): its flipped channels are pixel (3, 2)'s RGB - 0.5.
+        let at = (2 * MIRRORED_INPUTS)..(3 * MIRRORED_INPUTS);
+        let p = &v[at];
+        let src = &img.data[3 * (3 * 8 + 2)..3 * (3 * 8 + 2) + 3];
+        for c in 0..3 {
+            assert!((p[INPUTS + c] - (src[c] - 0.5)).abs() < 1e-6);
+        }
+    }
 }

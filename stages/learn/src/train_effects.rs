@@ -258,7 +258,11 @@ fn sparsity_weight(in_roi: bool, in_mask: bool, l: [f32; 3]) -> f32 {
     }
 }
 
-fn make_batch(samples: &[EffectsSample], p: &EffectsTrainParams) -> Result<Batch> {
+fn make_batch(
+    samples: &[EffectsSample],
+    p: &EffectsTrainParams,
+    mirrored: bool,
+) -> Result<Batch> {
     let n = samples.len();
     let (h, w) = (samples[0].rgb.height, samples[0].rgb.width);
     let mut xs = Vec::with_capacity(n);
@@ -273,7 +277,7 @@ fn make_batch(samples: &[EffectsSample], p: &EffectsTrainParams) -> Result<Batch
                 "samples of different sizes in a batch".into(),
             ));
         }
-        xs.push(effects_input(&s.rgb)?);
+        xs.push(effects_input(&s.rgb, mirrored)?);
         img.extend_from_slice(&s.rgb.data);
         for k in 0..h * w {
             let c = s.semantic.data[k];
@@ -465,14 +469,15 @@ impl EffectsTrainer {
         rng: &mut impl Rng,
     ) -> Result<StepLosses> {
         let p = self.params.clone();
+        let mirrored = self.g.mirrored();
         let mut l = StepLosses::default();
         let (total, paper_batch) = match p.variant {
             Variant::Supervised => {
-                let b = make_batch(&draw(sup, p.batch, &p, rng), &p)?;
+                let b = make_batch(&draw(sup, p.batch, &p, rng), &p, mirrored)?;
                 (self.supervised_term(&b, &mut l)?, None)
             }
             Variant::NoGan => {
-                let b = make_batch(&draw(sup, p.batch, &p, rng), &p)?;
+                let b = make_batch(&draw(sup, p.batch, &p, rng), &p, mirrored)?;
                 let (s, u) = self.g.forward(&b.x)?;
                 let ts = b.img.broadcast_mul(&b.m_spec)?;
                 let tu = b.img.broadcast_mul(&b.m_sun)?;
@@ -481,16 +486,16 @@ impl EffectsTrainer {
                 (loss, None)
             }
             Variant::NoOverlap | Variant::Full => {
-                let b = make_batch(&draw(sup, p.batch, &p, rng), &p)?;
+                let b = make_batch(&draw(sup, p.batch, &p, rng), &p, mirrored)?;
                 let (t, s, u) = self.paper_terms(&b, &mut l)?;
                 (t, Some((b, s, u)))
             }
             Variant::Hybrid => {
                 let ns = p.batch.div_ceil(2);
-                let bs = make_batch(&draw(sup, ns, &p, rng), &p)?;
+                let bs = make_batch(&draw(sup, ns, &p, rng), &p, mirrored)?;
                 let sup_t = self.supervised_term(&bs, &mut l)?;
                 let pool = if unsup.is_empty() { sup } else { unsup };
-                let bu = make_batch(&draw(pool, (p.batch - ns).max(1), &p, rng), &p)?;
+                let bu = make_batch(&draw(pool, (p.batch - ns).max(1), &p, rng), &p, mirrored)?;
                 let (t, s, u) = self.paper_terms(&bu, &mut l)?;
                 ((sup_t + t)?, Some((bu, s, u)))
             }

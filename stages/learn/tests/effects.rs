@@ -139,7 +139,7 @@ fn mean(v: &[f64]) -> f64 {
 fn gan_losses_move_as_the_formulation_expects() {
     let s = samples(100, 3);
     let dir = tempfile::tempdir().expect("tempdir");
-    let g = EffectsNet::fresh(vec![8, 16], 16, 1).expect("net");
+    let g = EffectsNet::fresh(vec![8, 16], 16, false, 1).expect("net");
     let mut t = EffectsTrainer::new(g, params(Variant::Full), 2e-3, 1).expect("trainer");
     let mut log: Vec<StepLosses> = Vec::new();
     train_effects(
@@ -195,7 +195,7 @@ fn a_resumed_run_matches_an_uninterrupted_one() {
     };
     let fresh = || {
         EffectsTrainer::new(
-            EffectsNet::fresh(vec![8, 16], 16, 3).expect("net"),
+            EffectsNet::fresh(vec![8, 16], 16, false, 3).expect("net"),
             params(Variant::Supervised),
             2e-3,
             3,
