@@ -131,8 +131,11 @@ impl EffectsNet {
                     // The first convolution, (cout, cin, k, k): zero weights for the
                     // flipped channels, appended after the old inputs.
                     let (co, ci, kh, kw) = old.dims4()?;
-                    let zeros =
-                        Tensor::zeros((co, MIRRORED_INPUTS - ci, kh, kw), old.dtype(), &Device::Cpu)?;
+                    let zeros = Tensor::zeros(
+                        (co, MIRRORED_INPUTS - ci, kh, kw),
+                        old.dtype(),
+                        &Device::Cpu,
+                    )?;
                     Tensor::cat(&[old, zeros], 1)?
                 };
                 var.set(&new)?;
@@ -234,7 +237,10 @@ mod tests {
         let wide = plain.widened_to_mirrored().expect("widen");
         assert!(wide.mirrored() && !plain.mirrored());
         let img = textured(16, 32);
-        let (a, b) = (plain.predict(&img).expect("a"), wide.predict(&img).expect("b"));
+        let (a, b) = (
+            plain.predict(&img).expect("a"),
+            wide.predict(&img).expect("b"),
+        );
         for (x, y) in a.spec.data.iter().zip(&b.spec.data) {
             assert!((x - y).abs() < 1e-5, "{x} vs {y}");
         }
@@ -248,7 +254,10 @@ mod tests {
         let img = textured(4, 8);
         let x = effects_input(&img, true).expect("input");
         assert_eq!(x.dims(), &[1, 4, 8, MIRRORED_INPUTS]);
-        let v = x.flatten_all().and_then(|t| t.to_vec1::<f32>()).expect("values");
+        let v = x
+            .flatten_all()
+            .and_then(|t| t.to_vec1::<f32>())
+            .expect("values");
         // Pixel (0, 2): its flipped channels are pixel (3, 2)'s RGB - 0.5.
         let at = (2 * MIRRORED_INPUTS)..(3 * MIRRORED_INPUTS);
         let p = &v[at];

@@ -258,11 +258,7 @@ fn sparsity_weight(in_roi: bool, in_mask: bool, l: [f32; 3]) -> f32 {
     }
 }
 
-fn make_batch(
-    samples: &[EffectsSample],
-    p: &EffectsTrainParams,
-    mirrored: bool,
-) -> Result<Batch> {
+fn make_batch(samples: &[EffectsSample], p: &EffectsTrainParams, mirrored: bool) -> Result<Batch> {
     let n = samples.len();
     let (h, w) = (samples[0].rgb.height, samples[0].rgb.width);
     let mut xs = Vec::with_capacity(n);
