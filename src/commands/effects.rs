@@ -285,7 +285,7 @@ pub struct EvalEffectsArgs {
 }
 
 /// The rows of Table 1: (row label, model file stem or None for the coarse masks).
-const ROWS: [(&str, Option<&str>); 8] = [
+const ROWS: [(&str, Option<&str>); 9] = [
     ("coarse masks", None),
     ("no GAN (masks as labels)", Some("effects_no_gan")),
     ("GAN, no overlap D", Some("effects_no_overlap")),
@@ -293,6 +293,7 @@ const ROWS: [(&str, Option<&str>); 8] = [
     ("supervised", Some("effects_supervised")),
     ("supervised, effect-weighted", Some("effects_supervised_w")),
     ("hybrid", Some("effects_hybrid")),
+    ("supervised, mirrored + mask loss", Some("effects_supervised_mm")),
     ("shipped (effects)", Some("effects")),
 ];
 
@@ -303,6 +304,7 @@ fn paper(row: usize) -> Option<(f64, f64)> {
         Some((8.7, 19.9)),
         Some((34.6, 30.0)),
         Some((38.9, 47.2)),
+        None,
         None,
         None,
         None,
