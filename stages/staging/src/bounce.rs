@@ -11,7 +11,9 @@
 //! [`BounceOptions`] says how the unedited irradiance `E` is gathered: the floor edit takes
 //! it from the diffuse part of the map only (the synthetic renderer's radiosity, like any
 //! radiosity solve, bounces diffuse light; a glossy floor's reflections of the windows are
-//! not a light source of the room) and lets the factor range over `[0.25, 4]`; the sun edit
+//! not a light source of the room), with windows of a uniform sky and ground radiance as the
+//! radiosity lights the room (a ceiling point sees only the ground through a window below
+//! it), and lets the factor range over `[0.25, 4]`; the sun edit
 //! keeps its measured settings. Light sources count at their radiance in the map (the floor
 //! edit's source scale, tried here too, made the dev split's bounce worse).
 
@@ -43,6 +45,9 @@ pub struct BounceOptions {
     /// Bounds of the per-channel factor.
     pub min: f32,
     pub max: f32,
+    /// Gather `E` with windows of a uniform sky and ground radiance
+    /// ([`EnvPatches::with_window_halves`]), as the room's radiosity sees them.
+    pub window_halves: bool,
 }
 
 impl Default for BounceOptions {
@@ -52,6 +57,7 @@ impl Default for BounceOptions {
             diffuse_only: false,
             min: BOUNCE_MIN,
             max: BOUNCE_MAX,
+            window_halves: false,
         }
     }
 }
@@ -112,7 +118,10 @@ pub fn bounce_factors(sc: &Scene, delta: &[Vec3A], rows: usize, opt: &BounceOpti
     let cell = ((h / gh) * (w / gw)).max(1) as u32;
     // Patch geometry (the grid's pixels cast to the room).
     let mut geo = Vec::with_capacity(gh * gw);
-    let env = EnvPatches::new(&sc.hdr, Some(&sc.class), &sc.room, gh);
+    let mut env = EnvPatches::new(&sc.hdr, Some(&sc.class), &sc.room, gh);
+    if opt.window_halves {
+        env = env.with_window_halves(&sc.hdr, &sc.class, &sc.room);
+    }
     let mut idx = 0;
     for k in 0..gh * gw {
         let d = pixel_dir(k / gw, k % gw, gh, gw);
@@ -128,7 +137,7 @@ pub fn bounce_factors(sc: &Scene, delta: &[Vec3A], rows: usize, opt: &BounceOpti
     let px = |img: &Image, k: usize| {
         Vec3A::new(img.data[3 * k], img.data[3 * k + 1], img.data[3 * k + 2])
     };
-    let gather = |vals: &[Vec3A]| -> Vec<Vec3A> {
+    let gather = |vals: &[Vec3A], halves: bool| -> Vec<Vec3A> {
         (0..gh * gw)
             .into_par_iter()
             .map(|k| {
@@ -139,7 +148,15 @@ pub fn bounce_factors(sc: &Scene, delta: &[Vec3A], rows: usize, opt: &BounceOpti
                 for (m, pm) in geo.iter().enumerate() {
                     if let Some(j) = pm {
                         let (g, _, _) = EnvPatches::form_factor(&patches[*j], p, n);
-                        e += vals[m] * g;
+                        if g <= 0.0 {
+                            continue;
+                        }
+                        let v = if halves {
+                            env.half_radiance(*j, p.z).unwrap_or(vals[m])
+                        } else {
+                            vals[m]
+                        };
+                        e += v * g;
                     }
                 }
                 e
@@ -150,7 +167,7 @@ pub fn bounce_factors(sc: &Scene, delta: &[Vec3A], rows: usize, opt: &BounceOpti
         .map(|k| px(&l_img, k).max(Vec3A::ZERO))
         .collect();
     let dl0: Vec<Vec3A> = (0..gh * gw).map(|k| px(&d_img, k)).collect();
-    let e = gather(&l);
+    let e = gather(&l, opt.window_halves);
     // Reflectance over pi of each patch, after the edit.
     let refl: Vec<Vec3A> = (0..gh * gw)
         .map(|k| {
@@ -171,7 +188,7 @@ pub fn bounce_factors(sc: &Scene, delta: &[Vec3A], rows: usize, opt: &BounceOpti
     let mut de_total = vec![Vec3A::ZERO; gh * gw];
     let mut dl = dl0;
     for _ in 0..BOUNCES {
-        let de = gather(&dl);
+        let de = gather(&dl, false);
         for k in 0..gh * gw {
             de_total[k] += de[k];
         }

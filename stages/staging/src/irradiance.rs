@@ -37,6 +37,9 @@ pub struct EnvPatches {
     /// The down-sampled panorama and its window mask, for distant lookups.
     small: Image,
     small_window: Vec<bool>,
+    /// Per patch, for window patches: the uniform sky and ground radiance of its window
+    /// ([`EnvPatches::with_window_halves`]).
+    halves: Option<Vec<Option<(Vec3A, Vec3A)>>>,
 }
 
 impl EnvPatches {
@@ -93,7 +96,33 @@ impl EnvPatches {
             emit,
             small,
             small_window,
+            halves: None,
         }
+    }
+
+    /// Windows as the synthetic renderer (and a simple model of a real window) lights the
+    /// room: each window's glass has one radiance above the horizon (the sky) and one below
+    /// (the ground), and a point of the room receives the sky from the part of the window
+    /// above it and the ground from the part below. The two radiances of a window are the
+    /// means of the panorama's window pixels above and below the camera's horizon, pooled
+    /// over the windows that face the same way (parallel walls see the same outdoors).
+    /// Window patches then take them instead of the distant lookup; a window whose view
+    /// lacks one half keeps the lookup.
+    pub fn with_window_halves(mut self, hdr: &Image, class: &[u8], room: &Room) -> EnvPatches {
+        let groups = window_halves(hdr, class, room);
+        let halves = self
+            .patches
+            .iter()
+            .zip(&self.window)
+            .map(|(p, &win)| {
+                if !win {
+                    return None;
+                }
+                halves_of(&groups, p.n)
+            })
+            .collect();
+        self.halves = Some(halves);
+        self
     }
 
     /// The same patches with every light source's radiance scaled by `k` (a source scale,
@@ -121,13 +150,27 @@ impl EnvPatches {
                 v.iter_mut().for_each(|x| *x *= k);
             }
         }
+        let halves = self
+            .halves
+            .as_ref()
+            .map(|hv| hv.iter().map(|x| x.map(|(a, b)| (a * k, b * k))).collect());
         EnvPatches {
             patches,
             window: self.window.clone(),
             emit: self.emit.clone(),
             small,
             small_window: self.small_window.clone(),
+            halves,
         }
+    }
+
+    /// The radiance of window patch `k` seen from a point at height `z`: its window's sky
+    /// above `z`, its ground below ([`EnvPatches::with_window_halves`]); `None` for other
+    /// patches or without the halves.
+    #[inline]
+    pub fn half_radiance(&self, k: usize, z: f32) -> Option<Vec3A> {
+        let (sky, ground) = self.halves.as_ref()?.get(k).copied().flatten()?;
+        Some(if self.patches[k].q.z > z { sky } else { ground })
     }
 
     /// Radiance of patch `k` seen along `u` (distant lookup through windows).
@@ -172,11 +215,66 @@ impl EnvPatches {
         for (k, pt) in self.patches.iter().enumerate() {
             let (g, u, _) = Self::form_factor(pt, p, n);
             if g > 0.0 {
-                e += self.radiance_toward(k, u) * g;
+                e += match self.half_radiance(k, p.z) {
+                    Some(l) => l * g,
+                    None => self.radiance_toward(k, u) * g,
+                };
             }
         }
         e
     }
+}
+
+/// The windows' sky and ground radiance, by the way they face
+/// ([`EnvPatches::with_window_halves`]): `(outward normal, sky sum, sky weight, ground
+/// sum, ground weight)` per group of parallel window walls.
+pub type WindowGroups = Vec<(Vec3A, Vec3A, f32, Vec3A, f32)>;
+
+/// The [`WindowGroups`] of a panorama: its window pixels above and below the horizon,
+/// weighted by the cosine of their elevation, pooled by the wall they lie on (parallel
+/// walls together).
+pub fn window_halves(hdr: &Image, class: &[u8], room: &Room) -> WindowGroups {
+    let (h, w) = (hdr.height, hdr.width);
+    // Groups by outward normal: (normal, sky sum, sky weight, ground sum, ground weight).
+    let mut groups: WindowGroups = Vec::new();
+    for (k, &c) in class.iter().enumerate().take(h * w) {
+        if c != pano_core::semantic::WINDOW {
+            continue;
+        }
+        let (i, j) = (k / w, k % w);
+        let d = pixel_dir(i, j, h, w);
+        let Some(hit) = room.hit(Vec3A::ZERO, d) else {
+            continue;
+        };
+        if hit.n.z.abs() > 0.5 {
+            continue;
+        }
+        let px = &hdr.data[3 * k..3 * k + 3];
+        let v = Vec3A::new(px[0], px[1], px[2]).max(Vec3A::ZERO);
+        let wt = (1.0 - d.z * d.z).max(0.0).sqrt();
+        let g = match groups.iter().position(|g| g.0.dot(hit.n) > 0.95) {
+            Some(g) => g,
+            None => {
+                groups.push((hit.n, Vec3A::ZERO, 0.0, Vec3A::ZERO, 0.0));
+                groups.len() - 1
+            }
+        };
+        let gr = &mut groups[g];
+        if d.z > 0.0 {
+            gr.1 += v * wt;
+            gr.2 += wt;
+        } else {
+            gr.3 += v * wt;
+            gr.4 += wt;
+        }
+    }
+    groups
+}
+
+/// The `(sky, ground)` radiance of the windows facing along `n`, when both halves were seen.
+pub fn halves_of(groups: &WindowGroups, n: Vec3A) -> Option<(Vec3A, Vec3A)> {
+    let g = groups.iter().find(|g| g.0.dot(n) > 0.95)?;
+    (g.2 > 0.0 && g.4 > 0.0).then(|| (g.1 / g.2, g.3 / g.4))
 }
 
 /// Irradiance tabulated over the floor (an x-y grid) and each wall (a u-z grid).
