@@ -122,7 +122,9 @@ impl Kind for FloorMaterialKind {
         "floor_material"
     }
     fn version(&self) -> u32 {
-        1
+        // 2: windows lit by their sky and ground halves; the floor's sun from the HDR map
+        // where the diffuse is clipped (session 11).
+        2
     }
     fn description(&self) -> &'static str {
         "virtual staging: a new floor texture and BRDF (staged/NAME/rgb.png, edit.json)"
