@@ -293,7 +293,7 @@ const ROWS: [(&str, Option<&str>); 9] = [
     ("supervised", Some("effects_supervised")),
     ("supervised, effect-weighted", Some("effects_supervised_w")),
     ("hybrid", Some("effects_hybrid")),
-    ("supervised, mirrored + mask loss", Some("effects_supervised_mm")),
+    ("supervised, mirror + mask", Some("effects_supervised_mm")),
     ("shipped (effects)", Some("effects")),
 ];
 
