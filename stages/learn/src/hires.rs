@@ -85,15 +85,17 @@ pub fn upsample_components(
     let smooth_guide = resample(&guide_lo, h, w, Kernel::Bilinear);
     let sharp = guided_upsample(&guide_lo, &spec_lo, full, &gp);
     let smooth = guided_upsample(&guide_lo, &spec_lo, &smooth_guide, &gp);
+    // The bicubic specular, turned in place into the diffuse: I - (bicubic + detail).
     let mut diffuse_hi = resample(&spec_lo, h, w, Kernel::Bicubic);
-    for (((d, &v), &a), &b) in diffuse_hi
+    for (((px, &v), &a), &b) in diffuse_hi
         .data
         .iter_mut()
         .zip(&full.data)
         .zip(&sharp.data)
         .zip(&smooth.data)
     {
-        *d = v - (*d + a - b).clamp(0.0, v);
+        let spec = (*px + a - b).clamp(0.0, v);
+        *px = v - spec;
     }
     let region = repainted(diffuse, ambient);
     let ambient_hi = if region.count() == 0 {
