@@ -10,7 +10,7 @@
 
 use super::net_args::SmallNetArgs;
 use super::provenance::{
-    command_line, data_seeds, load_init, manifest_entry, refuse_held_out, Trained,
+    command_line, data_seeds, load_init_among, manifest_entry, refuse_held_out, Trained,
 };
 use anyhow::{bail, Context};
 use pano_core::{Grid, Image};
@@ -170,14 +170,9 @@ pub fn train(a: TrainEffectsArgs) -> anyhow::Result<ExitCode> {
             None,
         ),
         Some(p) => {
-            let (c, b) = (a.net.channels.clone(), a.net.bottleneck);
-            let plain = pano_learn::net::NetSpec::effects(c.clone(), b, false);
-            let mirrored = pano_learn::net::NetSpec::effects(c, b, true);
-            let spec = match Net::load(p) {
-                Ok(n) if n.spec == plain => plain,
-                _ => mirrored,
-            };
-            let (net, sha) = load_init(p, &spec)?;
+            let (c, b) = (&a.net.channels, a.net.bottleneck);
+            let spec = |m| pano_learn::net::NetSpec::effects(c.clone(), b, m);
+            let (net, sha) = load_init_among(p, &[spec(false), spec(true)])?;
             let g = EffectsNet::new(net)?;
             match (a.mirror, g.mirrored()) {
                 (true, false) => (g.widened_to_mirrored()?, Some(sha)),

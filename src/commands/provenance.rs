@@ -87,13 +87,18 @@ pub fn manifest_entry(t: &Trained<'_>) -> anyhow::Result<Map<String, Value>> {
 /// The `--init` weights of a fine-tuning, which must have the architecture `spec`, with
 /// their sha256 (recorded as `initialised_from`).
 pub fn load_init(path: &Path, spec: &NetSpec) -> anyhow::Result<(Net, String)> {
+    load_init_among(path, std::slice::from_ref(spec))
+}
+
+/// [`load_init`] accepting any of `specs` (a network with variants of its input).
+pub fn load_init_among(path: &Path, specs: &[NetSpec]) -> anyhow::Result<(Net, String)> {
     let net = Net::load(path).with_context(|| format!("loading --init {}", path.display()))?;
-    if &net.spec != spec {
+    if !specs.contains(&net.spec) {
         bail!(
             "--init {} has another architecture ({:?}) than asked ({:?})",
             path.display(),
             net.spec,
-            spec
+            specs
         );
     }
     Ok((net, sha256_file(path)?))

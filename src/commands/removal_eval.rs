@@ -459,7 +459,7 @@ fn eval_hires(a: RemovalEvalCommon) -> anyhow::Result<ExitCode> {
         rayon::current_num_threads(),
         times.len()
     );
-    let report = json!({"data": a.data.display().to_string(), "scenes": dirs.len(), 
+    let report = json!({"data": a.data.display().to_string(), "scenes": dirs.len(),
         "size": format!("{}x{}", size.0, size.1), "rows": rows, "seconds_per_panorama": mean_t,
         "threads": rayon::current_num_threads()});
     finish(&a, "ambient", "hires", report)

@@ -140,8 +140,7 @@ impl Default for GuidedParams {
     }
 }
 
-/// `f` of two same-sized images' matching values.
-pub fn zip_map(a: &Image, b: &Image, f: impl Fn(f32, f32) -> f32) -> Image {
+fn zip_map(a: &Image, b: &Image, f: impl Fn(f32, f32) -> f32) -> Image {
     Image::from_vec(
         a.height,
         a.width,

@@ -62,26 +62,33 @@ impl NetSpec {
 /// Network input of an sRGB panorama: RGB - 0.5 and the elevation channel, `(1, h, w, 4)`;
 /// `mirrored`: then RGB - 0.5 of the panorama flipped upside down, `(1, h, w, 7)`.
 pub fn effects_input(rgb: &Image, mirrored: bool) -> Result<Tensor> {
-    let x = input_tensor(rgb, Some(&pano_elevation(rgb.height, rgb.width)))?;
+    let elevation = pano_elevation(rgb.height, rgb.width);
     if !mirrored {
-        return Ok(x);
+        return input_tensor(rgb, Some(&elevation));
     }
-    let flipped = input_tensor(&flip_vertical(rgb), None)?;
-    Ok(Tensor::cat(&[x, flipped], 3)?)
-}
-
-/// The image upside down: row `i` is row `h - 1 - i`.
-fn flip_vertical(img: &Image) -> Image {
-    let row = img.width * img.channels;
-    let mut out = img.clone();
-    for (dst, src) in out
-        .data
-        .chunks_exact_mut(row.max(1))
-        .zip(img.data.chunks_exact(row.max(1)).rev())
-    {
-        dst.copy_from_slice(src);
+    if rgb.channels != 3 {
+        return Err(LearnError::Data(format!(
+            "expected RGB, got {} channels",
+            rgb.channels
+        )));
     }
-    out
+    // One pass: each pixel's RGB - 0.5, its elevation, then the RGB - 0.5 of the pixel in
+    // the same column of the mirrored row.
+    let (h, w) = (rgb.height, rgb.width);
+    let mut v = Vec::with_capacity(h * w * MIRRORED_INPUTS);
+    for i in 0..h {
+        for j in 0..w {
+            let (p, q) = (i * w + j, (h - 1 - i) * w + j);
+            v.extend(rgb.data[3 * p..3 * p + 3].iter().map(|x| x - 0.5));
+            v.push(elevation[p]);
+            v.extend(rgb.data[3 * q..3 * q + 3].iter().map(|x| x - 0.5));
+        }
+    }
+    Ok(Tensor::from_vec(
+        v,
+        (1, h, w, MIRRORED_INPUTS),
+        &Device::Cpu,
+    )?)
 }
 
 impl EffectsNet {

@@ -19,11 +19,9 @@
 //!
 //! [`bicubic`] is the baseline it is measured against: every component upsampled alone.
 
-use crate::components::{additive_8bit, mask_image, Components};
+use crate::components::{additive_8bit, mask_image, subtract, Components};
 use pano_core::resize::resize_area;
-use pano_core::upsample::{
-    guided_upsample, guided_upsample_map, resample, zip_map, GuidedParams, Kernel,
-};
+use pano_core::upsample::{guided_upsample, guided_upsample_map, resample, GuidedParams, Kernel};
 use pano_core::{Grid, Image};
 use serde::{Deserialize, Serialize};
 
@@ -80,7 +78,7 @@ pub fn upsample_components(
     let guide_lo = resize_area(full, rgb.height, rgb.width);
     let row = full.width * 3;
     let (h, w) = (full.height, full.width);
-    let spec_lo = zip_map(rgb, diffuse, |i, d| (i - d).max(0.0));
+    let spec_lo = subtract(rgb, diffuse);
     // a (I - I_smooth) = (a I + b) - (a I_smooth + b): the guided model at the two guides.
     let smooth_guide = resample(&guide_lo, h, w, Kernel::Bilinear);
     let sharp = guided_upsample(&guide_lo, &spec_lo, full, &gp);

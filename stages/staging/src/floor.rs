@@ -46,9 +46,9 @@ use std::f32::consts::PI;
 pub const IRRADIANCE_GAIN: f32 = 1.15;
 
 /// The floor irradiance the edit uses: the map's `e` with its source part `src` rescaled
-/// by `k` ([`source_scale`]), times `gain` ([`FloorSettings::irradiance_gain`]).
-fn scaled(e: Vec3A, src: Vec3A, k: f32, gain: f32) -> Vec3A {
-    (e + src * (k - 1.0)) * gain
+/// by `k` ([`source_scale`]), times [`IRRADIANCE_GAIN`].
+fn scaled(e: Vec3A, src: Vec3A, k: f32) -> Vec3A {
+    (e + src * (k - 1.0)) * IRRADIANCE_GAIN
 }
 
 /// Sampling settings.
@@ -65,16 +65,6 @@ pub struct FloorSettings {
     /// Whether the HDR map's light sources are rescaled by [`source_scale`] (measured on
     /// the dev split, `docs/staging.md`; off only to compare).
     pub fit_sources: bool,
-    /// The factor on the floor irradiance ([`IRRADIANCE_GAIN`]).
-    pub irradiance_gain: f32,
-    /// Light the room through windows of a uniform sky and ground radiance
-    /// ([`EnvPatches::with_window_halves`]).
-    pub window_halves: bool,
-    /// The same windows in the bounce solve's unedited irradiance.
-    pub bounce_halves: bool,
-    /// Take the direct sun of pixels whose diffuse is clipped from the HDR map
-    /// ([`unclipped_sun`]).
-    pub hdr_sun: bool,
 }
 
 impl Default for FloorSettings {
@@ -85,10 +75,6 @@ impl Default for FloorSettings {
             spec_samples: 32,
             bounce_rows: 32,
             fit_sources: true,
-            irradiance_gain: IRRADIANCE_GAIN,
-            window_halves: true,
-            bounce_halves: true,
-            hdr_sun: true,
         }
     }
 }
@@ -255,15 +241,15 @@ pub fn source_scale(
 }
 
 /// The direct sun of pixel `k`: the decomposition's, or, where its 8-bit diffuse is clipped
-/// (a bright sunlit patch) and `from_hdr`, what the HDR map holds beyond its ambient and
-/// specular: the clip cuts the sunlight short, and a darker new floor is not clipped, nor
-/// is the light the patch bounces onto the room.
-fn unclipped_sun(sc: &Scene, k: usize, from_hdr: bool) -> Vec3A {
+/// (a bright sunlit patch), what the HDR map holds beyond its ambient and specular: the
+/// clip cuts the sunlight short, and a darker new floor is not clipped, nor is the light
+/// the patch bounces onto the room.
+fn unclipped_sun(sc: &Scene, k: usize) -> Vec3A {
     let s = sc.s[k];
     // The diffuse (ambient + sun), not only the specular, reaches the clip: a clipped
     // highlight of a glossy floor is not sunlight.
     let diffuse = sc.a[k] + s;
-    if !from_hdr || diffuse.max_element() < 0.98 || sc.hdr.data.len() < 3 * k + 3 {
+    if diffuse.max_element() < 0.98 || sc.hdr.data.len() < 3 * k + 3 {
         return s;
     }
     let px = &sc.hdr.data[3 * k..3 * k + 3];
@@ -295,10 +281,8 @@ pub fn floor_material(
 ) -> Result<FloorResult, StagingError> {
     edit.validate()?;
     let (h, w) = (sc.h, sc.w);
-    let mut env = EnvPatches::new(&sc.hdr, Some(&sc.class), &sc.room, set.env_rows);
-    if set.window_halves {
-        env = env.with_window_halves(&sc.hdr, &sc.class, &sc.room);
-    }
+    let env = EnvPatches::new(&sc.hdr, Some(&sc.class), &sc.room, set.env_rows)
+        .with_window_halves(&sc.hdr, &sc.class, &sc.room);
     let field = IrradianceField::for_scene(sc, &env, set.grid_step);
     let pts = pixel_points(sc);
     let ang = PI / h as f32;
@@ -323,13 +307,13 @@ pub fn floor_material(
         k_src = source_scale(sc, &pts, &e_floor, &e_src, &field, &src);
         for (e, s) in e_floor.iter_mut().zip(&e_src) {
             if let (Some(e), Some(s)) = (e.as_mut(), s) {
-                *e = scaled(*e, *s, k_src, set.irradiance_gain);
+                *e = scaled(*e, *s, k_src);
             }
         }
         src_field = Some(src);
     } else {
         for e in e_floor.iter_mut().flatten() {
-            *e = scaled(*e, Vec3A::ZERO, k_src, set.irradiance_gain);
+            *e = scaled(*e, Vec3A::ZERO, k_src);
         }
     }
     // The irradiance at any floor point, as the floor pixels got it.
@@ -337,12 +321,7 @@ pub fn floor_material(
         let src = src_field
             .as_ref()
             .map_or(Vec3A::ZERO, |f| f.at(&sc.room, p, Surface::Floor));
-        scaled(
-            field.at(&sc.room, p, Surface::Floor),
-            src,
-            k_src,
-            set.irradiance_gain,
-        )
+        scaled(field.at(&sc.room, p, Surface::Floor), src, k_src)
     };
     let albedo_in = implied_albedo(sc, &e_floor);
     let floor: Vec<Option<FloorPixel>> = (0..h * w)
@@ -358,7 +337,7 @@ pub fn floor_material(
             let a = tex.sample((p.x / tile) as f64, (p.y / tile) as f64, (fw / tile) as f64);
             let albedo = Vec3A::new(a.x, a.y, a.z);
             // Sun irradiance from the sun-to-ambient ratio of the input (albedo-free).
-            let (am, s) = (sc.a[k], unclipped_sun(sc, k, set.hdr_sun));
+            let (am, s) = (sc.a[k], unclipped_sun(sc, k));
             let r = |s: f32, a: f32| if a > 1e-4 { (s / a).max(0.0) } else { 0.0 };
             let ratio = Vec3A::new(r(s.x, am.x), r(s.y, am.y), r(s.z, am.z));
             let e_sun = e * ratio;
@@ -396,9 +375,7 @@ pub fn floor_material(
     let delta: Vec<Vec3A> = (0..h * w)
         .into_par_iter()
         .map(|k| match floor[k] {
-            Some(f) => {
-                (f.amb + f.sun) / f.kd.max(0.2) - (sc.a[k] + unclipped_sun(sc, k, set.hdr_sun))
-            }
+            Some(f) => (f.amb + f.sun) / f.kd.max(0.2) - (sc.a[k] + unclipped_sun(sc, k)),
             None if sc.class[k] == pano_core::semantic::OTHER => {
                 let hidden = sc
                     .room
@@ -420,7 +397,7 @@ pub fn floor_material(
             diffuse_only: true,
             min: FLOOR_BOUNCE_MIN,
             max: FLOOR_BOUNCE_MAX,
-            window_halves: set.bounce_halves,
+            window_halves: true,
         },
     );
     let mut sun: Vec<f32> = floor
