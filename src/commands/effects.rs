@@ -18,7 +18,7 @@ use pano_learn::effects::{Effects, EffectsNet};
 use pano_learn::effects_data::{
     default_cache, real_sample, synthetic_samples, EffectsSample, MaskPredictor,
 };
-use pano_learn::eval_effects::{iou_curve, FloorCase, IouCurve, THRESHOLDS};
+use pano_learn::eval_effects::{iou_curve, per_scene, FloorCase, IouCurve, THRESHOLDS};
 use pano_learn::manifest;
 use pano_learn::net::Net;
 use pano_learn::train_effects::{
@@ -325,11 +325,19 @@ fn scores(
     })
 }
 
+/// A method's floor IoU curves on a split, with each scene's IoU at the best threshold.
+struct Curves {
+    spec: IouCurve,
+    sun: IouCurve,
+    /// `(scene id, spec IoU %, sunlight IoU %)` at each curve's best threshold.
+    scenes: Vec<(String, Option<f64>, Option<f64>)>,
+}
+
 fn curves(
     samples: &[EffectsSample],
     net: Option<&EffectsNet>,
     h: Option<usize>,
-) -> anyhow::Result<(IouCurve, IouCurve)> {
+) -> anyhow::Result<Curves> {
     let maps: Vec<(Grid<f32>, Grid<f32>)> = samples
         .iter()
         .map(|s| scores(s, net, h))
@@ -351,7 +359,15 @@ fn curves(
             gt_semantic: sem,
         });
     }
-    Ok((iou_curve(&cs, &THRESHOLDS), iou_curve(&cl, &THRESHOLDS)))
+    let (spec, sun) = (iou_curve(&cs, &THRESHOLDS), iou_curve(&cl, &THRESHOLDS));
+    let ps = per_scene(&cs, spec.best().0);
+    let pl = per_scene(&cl, sun.best().0);
+    let scenes = samples
+        .iter()
+        .zip(ps.into_iter().zip(pl))
+        .map(|(s, (a, b))| (s.id.clone(), a, b))
+        .collect();
+    Ok(Curves { spec, sun, scenes })
 }
 
 pub fn eval(a: EvalEffectsArgs) -> anyhow::Result<ExitCode> {
@@ -383,12 +399,16 @@ pub fn eval(a: EvalEffectsArgs) -> anyhow::Result<ExitCode> {
                 Some(EffectsNet::new(Net::load(&p)?)?)
             }
         };
-        let (cs, cl) = curves(&test, net.as_ref(), a.height)?;
+        let Curves {
+            spec: cs,
+            sun: cl,
+            scenes,
+        } = curves(&test, net.as_ref(), a.height)?;
         let ((ts, bs), (tl, bl)) = (cs.best(), cl.best());
         let at_dev = match &dev {
             Some(d) => {
-                let (ds, dl) = curves(d, net.as_ref(), a.height)?;
-                Some((cs.at(ds.best().0), cl.at(dl.best().0)))
+                let c = curves(d, net.as_ref(), a.height)?;
+                Some((cs.at(c.spec.best().0), cl.at(c.sun.best().0)))
             }
             None => None,
         };
@@ -422,6 +442,10 @@ pub fn eval(a: EvalEffectsArgs) -> anyhow::Result<ExitCode> {
             "spec_miou_at_dev_threshold": at_dev.map(|x| x.0),
             "sun_miou_at_dev_threshold": at_dev.map(|x| x.1),
             "spec_curve": cs, "sun_curve": cl,
+            "per_scene": scenes
+                .iter()
+                .map(|(id, a, b)| json!({"scene": id, "spec_iou": a, "sun_iou": b}))
+                .collect::<Vec<_>>(),
         });
         if a.update_manifest {
             if let Some(st) = stem {

@@ -39,18 +39,6 @@ pub fn sunlit_region(sunlight: &Image) -> Grid<bool> {
     component_mask(sunlight, SUN_THRESHOLD, mask_dilation(sunlight.height))
 }
 
-/// The network input `(1, h, w, 14)` and the region mask (the sunlit region of the
-/// sunlight image).
-pub fn ambient_input(
-    diffuse: &Image,
-    sunlight: &Image,
-    semantic: &Grid<u8>,
-) -> Result<(Tensor, Grid<bool>)> {
-    let region = sunlit_region(sunlight);
-    let x = ambient_input_in(diffuse, sunlight, semantic, &region)?;
-    Ok((x, region))
-}
-
 /// The network input `(1, h, w, 14)` for a given region (training widens the predicted
 /// region by the ground-truth one, so that the network also learns to remove sunlight the
 /// effects network missed).

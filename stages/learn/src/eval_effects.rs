@@ -77,6 +77,14 @@ pub fn floor_iou(c: &FloorCase<'_>, t: f32) -> Option<f64> {
     (union > 0).then(|| inter as f64 / union as f64)
 }
 
+/// Per-scene floor IoU (%) at threshold `t`, `None` where the union is empty.
+pub fn per_scene(cases: &[FloorCase<'_>], t: f32) -> Vec<Option<f64>> {
+    cases
+        .iter()
+        .map(|c| floor_iou(c, t).map(|v| 100.0 * v))
+        .collect()
+}
+
 /// The mean floor IoU curve of a method over scenes.
 pub fn iou_curve(cases: &[FloorCase<'_>], thresholds: &[f32]) -> IouCurve {
     let mut miou = Vec::new();
