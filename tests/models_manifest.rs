@@ -31,12 +31,18 @@ fn every_entry_matches_a_committed_file_and_every_file_has_an_entry() {
         }
         let actual = sha256_file(&path).expect("hashing a committed model");
         if actual != sha {
-            problems.push(format!("{name}: {file} has sha256 {actual}, the entry {sha}"));
+            problems.push(format!(
+                "{name}: {file} has sha256 {actual}, the entry {sha}"
+            ));
         }
         named.insert(file.to_string());
     }
     for e in std::fs::read_dir(&models).expect("models/") {
-        let f = e.expect("models/ entry").file_name().to_string_lossy().to_string();
+        let f = e
+            .expect("models/ entry")
+            .file_name()
+            .to_string_lossy()
+            .to_string();
         if f.ends_with(".safetensors") && !named.contains(&f) {
             problems.push(format!("{f} has no entry in models/manifest.json"));
         }

@@ -280,7 +280,7 @@ pub struct EvalEffectsArgs {
 }
 
 /// The rows of Table 1: (row label, model file stem or None for the coarse masks).
-const ROWS: [(&str, Option<&str>); 9] = [
+const ROWS: [(&str, Option<&str>); 10] = [
     ("coarse masks", None),
     ("no GAN (masks as labels)", Some("effects_no_gan")),
     ("GAN, no overlap D", Some("effects_no_overlap")),
@@ -289,6 +289,7 @@ const ROWS: [(&str, Option<&str>); 9] = [
     ("supervised, effect-weighted", Some("effects_supervised_w")),
     ("hybrid", Some("effects_hybrid")),
     ("supervised, mirror + mask", Some("effects_supervised_mm")),
+    ("... mask weight 1", Some("effects_supervised_mmk")),
     ("shipped (effects)", Some("effects")),
 ];
 
@@ -299,6 +300,7 @@ fn paper(row: usize) -> Option<(f64, f64)> {
         Some((8.7, 19.9)),
         Some((34.6, 30.0)),
         Some((38.9, 47.2)),
+        None,
         None,
         None,
         None,

@@ -264,9 +264,17 @@ fn eval_ambient(a: AmbientEvalArgs) -> anyhow::Result<ExitCode> {
     let c = &a.common;
     let (_, samples) = held_out(c)?;
     let (dnet, mut anet) = load_shipped(&c.models)?;
-    // The shipped stage is the network with the shading ratio (`AmbientNet`'s default);
+    // The shipped stage is `AmbientNet`'s default, with or without the shading ratio;
     // every row but the naive ones starts from the same network output.
+    let shipped_ratio = anet.ratio.is_some();
     let ratio = anet.ratio.take().unwrap_or_default();
+    let shipped = |ratio_row: bool| {
+        if ratio_row == shipped_ratio {
+            " (shipped)"
+        } else {
+            ""
+        }
+    };
     let fill = pano_learn::shading_ratio::RatioParams {
         fill_saturated: true,
         ..ratio
@@ -308,9 +316,19 @@ fn eval_ambient(a: AmbientEvalArgs) -> anyhow::Result<ExitCode> {
         ambient_row("naive + shading ratio", &naive_ratio, &gts, &inputs),
         ambient_row("network free to brighten", &free_net, &gts, &inputs),
         ambient_row("network, predicted region", &net_pred, &gts, &inputs),
-        ambient_row("network alone", &net, &gts, &inputs),
+        ambient_row(
+            &format!("network alone{}", shipped(false)),
+            &net,
+            &gts,
+            &inputs,
+        ),
         ambient_row("+ ratio, saturated filled", &net_ratio_fill, &gts, &inputs),
-        ambient_row("network + ratio (shipped)", &net_ratio, &gts, &inputs),
+        ambient_row(
+            &format!("network + ratio{}", shipped(true)),
+            &net_ratio,
+            &gts,
+            &inputs,
+        ),
     ];
     println!(
         "held-out split: {} scenes, {} with a sunlit region; inputs: shipped diffuse, predicted sunlight and semantics",
@@ -343,11 +361,15 @@ fn eval_ambient(a: AmbientEvalArgs) -> anyhow::Result<ExitCode> {
                 &format!("{} diffuse", samples[k].id),
             ));
             panels.push(panel(&naive[k], ph, "naive diffuse - sunlight"));
-            panels.push(panel(&net[k], ph, "inpainting network alone"));
+            panels.push(panel(
+                &net[k],
+                ph,
+                &format!("inpainting network alone{}", shipped(false)),
+            ));
             panels.push(panel(
                 &net_ratio[k],
                 ph,
-                "network + shading ratio (shipped)",
+                &format!("network + shading ratio{}", shipped(true)),
             ));
             panels.push(panel(&gts[k].ambient, ph, "ground truth ambient"));
         }

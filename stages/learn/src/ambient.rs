@@ -86,18 +86,19 @@ pub fn ambient_forward(net: &Net, x: &Tensor, darken_only: bool) -> Result<Tenso
 /// The ambient network ready for inference, optionally with the shading-ratio estimate
 /// ([`crate::shading_ratio`]) replacing its output on the unsaturated sunlit pixels.
 ///
-/// Defaults (the shipped stage): darken-only, with the shading ratio. Chosen on the
+/// Defaults (the shipped stage): darken-only, without the shading ratio. Chosen on the
 /// development splits (seeds 7100 and 7200, 20 + 40 rooms, 8 + 29 sunny) by the smaller of
 /// the two margins over naive `I_diff - I_sunl` (inside the truly sunlit region, over the
-/// image), summed over both splits (`models/README.md`, "Removal"). Session 10 chose the
-/// network alone against the session-4 diffuse network; under the shipped round-7 diffuse
-/// network (session 11, `panodecomp eval ambient --data DEV --models models`) the network
-/// alone gives 17.71 / 29.23 and 15.05 / 28.37 dB against 17.47 / 29.18 and 14.38 / 28.07
-/// for naive subtraction (margins 0.05 + 0.30), and 18.00 / 29.61 and 14.84 / 28.54 with
-/// the shading ratio (margins 0.43 + 0.46).
+/// image), summed over both splits (`models/README.md`, "Removal"). The choice follows the
+/// networks upstream: session 10 chose the network alone, session 11 the ratio (margins
+/// 0.43 + 0.46 against 0.05 + 0.30). Under session 12's effects network
+/// (`effects_supervised_mm`) and its round-6 diffuse network (`panodecomp eval ambient
+/// --data DEV --models models`) the network alone gives 18.49 / 31.84 and 14.99 / 30.01 dB
+/// against 17.81 / 31.83 and 14.47 / 29.54 for naive subtraction (margins 0.01 + 0.47),
+/// and the shading ratio 18.09 / 31.86 and 14.38 / 29.86 (margins 0.03 - 0.09).
 pub struct AmbientNet {
     pub net: Net,
-    /// The shading ratio on the unsaturated sunlit pixels (the default); `None`: the
+    /// The shading ratio on the unsaturated sunlit pixels; `None` (the default): the
     /// network alone.
     pub ratio: Option<RatioParams>,
     /// Clamp the network's output to `[0, naive]` instead of `[0, I_diff]`: it may remove
@@ -120,7 +121,7 @@ impl AmbientNet {
         }
         Ok(AmbientNet {
             net,
-            ratio: Some(RatioParams::default()),
+            ratio: None,
             darken_only: true,
         })
     }

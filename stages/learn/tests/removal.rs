@@ -68,7 +68,7 @@ fn components(s: &pano_synth::Scene) -> Components {
 /// The stages' outputs on one working-size photo.
 struct Decomposed {
     diffuse: Image,
-    /// The ambient stage's output (network, then shading ratio).
+    /// The ambient stage's output (the network, then the shading ratio where it is on).
     ambient: Image,
     /// The ambient network's clamped correction alone, before the shading ratio.
     network_ambient: Image,

@@ -8,6 +8,7 @@
 use crate::ambient::AmbientNet;
 use crate::components::additive_8bit;
 use crate::net::{sha256_file, Net};
+use crate::shading_ratio::RatioParams;
 use pano_contract::artifacts::{decode_grid_u8, decode_image, encode_image};
 use pano_contract::{failed, ArtifactType, Artifacts, Kind, Port, Stage, StageError, StageInput};
 use pano_nn::precision::Precision;
@@ -23,9 +24,9 @@ pub struct AmbientParams {
     /// semantics and coarse sun direction) when it is wired.
     pub coarse_region: bool,
     /// Replace the network's output by the shading-ratio estimate on the unsaturated
-    /// sunlit pixels (`pano_learn::shading_ratio`). On by default: with the shipped
-    /// diffuse network it gains both inside the sunlit region and over the image on the
-    /// development splits ([`AmbientNet`]).
+    /// sunlit pixels (`pano_learn::shading_ratio`). Off by default: with the shipped
+    /// effects and diffuse networks it loses inside the sunlit region on a development
+    /// split ([`AmbientNet`]).
     pub shading_ratio: bool,
     /// The network may only darken the naive estimate `I_diff - I_sunl`
     /// ([`AmbientNet::darken_only`]).
@@ -39,7 +40,7 @@ impl Default for AmbientParams {
         AmbientParams {
             model: "models/ambient.safetensors".into(),
             coarse_region: true,
-            shading_ratio: true,
+            shading_ratio: false,
             darken_only: true,
             precision: Precision::default(),
         }
@@ -55,11 +56,11 @@ impl Kind for AmbientKind {
         "ambient"
     }
     fn version(&self) -> u32 {
-        // 6: the shading ratio on by default.
-        6
+        // 6: the shading ratio on by default; 7: off again (session 12's effects network).
+        7
     }
     fn description(&self) -> &'static str {
-        "sunlight removal: semantic-aware inpainting (darkening only) of the sunlit region and the shading ratio on its unsaturated pixels: ambient.png, sunlight.png"
+        "sunlight removal: semantic-aware inpainting (darkening only) of the sunlit region, optionally the shading ratio on its unsaturated pixels: ambient.png, sunlight.png"
     }
     fn inputs(&self) -> Vec<Port> {
         vec![
@@ -83,9 +84,7 @@ impl Kind for AmbientKind {
             .map_err(failed)?
             .with_precision(p.precision);
         let mut ambient = AmbientNet::new(net).map_err(failed)?;
-        if !p.shading_ratio {
-            ambient.ratio = None;
-        }
+        ambient.ratio = p.shading_ratio.then(RatioParams::default);
         ambient.darken_only = p.darken_only;
         Ok(Box::new(AmbientStage {
             net: ambient,
