@@ -12,7 +12,8 @@
 //! albedo of the input floor and walls is uniform ([`source_scale`]): tone curves compress
 //! them, and without it the new floor came out about 30% too dark on the dev split
 //! (`docs/staging.md`). The irradiance is then raised by [`IRRADIANCE_GAIN`], the light the
-//! map still lacks on average (calibrated on the dev split). Windows light the room as a
+//! map still lacks on average (calibrated on the dev split), and so are the glossy floor's
+//! reflections of the map. Windows light the room as a
 //! uniform sky above the horizon and ground below it, a point receiving the sky from the
 //! part of each window above it ([`EnvPatches::with_window_halves`]); the bounce solve's
 //! unedited irradiance sees them the same way (the ceiling then receives only the ground).
@@ -31,6 +32,7 @@ use crate::edit::FloorMaterialEdit;
 use crate::error::StagingError;
 use crate::ggx::{floor_lobe_sample, schlick};
 use crate::irradiance::{pixel_points, EnvPatches, IrradianceField};
+use crate::lens::Lens;
 use crate::room::{dir_pixel, pixel_dir, Surface};
 use glam::Vec3A;
 use pano_core::Image;
@@ -44,6 +46,16 @@ use std::f32::consts::PI;
 /// source scale restores. Chosen on the dev split (seed 7100, 40 scenes, `docs/staging.md`):
 /// 1.0 / 1.1 / 1.15 / 1.2 / 1.3 gave 27.06 / 27.87 / 28.03 / 28.03 / 27.23 dB.
 pub const IRRADIANCE_GAIN: f32 = 1.15;
+
+/// Bounds of the source scale [`source_scale`]. A tone curve's highlight shoulder caps what
+/// the camera records of a lamp (`(1 + s) / s` times the pivot for a shoulder `s`: 2.7 at
+/// `s = 0.6`), so the sources of a bright room can be compressed well over 4 times (the
+/// bound until session 12; `synth_s7100_000023` of the dev split fits 6.6).
+pub const SOURCE_SCALE_MIN: f64 = 0.25;
+pub const SOURCE_SCALE_MAX: f64 = 16.0;
+
+/// How much better than `k = 1` another source scale has to fit (relative cost).
+pub const SOURCE_SCALE_MARGIN: f64 = 0.01;
 
 /// The floor irradiance the edit uses: the map's `e` with its source part `src` rescaled
 /// by `k` ([`source_scale`]), times [`IRRADIANCE_GAIN`].
@@ -65,6 +77,9 @@ pub struct FloorSettings {
     /// Whether the HDR map's light sources are rescaled by [`source_scale`] (measured on
     /// the dev split, `docs/staging.md`; off only to compare).
     pub fit_sources: bool,
+    /// The camera's lens gain, divided out of the panorama before the edit and put back
+    /// on its result ([`crate::lens`]); the identity leaves the panorama as it is.
+    pub lens: Lens,
 }
 
 impl Default for FloorSettings {
@@ -75,6 +90,7 @@ impl Default for FloorSettings {
             spec_samples: 32,
             bounce_rows: 32,
             fit_sources: true,
+            lens: Lens::default(),
         }
     }
 }
@@ -126,7 +142,7 @@ pub fn implied_albedo(sc: &Scene, e: &[Option<Vec3A>]) -> Option<Vec3A> {
     for (k, ek) in e.iter().enumerate() {
         let Some(ek) = *ek else { continue };
         let input = sc.a[k] + sc.s[k] + sc.p[k];
-        if input.max_element() >= 0.98 || ek.min_element() <= 1e-6 {
+        if sc.clipped(k, input) || ek.min_element() <= 1e-6 {
             continue;
         }
         sum += sc.a[k].max(Vec3A::ZERO) * PI / ek;
@@ -145,11 +161,14 @@ pub fn implied_albedo(sc: &Scene, e: &[Option<Vec3A>]) -> Option<Vec3A> {
 /// One `k` is shared by the floor (`e`, `e_src` per floor pixel) and every wall (its
 /// pixels, from the fields `field` and `src`), each surface with its own `rho`: `k`
 /// minimises the squared residual of every surface relative to its mean implied albedo,
-/// searched on a log grid over `[0.25, 4]`. A joint fit is steadier than the floor's alone,
-/// whose slope over intercept could run to its clamp (`k = 5`, a floor 3x too bright on
-/// `synth_s7100_000026` of the dev split). Clipped pixels are left out; surfaces with fewer
-/// than 64 pixels too; 1 when nothing is left or the source fraction varies too little
-/// within the surfaces to tell (standard deviation under 0.03, as before).
+/// searched on a log grid over [`SOURCE_SCALE_MIN`, `SOURCE_SCALE_MAX`]. A joint fit is
+/// steadier than the floor's alone, whose slope over intercept could run to its clamp
+/// (`k = 5`, a floor 3x too bright on `synth_s7100_000026` of the dev split). Clipped pixels
+/// are left out; surfaces with fewer than 64 pixels too; 1 when nothing is left or no `k`
+/// fits [`SOURCE_SCALE_MARGIN`] better than 1 (a cost that hardly depends on `k`: a source
+/// fraction that hardly varies within the surfaces; this replaces session 10's guard on
+/// that fraction's spread, which also turned away rooms whose lamps a strong shoulder had
+/// compressed several times, `docs/staging.md`).
 pub fn source_scale(
     sc: &Scene,
     pts: &[Option<(Vec3A, Vec3A, Surface)>],
@@ -163,7 +182,7 @@ pub fn source_scale(
     let mut groups: Vec<Vec<(f64, f64)>> = vec![Vec::new(); sc.room.wall_count() + 1];
     for (k, pt) in pts.iter().enumerate() {
         let input = sc.a[k] + sc.s[k] + sc.p[k];
-        if input.max_element() >= 0.98 {
+        if sc.clipped(k, input) {
             continue;
         }
         let (g, ek, sk) = match (e.get(k).copied().flatten(), e_src.get(k).copied().flatten()) {
@@ -192,18 +211,6 @@ pub fn source_scale(
     if n < 64 {
         return 1.0;
     }
-    // With a source fraction that hardly varies within the surfaces, every `k` fits alike.
-    let spread: f64 = groups
-        .iter()
-        .map(|g| {
-            let m = g.iter().map(|p| p.0).sum::<f64>() / g.len() as f64;
-            g.iter().map(|p| (p.0 - m).powi(2)).sum::<f64>()
-        })
-        .sum::<f64>()
-        / n as f64;
-    if spread < 0.03f64.powi(2) {
-        return 1.0;
-    }
     // Residual of the shared `k`, each surface's `rho` fitted in closed form.
     let cost = |k: f64| -> f64 {
         let c = k - 1.0;
@@ -227,9 +234,9 @@ pub fn source_scale(
         total
     };
     let steps = 160;
-    let (lo, hi) = (0.25f64.ln(), 4.0f64.ln());
-    // Another `k` has to fit strictly better than 1.
-    let mut best = (cost(1.0), 1.0);
+    let (lo, hi) = (SOURCE_SCALE_MIN.ln(), SOURCE_SCALE_MAX.ln());
+    // Another `k` has to fit clearly better than 1.
+    let mut best = (cost(1.0) * (1.0 - SOURCE_SCALE_MARGIN), 1.0);
     for i in 0..=steps {
         let k = (lo + (hi - lo) * i as f64 / steps as f64).exp();
         let v = cost(k);
@@ -249,7 +256,7 @@ fn unclipped_sun(sc: &Scene, k: usize) -> Vec3A {
     // The diffuse (ambient + sun), not only the specular, reaches the clip: a clipped
     // highlight of a glossy floor is not sunlight.
     let diffuse = sc.a[k] + s;
-    if diffuse.max_element() < 0.98 || sc.hdr.data.len() < 3 * k + 3 {
+    if !sc.clipped(k, diffuse) || sc.hdr.data.len() < 3 * k + 3 {
         return s;
     }
     let px = &sc.hdr.data[3 * k..3 * k + 3];
@@ -272,7 +279,8 @@ fn reflected_radiance(sc: &Scene, q: Vec3A, k: f32) -> Vec3A {
     radiance_at(&sc.hdr, q) * gain
 }
 
-/// Applies a new floor material.
+/// Applies a new floor material: on the panorama with the lens's gain divided out
+/// ([`FloorSettings::lens`]), the gain put back on every staged component.
 pub fn floor_material(
     sc: &Scene,
     edit: &FloorMaterialEdit,
@@ -280,6 +288,31 @@ pub fn floor_material(
     set: &FloorSettings,
 ) -> Result<FloorResult, StagingError> {
     edit.validate()?;
+    if set.lens.is_identity() {
+        return floor_material_linear(sc, edit, tex, set);
+    }
+    let flat = set.lens.remove(sc);
+    let mut r = floor_material_linear(&flat, edit, tex, set)?;
+    let g = set.lens.pixel_gains(sc.h, sc.w);
+    for (k, g) in g.iter().enumerate() {
+        r.ambient[k] *= *g;
+        r.sun[k] *= *g;
+        r.spec[k] *= *g;
+    }
+    let lin: Vec<Vec3A> = (0..sc.h * sc.w)
+        .map(|k| r.ambient[k] + r.sun[k] + r.spec[k])
+        .collect();
+    r.rgb = encode(&lin, sc.h, sc.w);
+    Ok(r)
+}
+
+/// [`floor_material`] on a panorama without lens gain.
+fn floor_material_linear(
+    sc: &Scene,
+    edit: &FloorMaterialEdit,
+    tex: &Texture,
+    set: &FloorSettings,
+) -> Result<FloorResult, StagingError> {
     let (h, w) = (sc.h, sc.w);
     let env = EnvPatches::new(&sc.hdr, Some(&sc.class), &sc.room, set.env_rows)
         .with_window_halves(&sc.hdr, &sc.class, &sc.room);
@@ -358,7 +391,9 @@ pub fn floor_material(
                         spec += reflected_radiance(sc, hit.p, k_src) * wgt;
                     }
                 }
-                spec /= n as f32;
+                // The light the map lacks (IRRADIANCE_GAIN) is missing from what the
+                // floor reflects too.
+                spec *= IRRADIANCE_GAIN / n as f32;
             }
             Some(FloorPixel {
                 amb: albedo * (kd / PI) * e,
