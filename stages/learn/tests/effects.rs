@@ -1,10 +1,9 @@
 //! The lighting-effects network and its GAN training, on synthetic rooms rendered here
 //! with masks from the committed HDR and semantic models (as in training, never ground
 //! truth):
-//! - the shipped model `models/effects.safetensors` beats the coarse sunlight mask on
-//!   held-out rooms (seed 9001) by the margin stated below, on the floor, each at its best
-//!   threshold (the paper's Table 1 protocol). Its specular output does NOT beat the
-//!   coarse specular mask yet (models/README.md, Table 1): that is printed, not asserted;
+//! - the shipped model `models/effects.safetensors` beats the coarse specular and sunlight
+//!   masks on held-out rooms (seed 9001) by the margins stated below, on the floor, each at
+//!   its best threshold (the paper's Table 1 protocol);
 //! - on a short run of the paper's formulation, each discriminator learns to find its
 //!   mask in the residual (its BCE falls below chance, ln 2) and the generator's
 //!   adversarial loss inside the masks rises above chance as it does;
@@ -89,7 +88,7 @@ fn table1(s: &[EffectsSample], net: Option<&EffectsNet>) -> (f64, f64) {
 }
 
 #[test]
-fn shipped_effects_model_beats_the_coarse_sunlight_mask_on_held_out_rooms() {
+fn shipped_effects_model_beats_the_coarse_masks_on_held_out_rooms() {
     let s = samples(9001, 6);
     let net = EffectsNet::new(
         Net::load(&models().join("effects.safetensors")).expect("committed effects model"),
@@ -98,11 +97,12 @@ fn shipped_effects_model_beats_the_coarse_sunlight_mask_on_held_out_rooms() {
     let (cs, cl) = table1(&s, None);
     let (ns, nl) = table1(&s, Some(&net));
     eprintln!("floor mIoU: coarse {cs:.1} / {cl:.1}, shipped {ns:.1} / {nl:.1}");
-    // Margin set from the measured numbers (held-out Table 1: 52.9 against 33.5; here
-    // 63.4 against 23.5). Specular is weaker than the coarse mask (printed, not asserted).
-    assert!(ns.is_finite(), "spec mIoU {ns}");
+    // Margins set from the measured numbers (session 12): held-out Table 1 (24 rooms at
+    // 256x512) spec 36.2 against 32.0 and sunlight 51.5 against 12.7; here (6 rooms)
+    // 40.0 against 30.5 and 74.9 against 20.9.
+    assert!(ns > cs + 4.0, "spec: shipped {ns:.1} vs coarse {cs:.1}");
     assert!(
-        nl > cl + 10.0,
+        nl > cl + 30.0,
         "sunlight: shipped {nl:.1} vs coarse {cl:.1}"
     );
 }

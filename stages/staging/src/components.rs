@@ -52,19 +52,12 @@ pub struct Scene {
     pub hdr: Image,
     pub room: Room,
     pub sun: Option<Vec3A>,
-    /// The linear level at which each pixel's channels clip in the 8-bit input: 1 for the
-    /// camera's own panorama, the inverse of the lens gain once it is divided out
-    /// ([`crate::lens::Lens::remove`]).
-    pub clip: Vec<Vec3A>,
 }
 
-impl Scene {
-    /// Whether linear value `v` of pixel `k` is (nearly) clipped in the input.
-    #[inline]
-    pub fn clipped(&self, k: usize, v: Vec3A) -> bool {
-        let c = self.clip.get(k).copied().unwrap_or(Vec3A::ONE);
-        (v / c).max_element() >= 0.98
-    }
+/// Whether a linear value is (nearly) clipped in the 8-bit input.
+#[inline]
+pub fn clipped(v: Vec3A) -> bool {
+    v.max_element() >= 0.98
 }
 
 fn lin(px: &[f32]) -> Vec3A {
@@ -131,7 +124,6 @@ impl Decomposition {
             hdr: self.hdr.clone(),
             room,
             sun: self.sun.map(|d| Vec3A::from(d).normalize()),
-            clip: vec![Vec3A::ONE; n],
         })
     }
 }

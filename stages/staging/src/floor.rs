@@ -27,12 +27,11 @@
 //! from the camera by furniture, whose albedo changes too, at its rendered irradiance.
 
 use crate::bounce::{bounce_factors, reflects, BounceOptions, FLOOR_BOUNCE_MAX, FLOOR_BOUNCE_MIN};
-use crate::components::{encode, radiance_at, Scene};
+use crate::components::{clipped, encode, radiance_at, Scene};
 use crate::edit::FloorMaterialEdit;
 use crate::error::StagingError;
 use crate::ggx::{floor_lobe_sample, schlick};
 use crate::irradiance::{pixel_points, EnvPatches, IrradianceField};
-use crate::lens::Lens;
 use crate::room::{dir_pixel, pixel_dir, Surface};
 use glam::Vec3A;
 use pano_core::Image;
@@ -77,9 +76,6 @@ pub struct FloorSettings {
     /// Whether the HDR map's light sources are rescaled by [`source_scale`] (measured on
     /// the dev split, `docs/staging.md`; off only to compare).
     pub fit_sources: bool,
-    /// The camera's lens gain, divided out of the panorama before the edit and put back
-    /// on its result ([`crate::lens`]); the identity leaves the panorama as it is.
-    pub lens: Lens,
 }
 
 impl Default for FloorSettings {
@@ -90,7 +86,6 @@ impl Default for FloorSettings {
             spec_samples: 32,
             bounce_rows: 32,
             fit_sources: true,
-            lens: Lens::default(),
         }
     }
 }
@@ -142,7 +137,7 @@ pub fn implied_albedo(sc: &Scene, e: &[Option<Vec3A>]) -> Option<Vec3A> {
     for (k, ek) in e.iter().enumerate() {
         let Some(ek) = *ek else { continue };
         let input = sc.a[k] + sc.s[k] + sc.p[k];
-        if sc.clipped(k, input) || ek.min_element() <= 1e-6 {
+        if clipped(input) || ek.min_element() <= 1e-6 {
             continue;
         }
         sum += sc.a[k].max(Vec3A::ZERO) * PI / ek;
@@ -182,7 +177,7 @@ pub fn source_scale(
     let mut groups: Vec<Vec<(f64, f64)>> = vec![Vec::new(); sc.room.wall_count() + 1];
     for (k, pt) in pts.iter().enumerate() {
         let input = sc.a[k] + sc.s[k] + sc.p[k];
-        if sc.clipped(k, input) {
+        if clipped(input) {
             continue;
         }
         let (g, ek, sk) = match (e.get(k).copied().flatten(), e_src.get(k).copied().flatten()) {
@@ -256,7 +251,7 @@ fn unclipped_sun(sc: &Scene, k: usize) -> Vec3A {
     // The diffuse (ambient + sun), not only the specular, reaches the clip: a clipped
     // highlight of a glossy floor is not sunlight.
     let diffuse = sc.a[k] + s;
-    if !sc.clipped(k, diffuse) || sc.hdr.data.len() < 3 * k + 3 {
+    if !clipped(diffuse) || sc.hdr.data.len() < 3 * k + 3 {
         return s;
     }
     let px = &sc.hdr.data[3 * k..3 * k + 3];
@@ -279,35 +274,8 @@ fn reflected_radiance(sc: &Scene, q: Vec3A, k: f32) -> Vec3A {
     radiance_at(&sc.hdr, q) * gain
 }
 
-/// Applies a new floor material: on the panorama with the lens's gain divided out
-/// ([`FloorSettings::lens`]), the gain put back on every staged component.
+/// Applies a new floor material.
 pub fn floor_material(
-    sc: &Scene,
-    edit: &FloorMaterialEdit,
-    tex: &Texture,
-    set: &FloorSettings,
-) -> Result<FloorResult, StagingError> {
-    edit.validate()?;
-    if set.lens.is_identity() {
-        return floor_material_linear(sc, edit, tex, set);
-    }
-    let flat = set.lens.remove(sc);
-    let mut r = floor_material_linear(&flat, edit, tex, set)?;
-    let g = set.lens.pixel_gains(sc.h, sc.w);
-    for (k, g) in g.iter().enumerate() {
-        r.ambient[k] *= *g;
-        r.sun[k] *= *g;
-        r.spec[k] *= *g;
-    }
-    let lin: Vec<Vec3A> = (0..sc.h * sc.w)
-        .map(|k| r.ambient[k] + r.sun[k] + r.spec[k])
-        .collect();
-    r.rgb = encode(&lin, sc.h, sc.w);
-    Ok(r)
-}
-
-/// [`floor_material`] on a panorama without lens gain.
-fn floor_material_linear(
     sc: &Scene,
     edit: &FloorMaterialEdit,
     tex: &Texture,

@@ -20,7 +20,6 @@ pub mod ggx;
 pub mod insert;
 pub mod irradiance;
 pub mod kinds;
-pub mod lens;
 pub mod mesh;
 pub mod metrics;
 pub mod room;
