@@ -129,7 +129,10 @@ fn kill_9_of_a_worker_mid_job_loses_nothing_and_matches_run() {
     }
     let dir = tmpdir("nats-kill");
     let input = dir.join("in");
-    write_panoramas(&input, 48, 128);
+    // Enough items that the kill lands mid-job on a quiet machine too: there, two workers
+    // finish 48 of these previews before the first status poll sees 4 of them done.
+    const N: u64 = 240;
+    write_panoramas(&input, N as usize, 128);
     let yaml = dir.join("p.yaml");
     pipeline(&yaml, &input, &dir.join("unused"));
     run_in_process(&yaml, &input, &dir.join("out-run"), &dir.join("state-run"));
@@ -146,14 +149,14 @@ fn kill_9_of_a_worker_mid_job_loses_nothing_and_matches_run() {
     c.worker("pk", "w3", &[]);
     let s = c.wait_end("pk", &job, LONG);
     assert_eq!(s["state"], "done", "{s:#}\n{}", c.logs());
-    assert_eq!(count(&s, "done"), 48, "each item counted once: {s:#}");
+    assert_eq!(count(&s, "done"), N, "each item counted once: {s:#}");
     assert_eq!(count(&s, "failed"), 0);
-    assert_eq!(count(&s, "settled"), 48);
-    assert_eq!(count(&s, "fed"), 48);
+    assert_eq!(count(&s, "settled"), N);
+    assert_eq!(count(&s, "fed"), N);
     let (a, b) = (tree(&dir.join("out-run")), tree(&out));
     assert_eq!(
         a.len(),
-        48 * 3,
+        N as usize * 3,
         "decode has no files; two previews and rgb per item"
     );
     assert!(
@@ -166,8 +169,8 @@ fn kill_9_of_a_worker_mid_job_loses_nothing_and_matches_run() {
     let again = c.submit("pk", &yaml, &input, &out);
     assert_eq!(again, job, "the same pipeline is the same job");
     let s = c.wait_end("pk", &job, LONG);
-    assert_eq!(count(&s, "skipped"), 48, "{s:#}");
-    assert_eq!(count(&s, "done"), 48, "{s:#}");
+    assert_eq!(count(&s, "skipped"), N, "{s:#}");
+    assert_eq!(count(&s, "done"), N, "{s:#}");
 }
 
 #[test]

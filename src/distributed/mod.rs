@@ -266,28 +266,32 @@ impl PoolHandles {
         delivery: Delivery,
     ) -> Result<PoolHandles, NatsError> {
         let js = jetstream::new(client);
-        let work = js
-            .get_or_create_stream(stream::Config {
+        let work = open_stream(
+            &js,
+            stream::Config {
                 name: layout.work_stream(),
                 subjects: vec![format!("{}.work.>", layout.pool)],
                 retention: stream::RetentionPolicy::WorkQueue,
                 storage: stream::StorageType::File,
                 duplicate_window: DUPLICATE_WINDOW,
                 ..Default::default()
-            })
-            .await
-            .map_err(op("creating the work stream"))?;
-        let events = js
-            .get_or_create_stream(stream::Config {
+            },
+            "creating the work stream",
+        )
+        .await?;
+        let events = open_stream(
+            &js,
+            stream::Config {
                 name: layout.events_stream(),
                 subjects: vec![format!("{}.events.>", layout.pool)],
                 retention: stream::RetentionPolicy::WorkQueue,
                 storage: stream::StorageType::File,
                 duplicate_window: DUPLICATE_WINDOW,
                 ..Default::default()
-            })
-            .await
-            .map_err(op("creating the events stream"))?;
+            },
+            "creating the events stream",
+        )
+        .await?;
         let bucket = |name: String, history: i64| kv::Config {
             bucket: name,
             history,
@@ -369,6 +373,29 @@ impl PoolHandles {
 /// history as messages per subject, rollups, direct gets, discard new) because that
 /// function first asks for the account's info, whose reply from a 2.9 server (Debian's
 /// nats-server) this client cannot parse.
+/// Opens a stream, creating it when missing. A pool and its workers open the same streams
+/// as they start, often at the same moment: when another process's create wins the race,
+/// the server may refuse this one (seen as "subjects overlap with an existing stream",
+/// code 10065, with the pool and a worker started together), and the stream the other
+/// process made is then the one to use.
+async fn open_stream(
+    js: &jetstream::Context,
+    cfg: stream::Config,
+    what: &'static str,
+) -> Result<stream::Stream, NatsError> {
+    let name = cfg.name.clone();
+    match js.get_or_create_stream(cfg).await {
+        Ok(s) => Ok(s),
+        Err(e) => match js.get_stream(&name).await {
+            Ok(s) => {
+                tracing::debug!(error = %e, stream = %name, "created meanwhile by another process");
+                Ok(s)
+            }
+            Err(_) => Err(op(what)(e)),
+        },
+    }
+}
+
 async fn open_kv(js: &jetstream::Context, cfg: kv::Config) -> Result<kv::Store, NatsError> {
     if let Ok(s) = js.get_key_value(cfg.bucket.clone()).await {
         return Ok(s);
