@@ -252,11 +252,12 @@ pub struct PoolHandles {
 /// The de-duplication window of both streams. It catches work published twice in quick
 /// succession (a feed resumed by a restarted pool, a batch re-sent after a lost ack), not
 /// the republishing of a message redelivered an ack wait later: the server keeps every
-/// message id of the window in memory (one per item and stage), ~190,000 ids at 1,600
-/// items/s of 4 stages with a 30 s window, when nats-server reached 177 MiB (at most 109 MiB
-/// with 10 s over 1,000,000 items; `deploy/SCALING.md`). A duplicate past the window costs
-/// repeated work, never a wrong count (an item settles once per feed, in the settle map).
-const DUPLICATE_WINDOW: Duration = Duration::from_secs(10);
+/// message id of the window in memory (one per item and stage), so its memory follows the
+/// throughput times the window. At 4,500 items/s of trivial stages, 10 s took nats-server
+/// to 176 MiB (57 MiB above its warm-up sample), 3 s to 89 MiB (11 MiB above;
+/// `deploy/SCALING.md`). A duplicate past the window costs repeated work, never a wrong
+/// count (an item settles once per feed, in the settle map).
+const DUPLICATE_WINDOW: Duration = Duration::from_secs(3);
 
 impl PoolHandles {
     /// Opens (creating when missing) the streams and buckets of a pool.
