@@ -660,7 +660,7 @@ type SweepScene = (Option<(f32, f32)>, Vec<SweepOutcome>);
 type SweepOutcome = (f32, f32, Option<f32>);
 
 impl PresenceSweep {
-    const THRESHOLDS: [f32; 5] = [0.03, 0.05, 0.08, 0.12, 0.2];
+    const THRESHOLDS: [f32; 7] = [0.01, 0.02, 0.03, 0.05, 0.08, 0.12, 0.2];
     const SHARES: [f32; 6] = [0.001, 0.005, 0.01, 0.02, 0.04, 0.08];
     const SCORES: [f32; 6] = [0.02, 0.05, 0.1, 0.15, 0.2, 0.3];
 
