@@ -369,11 +369,6 @@ impl PoolHandles {
     }
 }
 
-/// Opens a KV bucket, creating its stream when missing. The stream is created here with
-/// the settings of async-nats' own `create_key_value` (`KV_` stream, `$KV.` subjects,
-/// history as messages per subject, rollups, direct gets, discard new) because that
-/// function first asks for the account's info, whose reply from a 2.9 server (Debian's
-/// nats-server) this client cannot parse.
 /// Opens a stream, creating it when missing. A pool and its workers open the same streams
 /// as they start, often at the same moment: when another process's create wins the race,
 /// the server may refuse this one (seen as "subjects overlap with an existing stream",
@@ -397,6 +392,11 @@ async fn open_stream(
     }
 }
 
+/// Opens a KV bucket, creating its stream when missing. The stream is created here with
+/// the settings of async-nats' own `create_key_value` (`KV_` stream, `$KV.` subjects,
+/// history as messages per subject, rollups, direct gets, discard new) because that
+/// function first asks for the account's info, whose reply from a 2.9 server (Debian's
+/// nats-server) this client cannot parse.
 async fn open_kv(js: &jetstream::Context, cfg: kv::Config) -> Result<kv::Store, NatsError> {
     if let Ok(s) = js.get_key_value(cfg.bucket.clone()).await {
         return Ok(s);
@@ -418,10 +418,7 @@ async fn open_kv(js: &jetstream::Context, cfg: kv::Config) -> Result<kv::Store, 
         discard: stream::DiscardPolicy::New,
         ..Default::default()
     };
-    if let Err(e) = js.get_or_create_stream(stream).await {
-        // Another process may have created it meanwhile; the get below decides.
-        tracing::debug!(error = %e, bucket = %cfg.bucket, "creating a KV stream");
-    }
+    open_stream(js, stream, "creating a KV bucket's stream").await?;
     js.get_key_value(cfg.bucket.clone())
         .await
         .map_err(|e| NatsError::Op {

@@ -83,10 +83,15 @@ pub fn ambient_forward(net: &Net, x: &Tensor, darken_only: bool) -> Result<Tenso
     Ok((naive + delta.broadcast_mul(&mask)?)?)
 }
 
+/// Whether the shipped ambient stage applies the shading ratio ([`AmbientNet`]'s default,
+/// and the `ambient` kind's): the one place that choice is made.
+pub const SHADING_RATIO_BY_DEFAULT: bool = false;
+
 /// The ambient network ready for inference, optionally with the shading-ratio estimate
 /// ([`crate::shading_ratio`]) replacing its output on the unsaturated sunlit pixels.
 ///
-/// Defaults (the shipped stage): darken-only, without the shading ratio. Chosen on the
+/// Defaults (the shipped stage, [`SHADING_RATIO_BY_DEFAULT`]): darken-only, without the
+/// shading ratio. Chosen on the
 /// development splits (seeds 7100 and 7200, 20 + 40 rooms, 8 + 29 sunny) by the smaller of
 /// the two margins over naive `I_diff - I_sunl` (inside the truly sunlit region, over the
 /// image), summed over both splits (`models/README.md`, "Removal"). The choice follows the
@@ -121,7 +126,7 @@ impl AmbientNet {
         }
         Ok(AmbientNet {
             net,
-            ratio: None,
+            ratio: SHADING_RATIO_BY_DEFAULT.then(RatioParams::default),
             darken_only: true,
         })
     }

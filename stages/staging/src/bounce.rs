@@ -18,7 +18,7 @@
 //! edit's source scale, tried here too, made the dev split's bounce worse).
 
 use crate::components::{sample_field, Scene};
-use crate::irradiance::EnvPatches;
+use crate::irradiance::{EnvPatches, WindowGroups};
 use crate::room::{dir_pixel, pixel_dir};
 use glam::Vec3A;
 use pano_core::resize::resize_area;
@@ -37,7 +37,7 @@ pub const BOUNCE_MAX: f32 = 2.0;
 
 /// How [`bounce_factors`] gathers the unedited irradiance and bounds the factor.
 #[derive(Clone, Copy, Debug)]
-pub struct BounceOptions {
+pub struct BounceOptions<'a> {
     /// Gather `E` from the diffuse part of the map only: each pixel's HDR radiance times
     /// its `(A + S) / (A + S + P)`, so that specular reflections (of windows, on a glossy
     /// floor) are not counted as light the room reflects diffusely.
@@ -45,19 +45,19 @@ pub struct BounceOptions {
     /// Bounds of the per-channel factor.
     pub min: f32,
     pub max: f32,
-    /// Gather `E` with windows of a uniform sky and ground radiance
+    /// Gather `E` with windows of a uniform sky and ground radiance, these
     /// ([`EnvPatches::with_window_halves`]), as the room's radiosity sees them.
-    pub window_halves: bool,
+    pub window_halves: Option<&'a WindowGroups>,
 }
 
-impl Default for BounceOptions {
+impl Default for BounceOptions<'_> {
     /// The sun edit's settings (`docs/staging.md`): the map as it is, `[0.5, 2]`.
     fn default() -> Self {
         BounceOptions {
             diffuse_only: false,
             min: BOUNCE_MIN,
             max: BOUNCE_MAX,
-            window_halves: false,
+            window_halves: None,
         }
     }
 }
@@ -119,8 +119,8 @@ pub fn bounce_factors(sc: &Scene, delta: &[Vec3A], rows: usize, opt: &BounceOpti
     // Patch geometry (the grid's pixels cast to the room).
     let mut geo = Vec::with_capacity(gh * gw);
     let mut env = EnvPatches::new(&sc.hdr, Some(&sc.class), &sc.room, gh);
-    if opt.window_halves {
-        env = env.with_window_halves(&sc.hdr, &sc.class, &sc.room);
+    if let Some(groups) = opt.window_halves {
+        env = env.with_window_halves(groups);
     }
     let mut idx = 0;
     for k in 0..gh * gw {
@@ -167,7 +167,7 @@ pub fn bounce_factors(sc: &Scene, delta: &[Vec3A], rows: usize, opt: &BounceOpti
         .map(|k| px(&l_img, k).max(Vec3A::ZERO))
         .collect();
     let dl0: Vec<Vec3A> = (0..gh * gw).map(|k| px(&d_img, k)).collect();
-    let e = gather(&l, opt.window_halves);
+    let e = gather(&l, opt.window_halves.is_some());
     // Reflectance over pi of each patch, after the edit.
     let refl: Vec<Vec3A> = (0..gh * gw)
         .map(|k| {

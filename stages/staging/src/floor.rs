@@ -31,7 +31,7 @@ use crate::components::{clipped, encode, radiance_at, Scene};
 use crate::edit::FloorMaterialEdit;
 use crate::error::StagingError;
 use crate::ggx::{floor_lobe_sample, schlick};
-use crate::irradiance::{pixel_points, EnvPatches, IrradianceField};
+use crate::irradiance::{pixel_points, window_halves, EnvPatches, IrradianceField};
 use crate::room::{dir_pixel, pixel_dir, Surface};
 use glam::Vec3A;
 use pano_core::Image;
@@ -281,9 +281,11 @@ pub fn floor_material(
     tex: &Texture,
     set: &FloorSettings,
 ) -> Result<FloorResult, StagingError> {
+    edit.validate()?;
     let (h, w) = (sc.h, sc.w);
+    let halves = window_halves(&sc.hdr, &sc.class, &sc.room);
     let env = EnvPatches::new(&sc.hdr, Some(&sc.class), &sc.room, set.env_rows)
-        .with_window_halves(&sc.hdr, &sc.class, &sc.room);
+        .with_window_halves(&halves);
     let field = IrradianceField::for_scene(sc, &env, set.grid_step);
     let pts = pixel_points(sc);
     let ang = PI / h as f32;
@@ -400,7 +402,7 @@ pub fn floor_material(
             diffuse_only: true,
             min: FLOOR_BOUNCE_MIN,
             max: FLOOR_BOUNCE_MAX,
-            window_halves: true,
+            window_halves: Some(&halves),
         },
     );
     let mut sun: Vec<f32> = floor

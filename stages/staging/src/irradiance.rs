@@ -107,9 +107,9 @@ impl EnvPatches {
     /// means of the panorama's window pixels above and below the camera's horizon, pooled
     /// over the windows that face the same way (parallel walls see the same outdoors).
     /// Window patches then take them instead of the distant lookup; a window whose view
-    /// lacks one half keeps the lookup.
-    pub fn with_window_halves(mut self, hdr: &Image, class: &[u8], room: &Room) -> EnvPatches {
-        let groups = window_halves(hdr, class, room);
+    /// lacks one half keeps the lookup. `groups` is [`window_halves`] of the panorama (it
+    /// does not depend on the patch grid: one edit computes it once for all its grids).
+    pub fn with_window_halves(mut self, groups: &WindowGroups) -> EnvPatches {
         let halves = self
             .patches
             .iter()
@@ -118,7 +118,7 @@ impl EnvPatches {
                 if !win {
                     return None;
                 }
-                halves_of(&groups, p.n)
+                halves_of(groups, p.n)
             })
             .collect();
         self.halves = Some(halves);

@@ -5,7 +5,7 @@
 //! `ambient` and writes the 8-bit, exactly additive `ambient.png` and `sunlight.png`
 //! (`sunlight = diffuse - ambient`).
 
-use crate::ambient::AmbientNet;
+use crate::ambient::{AmbientNet, SHADING_RATIO_BY_DEFAULT};
 use crate::components::additive_8bit;
 use crate::net::{sha256_file, Net};
 use crate::shading_ratio::RatioParams;
@@ -24,9 +24,9 @@ pub struct AmbientParams {
     /// semantics and coarse sun direction) when it is wired.
     pub coarse_region: bool,
     /// Replace the network's output by the shading-ratio estimate on the unsaturated
-    /// sunlit pixels (`pano_learn::shading_ratio`). Off by default: with the shipped
-    /// effects and diffuse networks it loses inside the sunlit region on a development
-    /// split ([`AmbientNet`]).
+    /// sunlit pixels (`pano_learn::shading_ratio`). Default
+    /// [`SHADING_RATIO_BY_DEFAULT`] (off: with the shipped effects and diffuse networks it
+    /// loses inside the sunlit region on a development split, [`AmbientNet`]).
     pub shading_ratio: bool,
     /// The network may only darken the naive estimate `I_diff - I_sunl`
     /// ([`AmbientNet::darken_only`]).
@@ -40,7 +40,7 @@ impl Default for AmbientParams {
         AmbientParams {
             model: "models/ambient.safetensors".into(),
             coarse_region: true,
-            shading_ratio: false,
+            shading_ratio: SHADING_RATIO_BY_DEFAULT,
             darken_only: true,
             precision: Precision::default(),
         }
