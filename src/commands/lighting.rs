@@ -57,7 +57,9 @@ pub struct EvalArgs {
     /// (light-source) reflection for the second specular recall figure.
     #[arg(long, default_value_t = 0.1)]
     strong_spec: f32,
-    /// Write coarse_spec.png, coarse_sun.png and sun.json per scene to
+    /// Write coarse_spec.png, coarse_sun.png, sun.json, the semantic map searched
+    /// (semantic.png) and the sunlight luminance searched (sunlight_luminance.png, 8-bit)
+    /// per scene to
     /// OUT/gt_semantics/<scene_id>/ (and OUT/pred_semantics/<scene_id>/).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -79,10 +81,19 @@ pub struct EvalArgs {
     min_sunlit_fraction: Option<f32>,
     #[arg(long)]
     min_score: Option<f32>,
+    /// End to end: window pixels whose predicted sunlight luminance exceeds this are
+    /// relabelled before the searches (default: the `sun_direction` kind's; 0 turns it off).
+    #[arg(long)]
+    window_sunlit_threshold: Option<f32>,
     /// With --end-to-end: also print presence accuracy and direction errors over a grid of
     /// presence parameters (for choosing them on a development split, never the test split).
     #[arg(long)]
     presence_sweep: bool,
+    /// With --end-to-end: two more diagnostic rows that swap the window class between the
+    /// predicted and the ground-truth semantics (predicted room with ground-truth windows,
+    /// ground-truth room with predicted windows), to tell window errors from room errors.
+    #[arg(long)]
+    window_swap: bool,
     /// Print JSON instead of the table.
     #[arg(long)]
     json: bool,
@@ -300,6 +311,11 @@ fn evaluate(
         write("coarse_spec.png", encode_mask_png(&spec_mask)?)?;
         write("coarse_sun.png", encode_mask_png(&sun_mask)?)?;
         write("sun.json", report.to_json()?)?;
+        write("semantic.png", io::encode_gray8(sem)?)?;
+        let lum = sc
+            .sunlight
+            .map(|&v| (v.clamp(0.0, 1.0) * 255.0).round() as u8);
+        write("sunlight_luminance.png", io::encode_gray8(&lum)?)?;
     }
     Ok(())
 }
@@ -455,6 +471,20 @@ fn load_scene(args: &EvalArgs, synth: Option<&Synth>, k: u64) -> anyhow::Result<
     }
 }
 
+/// `base` with its window class taken from `windows`: pixels that `windows` labels window
+/// become window, and `base`'s window pixels that `windows` does not label window take
+/// `windows`' label there.
+fn with_windows_of(base: &Grid<u8>, windows: &Grid<u8>) -> Grid<u8> {
+    use pano_core::semantic::WINDOW;
+    let mut out = base.clone();
+    for (o, &w) in out.data.iter_mut().zip(&windows.data) {
+        if w == WINDOW || *o == WINDOW {
+            *o = w;
+        }
+    }
+    out
+}
+
 /// `panodecomp eval-lighting`.
 pub fn eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
     if args.count == 0 {
@@ -484,6 +514,8 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
     // Diagnostic: the predicted sunlight searched on the ground-truth semantics, which
     // separates the two sources of the end-to-end error (not a product figure).
     let mut e2e_gt_sem = Accumulator::default();
+    let mut e2e_gt_windows = Accumulator::default();
+    let mut e2e_pred_windows = Accumulator::default();
     let e2e_models = if args.end_to_end {
         let p = args.models.join("effects.safetensors");
         Some((
@@ -507,6 +539,9 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
         }
         .fine()
     };
+    let e2e_window_threshold = args
+        .window_sunlit_threshold
+        .unwrap_or(SunDirectionParams::default().window_sunlit_threshold);
     let mut sweep = PresenceSweep::default();
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     for k in 0..args.count {
@@ -566,9 +601,16 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
             let mut pred_sc = sc.clone();
             pred_sc.sunlight = e.sunlight.luminance();
             let out_e2e = args.out.as_ref().map(|o| o.join("end_to_end"));
+            // As the `sun_direction` kind does: window labels on predicted sunlight are
+            // relabelled, and both searches run on the relabelled map.
+            let refined = pano_lighting::sunlit_windows::unlabel_sunlit_windows(
+                &m.semantic,
+                &pred_sc.sunlight,
+                e2e_window_threshold,
+            );
             evaluate(
                 &pred_sc,
-                &m.semantic,
+                &refined,
                 args.strong_spec,
                 &e2e_fine,
                 out_e2e.as_deref(),
@@ -582,8 +624,26 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
                 None,
                 &mut e2e_gt_sem,
             )?;
+            if args.window_swap {
+                evaluate(
+                    &pred_sc,
+                    &with_windows_of(&refined, &sc.semantic),
+                    args.strong_spec,
+                    &e2e_fine,
+                    None,
+                    &mut e2e_gt_windows,
+                )?;
+                evaluate(
+                    &pred_sc,
+                    &with_windows_of(&sc.semantic, &refined),
+                    args.strong_spec,
+                    &e2e_fine,
+                    None,
+                    &mut e2e_pred_windows,
+                )?;
+            }
             if args.presence_sweep {
-                sweep.add(&pred_sc, &m.semantic)?;
+                sweep.add(&pred_sc, &refined)?;
             }
         }
         if !args.json {
@@ -607,6 +667,14 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
             sources.push(e2e.finish("end to end: predicted semantics + predicted sunlight"));
             sources
                 .push(e2e_gt_sem.finish("diagnostic: ground-truth semantics + predicted sunlight"));
+            if args.window_swap {
+                sources.push(e2e_gt_windows.finish(
+                    "diagnostic: predicted semantics with ground-truth windows + predicted sunlight",
+                ));
+                sources.push(e2e_pred_windows.finish(
+                    "diagnostic: ground-truth semantics with predicted windows + predicted sunlight",
+                ));
+            }
         }
     }
     let report = EvalReport {

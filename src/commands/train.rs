@@ -10,7 +10,7 @@ use super::provenance::{data_seeds, load_init, record_trained, refuse_held_out, 
 use anyhow::{bail, Context};
 use pano_core::semantic::NAMES;
 use pano_learn::data::{load_scenes, read_real_hdr, real_hdr_paths};
-use pano_learn::eval::{evaluate, format_iou, EvalModels, EvalReport};
+use pano_learn::eval::{evaluate, format_confusion, format_iou, EvalModels, EvalReport};
 use pano_learn::hdr::{hdr_loss, synthetic_pairs, HdrEstimator, HdrParams};
 use pano_learn::net::{sha256_file, Net, NetSpec};
 use pano_learn::real_labels::load_real_set;
@@ -119,6 +119,10 @@ struct SemanticArgs {
     w_trans: f32,
     #[arg(long, default_value_t = 1.0)]
     w_reg: f32,
+    /// Student: weight of a supervised cross-entropy on the ground-truth panorama labels
+    /// (synthetic scenes only; 0 is the paper's unlabelled student).
+    #[arg(long, default_value_t = 0.0)]
+    w_sup: f32,
 }
 
 #[derive(clap::Args)]
@@ -258,6 +262,8 @@ fn train_semantic(a: SemanticArgs) -> anyhow::Result<ExitCode> {
             crop: a.crop,
             w_trans: a.w_trans,
             w_reg: a.w_reg,
+            w_sup: a.w_sup,
+            class_weights: class_weights(&scenes),
         };
         let run = run_for(c, "semantic_student", a.student_steps, c.lr * 0.5);
         let s = run_training(
@@ -342,6 +348,9 @@ pub struct EvalArgs {
     /// Folders searched for the labelled real panoramas.
     #[arg(long, default_value = "../shared/data/real")]
     real_images: Vec<PathBuf>,
+    /// Also print the student + post-processing confusion matrix of each split.
+    #[arg(long)]
+    confusion: bool,
 }
 
 #[derive(clap::Subcommand)]
@@ -366,7 +375,7 @@ fn optional_net(p: PathBuf) -> anyhow::Result<Option<Net>> {
 }
 
 /// Prints one evaluation's tables.
-fn print_report(title: &str, r: &EvalReport) {
+fn print_report(title: &str, r: &EvalReport, confusion: bool) {
     println!(
         "{title}: {} panoramas of {}x{} ({:.0} s)",
         r.scenes, r.size.0, r.size.1, r.seconds
@@ -386,6 +395,9 @@ fn print_report(title: &str, r: &EvalReport) {
         if let Some(rep) = rep {
             println!("{}", format_iou(name, rep));
         }
+    }
+    if let (true, Some(rep)) = (confusion, &r.student_post) {
+        println!("student + post, confusion:\n{}", format_confusion(rep));
     }
     if let Some(h) = &r.hdr {
         println!(
@@ -462,7 +474,11 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<ExitCode> {
             .transpose()?,
     };
     let r = evaluate(&scenes, &m, !a.no_voting)?;
-    print_report(&format!("held-out split {}", data.display()), &r);
+    print_report(
+        &format!("held-out split {}", data.display()),
+        &r,
+        a.confusion,
+    );
     // The hand-labelled real development set, at the size of the held-out split.
     let real = if a.real_labels.is_dir() {
         let (real_scenes, missing) =
@@ -485,6 +501,7 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<ExitCode> {
                     a.real_labels.display()
                 ),
                 &rr,
+                a.confusion,
             );
             Some(rr)
         }

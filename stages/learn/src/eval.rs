@@ -180,3 +180,19 @@ pub fn format_iou(name: &str, r: &IouReport) -> String {
     ));
     s
 }
+
+/// A text table of a report's row-normalised confusion matrix (% of each ground-truth
+/// class's pixels, by predicted class).
+pub fn format_confusion(r: &IouReport) -> String {
+    let mut s = format!("{:<22}", "gt \\ predicted %");
+    for (n, _) in &r.per_class {
+        s.push_str(&format!(" {n:>6}"));
+    }
+    for ((n, _), row) in r.per_class.iter().zip(&r.confusion) {
+        s.push_str(&format!("\n{n:<22}"));
+        for v in row {
+            s.push_str(&format!(" {:>6.1}", 100.0 * v));
+        }
+    }
+    s
+}

@@ -17,6 +17,9 @@ pub struct IouReport {
     pub per_class: Vec<(String, Option<f64>)>,
     pub miou: f64,
     pub pixel_accuracy: f64,
+    /// Row-normalised confusion: `confusion[g][p]` is the share of ground-truth class `g`'s
+    /// pixels predicted as `p` (rows of absent classes are zero).
+    pub confusion: Vec<Vec<f64>>,
 }
 
 impl Confusion {
@@ -49,8 +52,19 @@ impl Confusion {
             }
             per_class.push((name.to_string(), iou));
         }
+        let confusion = self
+            .counts
+            .iter()
+            .map(|row| {
+                let n: u64 = row.iter().sum();
+                row.iter()
+                    .map(|&k| if n > 0 { k as f64 / n as f64 } else { 0.0 })
+                    .collect()
+            })
+            .collect();
         IouReport {
             per_class,
+            confusion,
             miou: if n > 0 { sum / n as f64 } else { 0.0 },
             pixel_accuracy: if total > 0 {
                 diag as f64 / total as f64

@@ -5,8 +5,13 @@
 //! `L = w_trans * CE(f_tea(Phi(I)), Phi(f_stu(I))) + w_reg * CE(f_tea(I), f_stu(I))`,
 //! each pixel's cross-entropy weighted by the teacher's confidence. `Phi` is the
 //! perspective warp, a gather of panorama pixels, so the gradient flows through it.
+//!
+//! On synthetic panoramas, whose labels are exact, the student may add a supervised term
+//! `w_sup * CE(y, f_stu(I))` against the ground-truth panorama labels `y`, with the
+//! teacher's class weights (`StudentParams::w_sup`; 0, the paper's unlabelled student, by
+//! default). Ground truth is used for training only, as everywhere.
 
-use crate::augment::{gain, roll_flip_image};
+use crate::augment::{gain, roll_flip_grid, roll_flip_image};
 use crate::data::{batch, input_tensor, pano_elevation, Scene};
 use crate::error::{LearnError, Result};
 use crate::loss::{argmax_confidence, weighted_cross_entropy};
@@ -38,6 +43,16 @@ pub struct StudentParams {
     pub crop: usize,
     pub w_trans: f32,
     pub w_reg: f32,
+    /// Weight of the supervised term on the ground-truth panorama labels (0: none).
+    #[serde(default)]
+    pub w_sup: f32,
+    /// Per-class weights of the supervised term (the teacher's, [`class_weights`]).
+    #[serde(default = "unit_weights")]
+    pub class_weights: [f32; NUM_CLASSES],
+}
+
+fn unit_weights() -> [f32; NUM_CLASSES] {
+    [1.0; NUM_CLASSES]
 }
 
 /// Per-class weights `clamp(sqrt(median_freq / freq), 0.5, 4)` from ground-truth maps.
@@ -112,6 +127,7 @@ pub fn student_loss(
     let mut gather = Vec::new();
     let mut tr_labels = Vec::new();
     let mut tr_conf = Vec::new();
+    let mut sup_labels = Vec::new();
     // The elevation channel of the first panorama; all of them must have its size.
     let mut pano_el: Option<(usize, usize, Vec<f32>)> = None;
     for b in 0..p.batch {
@@ -127,6 +143,9 @@ pub fn student_loss(
             &roll_flip_image(&s.rgb, shift, flip),
             rng.random_range(0.7f32..1.3),
         );
+        if p.w_sup > 0.0 {
+            sup_labels.extend(roll_flip_grid(&s.semantic, shift, flip).data);
+        }
         let x = input_tensor(&img, student.spec.elevation_input.then_some(&el[..]))?;
         let (l, c) = argmax_confidence(&teacher.infer(&x)?)?;
         reg_labels.extend(l);
@@ -151,7 +170,16 @@ pub fn student_loss(
     let idx = Tensor::from_vec(gather, n, &Device::Cpu)?;
     let warped = flat.index_select(&idx, 0)?;
     let trans = weighted_cross_entropy(&warped, &tr_labels, &tr_conf)?;
-    Ok(((trans * p.w_trans as f64)? + (reg * p.w_reg as f64)?)?)
+    let unsup = ((trans * p.w_trans as f64)? + (reg * p.w_reg as f64)?)?;
+    if p.w_sup <= 0.0 {
+        return Ok(unsup);
+    }
+    let weights: Vec<f32> = sup_labels
+        .iter()
+        .map(|&c| p.class_weights.get(c as usize).copied().unwrap_or(1.0))
+        .collect();
+    let sup = weighted_cross_entropy(&flat, &sup_labels, &weights)?;
+    Ok((unsup + (sup * p.w_sup as f64)?)?)
 }
 
 /// A stable digest of the training set (scene ids), for the manifest.

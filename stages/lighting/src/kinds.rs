@@ -5,8 +5,11 @@
 //! - `sun_direction`: the fine sun search (1°, floor and walls) against a `sunlight` image
 //!   (the `effects` stage's prediction in the main pipeline, never ground truth), seeded by
 //!   the optional coarse candidates, deciding whether direct sunlight is present (`sun.json`;
-//!   port `sun`).
+//!   port `sun`). Window labels on pixels the sunlight lights are relabelled first
+//!   ([`crate::sunlit_windows`]); when that changes the map and the optional `image` port is
+//!   wired, the coarse candidates are searched again on the relabelled map.
 
+use crate::sunlit_windows::unlabel_sunlit_windows;
 use crate::{
     coarse_spec_mask, encode_mask_png, CoarseParams, FineParams, SpecMaskParams, SunCandidate,
     SunMaskParams, SunReport, SunSearch,
@@ -148,7 +151,14 @@ pub struct SunDirectionParams {
     pub min_sunlit_fraction: f32,
     /// Present only when the best direction's score reaches this.
     pub min_score: f32,
+    /// Window pixels whose sunlight luminance (8-bit sRGB scale, 0..1) exceeds this are
+    /// relabelled before the search ([`crate::sunlit_windows`]); 0 turns it off.
+    pub window_sunlit_threshold: f32,
 }
+
+/// Default of [`SunDirectionParams::window_sunlit_threshold`], chosen on the development
+/// split of seed 7200 (`eval-lighting --end-to-end`); see models/README.md.
+pub const WINDOW_SUNLIT_THRESHOLD: f32 = 0.16;
 
 impl Default for SunDirectionParams {
     fn default() -> Self {
@@ -158,6 +168,7 @@ impl Default for SunDirectionParams {
             sunlit_threshold: f.sunlit_threshold,
             min_sunlit_fraction: f.min_sunlit_fraction,
             min_score: f.min_score,
+            window_sunlit_threshold: WINDOW_SUNLIT_THRESHOLD,
         }
     }
 }
@@ -184,7 +195,7 @@ impl Kind for SunDirectionKind {
         "sun_direction"
     }
     fn version(&self) -> u32 {
-        3
+        4
     }
     fn description(&self) -> &'static str {
         "fine (1 deg) sun direction search against a sunlight image, floor and walls (sun.json)"
@@ -194,6 +205,7 @@ impl Kind for SunDirectionKind {
             Port::new("semantic", ArtifactType::Labels),
             Port::new("sunlight", ArtifactType::Image),
             Port::optional("sun_coarse", ArtifactType::Json),
+            Port::optional("image", ArtifactType::Image),
         ]
     }
     fn outputs(&self) -> Vec<Port> {
@@ -207,6 +219,7 @@ impl Kind for SunDirectionKind {
             ("sunlit_threshold", p.sunlit_threshold),
             ("min_sunlit_fraction", p.min_sunlit_fraction),
             ("min_score", p.min_score),
+            ("window_sunlit_threshold", p.window_sunlit_threshold),
         ] {
             if !(0.0..=1.0).contains(&v) {
                 return Err(format!("{name} must be 0..1 (got {v})"));
@@ -226,15 +239,26 @@ struct SunDirection {
 impl Stage for SunDirection {
     fn process(&mut self, input: &StageInput<'_>) -> Result<Artifacts, StageError> {
         let sem = decode_grid_u8(input.get("semantic")?, "@semantic").map_err(failed)?;
-        let sunlight = decode_image(input.get("sunlight")?, "@sunlight").map_err(failed)?;
-        let coarse: Vec<SunCandidate> = match input.get("sun_coarse") {
+        let sunlight = decode_image(input.get("sunlight")?, "@sunlight")
+            .map_err(failed)?
+            .luminance();
+        let mut coarse: Vec<SunCandidate> = match input.get("sun_coarse") {
             Ok(b) => serde_json::from_slice(b).map_err(failed)?,
             Err(_) => Vec::new(),
         };
-        let report = match SunSearch::new(&sem) {
-            Ok(search) => search
-                .fine(&sunlight.luminance(), &coarse, &self.p.fine())
-                .map_err(failed)?,
+        let refined = unlabel_sunlit_windows(&sem, &sunlight, self.p.window_sunlit_threshold);
+        let report = match SunSearch::new(&refined) {
+            Ok(search) => {
+                if let (true, Ok(b)) = (refined.data != sem.data, input.get("image")) {
+                    let img = decode_image(b, "@image").map_err(failed)?;
+                    coarse = search
+                        .coarse(&img, &CoarseParams::default())
+                        .map_err(failed)?;
+                }
+                search
+                    .fine(&sunlight, &coarse, &self.p.fine())
+                    .map_err(failed)?
+            }
             Err(_) => SunReport {
                 present: false,
                 elevation_deg: 90.0,

@@ -29,6 +29,7 @@ pub mod samples;
 pub mod search;
 pub mod spec_mask;
 pub mod sun_mask;
+pub mod sunlit_windows;
 pub mod wall_smoothing;
 
 pub use encode::{encode_mask_png, mask_from_gray8};
