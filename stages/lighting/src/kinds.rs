@@ -16,7 +16,8 @@ use crate::{
 };
 use pano_contract::artifacts::{decode_grid_u8, decode_image, encode_grid_u8};
 use pano_contract::{failed, ArtifactType, Artifacts, Kind, Port, Stage, StageError, StageInput};
-use pano_core::Grid;
+use crate::LightingError;
+use pano_core::{Grid, Image};
 use serde::{Deserialize, Serialize};
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -236,37 +237,53 @@ struct SunDirection {
     p: SunDirectionParams,
 }
 
+/// The `sun_direction` kind's search as a library call, on predictions only: window
+/// labels on `sunlight` (luminance) are relabelled ([`unlabel_sunlit_windows`]); when that
+/// changes the map (or `coarse` is empty) and `image` is given, the coarse candidates are
+/// searched on the relabelled map (default [`CoarseParams`]), otherwise `coarse` seeds the
+/// fine search. A map without floor gives an absent sun.
+pub fn find_sun(
+    sem: &Grid<u8>,
+    sunlight: &Grid<f32>,
+    image: Option<&Image>,
+    mut coarse: Vec<SunCandidate>,
+    p: &SunDirectionParams,
+) -> Result<SunReport, LightingError> {
+    let refined = unlabel_sunlit_windows(sem, sunlight, p.window_sunlit_threshold);
+    let search = match SunSearch::new(&refined) {
+        Ok(s) => s,
+        Err(LightingError::Room(_)) => {
+            return Ok(SunReport {
+                present: false,
+                elevation_deg: 90.0,
+                azimuth_deg: 0.0,
+                score: 0.0,
+                coarse,
+            })
+        }
+        Err(e) => return Err(e),
+    };
+    if let (true, Some(img)) = (coarse.is_empty() || refined.data != sem.data, image) {
+        coarse = search.coarse(img, &CoarseParams::default())?;
+    }
+    search.fine(sunlight, &coarse, &p.fine())
+}
+
 impl Stage for SunDirection {
     fn process(&mut self, input: &StageInput<'_>) -> Result<Artifacts, StageError> {
         let sem = decode_grid_u8(input.get("semantic")?, "@semantic").map_err(failed)?;
         let sunlight = decode_image(input.get("sunlight")?, "@sunlight")
             .map_err(failed)?
             .luminance();
-        let mut coarse: Vec<SunCandidate> = match input.get("sun_coarse") {
+        let coarse: Vec<SunCandidate> = match input.get("sun_coarse") {
             Ok(b) => serde_json::from_slice(b).map_err(failed)?,
             Err(_) => Vec::new(),
         };
-        let refined = unlabel_sunlit_windows(&sem, &sunlight, self.p.window_sunlit_threshold);
-        let report = match SunSearch::new(&refined) {
-            Ok(search) => {
-                if let (true, Ok(b)) = (refined.data != sem.data, input.get("image")) {
-                    let img = decode_image(b, "@image").map_err(failed)?;
-                    coarse = search
-                        .coarse(&img, &CoarseParams::default())
-                        .map_err(failed)?;
-                }
-                search
-                    .fine(&sunlight, &coarse, &self.p.fine())
-                    .map_err(failed)?
-            }
-            Err(_) => SunReport {
-                present: false,
-                elevation_deg: 90.0,
-                azimuth_deg: 0.0,
-                score: 0.0,
-                coarse,
-            },
+        let image = match input.get("image") {
+            Ok(b) => Some(decode_image(b, "@image").map_err(failed)?),
+            Err(_) => None,
         };
+        let report = find_sun(&sem, &sunlight, image.as_ref(), coarse, &self.p).map_err(failed)?;
         let json = report.to_json().map_err(failed)?;
         Ok(Artifacts::new()
             .with("@sun", json.clone())
