@@ -3,7 +3,7 @@
 //! - on four held-out synthetic rooms (seed 9001, rendered here at 256x512 with light
 //!   sampling, with the CC0 textures and outdoor panoramas of `../shared/data` when
 //!   present, as the training data was), the post-processed student and the voting
-//!   baseline with the same post-processing;
+//!   baseline with the same post-processing, and the student beats the baseline;
 //! - on the hand-labelled real development set (`data/real_labels`, images from
 //!   `../shared/data/real`; skipped with a message when absent);
 //! - the HDR network's log error beats the LDR image's, overall and where it clips.
@@ -63,6 +63,12 @@ fn committed_models_segment_held_out_rooms() {
     let (st, vote) = (miou(&r.student_post), miou(&r.voting_post));
     assert!(st > STUDENT_SYNTH_BAR, "student+post mIoU {st:.3}");
     assert!(vote > VOTING_SYNTH_BAR, "voting+post mIoU {vote:.3}");
+    // The paper's claim, on synthetic rooms: the student beats voting with the same
+    // post-processing (measured 0.741 against 0.691).
+    assert!(
+        st > vote + STUDENT_OVER_VOTING_SYNTH,
+        "student+post {st:.3} against voting+post {vote:.3}"
+    );
     let h = r.hdr.expect("hdr");
     assert!(h.log_rmse < h.log_rmse_ldr, "{h:?}");
     assert!(h.log_rmse_saturated < h.log_rmse_ldr_saturated, "{h:?}");
@@ -88,7 +94,8 @@ fn committed_models_on_the_real_development_set() {
 
 // Bars: the figures measured by these tests for the committed models, minus a margin of
 // 3 points (see models/README.md for the full evaluation).
-const STUDENT_SYNTH_BAR: f64 = 0.66; // measured 0.694
+const STUDENT_SYNTH_BAR: f64 = 0.71; // measured 0.741 (session 13's student)
 const VOTING_SYNTH_BAR: f64 = 0.66; // measured 0.691
-const STUDENT_REAL_BAR: f64 = 0.22; // measured 0.254
+const STUDENT_OVER_VOTING_SYNTH: f64 = 0.02; // measured 0.050
+const STUDENT_REAL_BAR: f64 = 0.29; // measured 0.320 (session 13's student)
 const VOTING_REAL_BAR: f64 = 0.31; // measured 0.344
