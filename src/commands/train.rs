@@ -10,9 +10,10 @@ use super::provenance::{data_seeds, load_init, record_trained, refuse_held_out, 
 use anyhow::{bail, Context};
 use pano_core::semantic::NAMES;
 use pano_learn::data::{load_scenes, read_real_hdr, real_hdr_paths};
-use pano_learn::eval::{evaluate, format_confusion, format_iou, EvalModels, EvalReport};
+use pano_learn::eval::{evaluate_with, format_confusion, format_iou, EvalModels, EvalReport};
 use pano_learn::hdr::{hdr_loss, synthetic_pairs, HdrEstimator, HdrParams};
 use pano_learn::net::{sha256_file, Net, NetSpec};
+use pano_learn::postprocess::PostParams;
 use pano_learn::real_labels::load_real_set;
 use pano_learn::segment::Segmenter;
 use pano_learn::train_semantic::{
@@ -351,6 +352,10 @@ pub struct EvalArgs {
     /// Also print the student + post-processing confusion matrix of each split.
     #[arg(long)]
     confusion: bool,
+    /// Post-processing: lamp pixels need an estimated HDR luminance above this (default:
+    /// the `semantic` stage's).
+    #[arg(long)]
+    lamp_hdr_threshold: Option<f32>,
 }
 
 #[derive(clap::Subcommand)]
@@ -409,7 +414,7 @@ fn print_report(title: &str, r: &EvalReport, confusion: bool) {
                 .unwrap_or("-".into())
         };
         println!(
-            "lamp IoU: student {}, student refined by HDR>2 {}, HDR>2 alone {}",
+            "lamp IoU: student {}, student refined by the HDR lamp rule {}, the HDR rule alone {}",
             f(h.lamp_iou_student),
             f(h.lamp_iou_refined),
             f(h.lamp_iou_hdr_only)
@@ -473,7 +478,12 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<ExitCode> {
             .map(HdrEstimator::new)
             .transpose()?,
     };
-    let r = evaluate(&scenes, &m, !a.no_voting)?;
+    let post = PostParams {
+        lamp_hdr_threshold: a
+            .lamp_hdr_threshold
+            .unwrap_or(PostParams::default().lamp_hdr_threshold),
+    };
+    let r = evaluate_with(&scenes, &m, !a.no_voting, &post)?;
     print_report(
         &format!("held-out split {}", data.display()),
         &r,
@@ -494,7 +504,7 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<ExitCode> {
             eprintln!("real dev set: no labelled image found: skipped");
             None
         } else {
-            let rr = evaluate(&real_scenes, &m, !a.no_voting)?;
+            let rr = evaluate_with(&real_scenes, &m, !a.no_voting, &post)?;
             print_report(
                 &format!(
                     "real development set {} (hand labels)",

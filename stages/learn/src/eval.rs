@@ -1,7 +1,7 @@
 //! The held-out evaluation: per-class IoU and mIoU of the student (raw and
 //! post-processed), of the teacher applied directly to the panorama and of the 14-view
 //! voting baseline (raw and with the same post-processing as the student); HDR log-RMSE (against the LDR-as-HDR baseline) and the IoU of lamp
-//! masks (student lamps, lamps refined by the estimated HDR, and the HDR > 2 mask); the
+//! masks (student lamps, lamps refined by the estimated HDR, and the estimated-HDR mask of the lamp rule); the
 //! wall-distance and ceiling-height errors of the layout from the predicted semantics.
 
 use crate::data::Scene;
@@ -35,9 +35,9 @@ pub struct HdrReport {
     pub log_rmse_ldr_saturated: f64,
     /// IoU of the ground-truth lamp mask and: the student's lamp pixels,
     pub lamp_iou_student: Option<f64>,
-    /// the student's lamps kept where the estimated HDR exceeds 2,
+    /// the student's lamps kept where the estimated HDR exceeds the lamp rule's threshold,
     pub lamp_iou_refined: Option<f64>,
-    /// the estimated-HDR > 2 mask alone (bright windows included).
+    /// the estimated-HDR mask of the lamp rule alone (bright windows included).
     pub lamp_iou_hdr_only: Option<f64>,
 }
 
@@ -71,7 +71,19 @@ fn add(a: &mut (u64, u64), b: (u64, u64)) {
 }
 
 /// Evaluates on `scenes` (at their own size); `voting` also runs the 14-view baseline.
+/// Post-processing with the default [`PostParams`] (the `semantic` stage's).
 pub fn evaluate(scenes: &[Scene], m: &EvalModels, voting: bool) -> Result<EvalReport> {
+    evaluate_with(scenes, m, voting, &PostParams::default())
+}
+
+/// [`evaluate`] with other post-processing parameters (for choosing them on a
+/// development split).
+pub fn evaluate_with(
+    scenes: &[Scene],
+    m: &EvalModels,
+    voting: bool,
+    post_params: &PostParams,
+) -> Result<EvalReport> {
     let t0 = Instant::now();
     let first = scenes
         .first()
@@ -85,7 +97,6 @@ pub fn evaluate(scenes: &[Scene], m: &EvalModels, voting: bool) -> Result<EvalRe
     let (mut ss, mut ss_ldr, mut ns) = (0.0f64, 0.0f64, 0u64);
     let (mut l_stu, mut l_ref, mut l_hdr) = ((0, 0), (0, 0), (0, 0));
     let (mut lay_err, mut ceil_err) = (Vec::new(), Vec::new());
-    let post_params = PostParams::default();
     for s in scenes {
         let gt_lamp = class_mask(&s.semantic, LAMP);
         let est_hdr = match (&m.hdr, &s.hdr) {
@@ -112,7 +123,7 @@ pub fn evaluate(scenes: &[Scene], m: &EvalModels, voting: bool) -> Result<EvalRe
         if let Some(st) = &m.student {
             let (pred, _) = st.segment_pano(&s.rgb)?;
             c_stu.add(&s.semantic, &pred);
-            let post = postprocess(&pred, est_hdr.as_ref(), &post_params);
+            let post = postprocess(&pred, est_hdr.as_ref(), post_params);
             c_post.add(&s.semantic, &post);
             add(&mut l_stu, mask_overlap(&class_mask(&pred, LAMP), &gt_lamp));
             add(&mut l_ref, mask_overlap(&class_mask(&post, LAMP), &gt_lamp));
@@ -130,7 +141,7 @@ pub fn evaluate(scenes: &[Scene], m: &EvalModels, voting: bool) -> Result<EvalRe
             if voting {
                 let vote = te.segment_by_voting(&s.rgb)?;
                 c_vote.add(&s.semantic, &vote);
-                let post = postprocess(&vote, est_hdr.as_ref(), &post_params);
+                let post = postprocess(&vote, est_hdr.as_ref(), post_params);
                 c_vote_post.add(&s.semantic, &post);
             }
         }

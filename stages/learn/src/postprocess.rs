@@ -1,7 +1,7 @@
 //! Post-processing of a predicted semantic map (the paper's rules): no floor in the top
 //! half and no ceiling in the bottom half; the floor is one region, connected across the
 //! seam (the largest wrap-aware component; the others are relabelled); lamp pixels are kept
-//! only where the estimated HDR luminance exceeds a threshold (2 in camera units).
+//! only where the estimated HDR luminance exceeds a threshold (1.5 in camera units).
 //! Removed pixels take the most frequent valid class among their neighbours.
 
 use pano_core::filters::{largest_component, Connectivity};
@@ -15,10 +15,16 @@ pub struct PostParams {
     pub lamp_hdr_threshold: f32,
 }
 
+/// Default of [`PostParams::lamp_hdr_threshold`]. Chosen on the dev split (seed 7100) with
+/// the session-13 student (`panodecomp eval --lamp-hdr-threshold`): lamp IoU 82.6 at 1.5
+/// against 75.5 at 2 (the estimated HDR of the synthetic lamps lies between 2 and 3, so 3
+/// removes almost all of them).
+pub const LAMP_HDR_THRESHOLD: f32 = 1.5;
+
 impl Default for PostParams {
     fn default() -> Self {
         PostParams {
-            lamp_hdr_threshold: 2.0,
+            lamp_hdr_threshold: LAMP_HDR_THRESHOLD,
         }
     }
 }

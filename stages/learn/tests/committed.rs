@@ -64,7 +64,7 @@ fn committed_models_segment_held_out_rooms() {
     assert!(st > STUDENT_SYNTH_BAR, "student+post mIoU {st:.3}");
     assert!(vote > VOTING_SYNTH_BAR, "voting+post mIoU {vote:.3}");
     // The paper's claim, on synthetic rooms: the student beats voting with the same
-    // post-processing (measured 0.741 against 0.691).
+    // post-processing (measured 0.755 against 0.704).
     assert!(
         st > vote + STUDENT_OVER_VOTING_SYNTH,
         "student+post {st:.3} against voting+post {vote:.3}"
@@ -94,8 +94,8 @@ fn committed_models_on_the_real_development_set() {
 
 // Bars: the figures measured by these tests for the committed models, minus a margin of
 // 3 points (see models/README.md for the full evaluation).
-const STUDENT_SYNTH_BAR: f64 = 0.71; // measured 0.741 (session 13's student)
-const VOTING_SYNTH_BAR: f64 = 0.66; // measured 0.691
-const STUDENT_OVER_VOTING_SYNTH: f64 = 0.02; // measured 0.050
+X
+const VOTING_SYNTH_BAR: f64 = 0.66; // measured 0.704
+const STUDENT_OVER_VOTING_SYNTH: f64 = 0.02; // measured 0.051
 const STUDENT_REAL_BAR: f64 = 0.29; // measured 0.320 (session 13's student)
 const VOTING_REAL_BAR: f64 = 0.31; // measured 0.344

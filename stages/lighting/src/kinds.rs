@@ -10,13 +10,13 @@
 //!   wired, the coarse candidates are searched again on the relabelled map.
 
 use crate::sunlit_windows::unlabel_sunlit_windows;
+use crate::LightingError;
 use crate::{
     coarse_spec_mask, encode_mask_png, CoarseParams, FineParams, SpecMaskParams, SunCandidate,
     SunMaskParams, SunReport, SunSearch,
 };
 use pano_contract::artifacts::{decode_grid_u8, decode_image, encode_grid_u8};
 use pano_contract::{failed, ArtifactType, Artifacts, Kind, Port, Stage, StageError, StageInput};
-use crate::LightingError;
 use pano_core::{Grid, Image};
 use serde::{Deserialize, Serialize};
 

@@ -34,7 +34,7 @@ impl Default for SemanticParams {
             model: "models/semantic_student.safetensors".into(),
             precision: Precision::default(),
             postprocess: true,
-            lamp_hdr_threshold: 2.0,
+            lamp_hdr_threshold: crate::postprocess::LAMP_HDR_THRESHOLD,
         }
     }
 }
