@@ -94,7 +94,7 @@ fn committed_models_on_the_real_development_set() {
 
 // Bars: the figures measured by these tests for the committed models, minus a margin of
 // 3 points (see models/README.md for the full evaluation).
-X
+const STUDENT_SYNTH_BAR: f64 = 0.71; // measured 0.755 (session 13's student, lamp rule 1.5)
 const VOTING_SYNTH_BAR: f64 = 0.66; // measured 0.704
 const STUDENT_OVER_VOTING_SYNTH: f64 = 0.02; // measured 0.051
 const STUDENT_REAL_BAR: f64 = 0.29; // measured 0.320 (session 13's student)
