@@ -280,7 +280,7 @@ pub struct EvalEffectsArgs {
 }
 
 /// The rows of Table 1: (row label, model file stem or None for the coarse masks).
-const ROWS: [(&str, Option<&str>); 10] = [
+const ROWS: [(&str, Option<&str>); 11] = [
     ("coarse masks", None),
     ("no GAN (masks as labels)", Some("effects_no_gan")),
     ("GAN, no overlap D", Some("effects_no_overlap")),
@@ -290,6 +290,7 @@ const ROWS: [(&str, Option<&str>); 10] = [
     ("hybrid", Some("effects_hybrid")),
     ("supervised, mirror + mask", Some("effects_supervised_mm")),
     ("... mask weight 1", Some("effects_supervised_mmk")),
+    ("... wider, 320 rooms", Some("effects_supervised_mmw")),
     ("shipped (effects)", Some("effects")),
 ];
 
@@ -300,6 +301,7 @@ fn paper(row: usize) -> Option<(f64, f64)> {
         Some((8.7, 19.9)),
         Some((34.6, 30.0)),
         Some((38.9, 47.2)),
+        None,
         None,
         None,
         None,
