@@ -38,8 +38,8 @@ stages:
     kind: effects             # image <- input; provides spec, sunlight
     params: { height: 128 }
   - id: sun
-    kind: sun_direction       # semantic <- semantic, sunlight <- effects, sun_coarse <- masks, image <- input
-                              # (window labels on predicted sunlight relabelled, then both searches)
+    kind: sun_direction       # semantic <- semantic, sunlight <- effects, sun_coarse <- masks
+                              # (window labels on predicted sunlight relabelled first)
   - id: diffuse
     kind: diffuse             # image <- input, spec <- effects
   - id: ambient

@@ -23,7 +23,8 @@ use std::process::ExitCode;
 
 /// The held-out synthetic split: never used for training.
 use super::provenance::HELD_OUT_SEED;
-use pano_lighting::kinds::SunDirectionParams;
+use pano_lighting::kinds::{find_sun, SunDirectionParams};
+use pano_lighting::sunlit_windows::unlabel_sunlit_windows;
 const DEFAULT_TEXTURES: &str = "../shared/data/textures";
 
 #[derive(clap::Args)]
@@ -82,7 +83,7 @@ pub struct EvalArgs {
     #[arg(long)]
     min_score: Option<f32>,
     /// End to end: window pixels whose predicted sunlight luminance exceeds this are
-    /// relabelled before the searches (default: the `sun_direction` kind's; 0 turns it off).
+    /// relabelled before the fine search (default: the `sun_direction` kind's; 0 turns it off).
     #[arg(long)]
     window_sunlit_threshold: Option<f32>,
     /// With --end-to-end: also print presence accuracy and direction errors over a grid of
@@ -237,12 +238,23 @@ struct Accumulator {
     failed: Vec<String>,
 }
 
+/// The fine search a row runs.
+#[derive(Clone, Copy)]
+enum Fine<'a> {
+    /// The search alone, on the map as given.
+    Search(&'a FineParams),
+    /// The `sun_direction` stage's search ([`find_sun`]: sunlit windows relabelled first),
+    /// seeded by the coarse candidates of the map as given, as the `coarse_masks` stage
+    /// seeds it in the pipeline.
+    Stage(&'a SunDirectionParams),
+}
+
 /// Runs masks and searches of one scene with one semantic map and adds them up.
 fn evaluate(
     sc: &EvalScene,
     sem: &Grid<u8>,
     strong_spec: f32,
-    fine: &FineParams,
+    fine: Fine<'_>,
     out: Option<&Path>,
     acc: &mut Accumulator,
 ) -> anyhow::Result<()> {
@@ -258,9 +270,11 @@ fn evaluate(
     let cands = search
         .coarse(&sc.rgb, &CoarseParams::default())
         .with_context(|| format!("{}: coarse search", sc.id))?;
-    let report = search
-        .fine(&sc.sunlight, &cands, fine)
-        .with_context(|| format!("{}: fine search", sc.id))?;
+    let report = match fine {
+        Fine::Search(p) => search.fine(&sc.sunlight, &cands, p),
+        Fine::Stage(p) => find_sun(sem, &sc.sunlight, cands.clone(), p),
+    }
+    .with_context(|| format!("{}: fine search", sc.id))?;
     let spec_mask = coarse_spec_mask(sem, &SpecMaskParams::default());
     let sun_mask = search.sunlight_mask(&cands, &SunMaskParams::default());
     acc.spec.add(&MaskCounts::compare(&spec_mask, &sc.gt_spec));
@@ -311,7 +325,11 @@ fn evaluate(
         write("coarse_spec.png", encode_mask_png(&spec_mask)?)?;
         write("coarse_sun.png", encode_mask_png(&sun_mask)?)?;
         write("sun.json", report.to_json()?)?;
-        write("semantic.png", io::encode_gray8(sem)?)?;
+        let searched = match fine {
+            Fine::Search(_) => sem.clone(),
+            Fine::Stage(p) => unlabel_sunlit_windows(sem, &sc.sunlight, p.window_sunlit_threshold),
+        };
+        write("semantic.png", io::encode_gray8(&searched)?)?;
         let lum = sc
             .sunlight
             .map(|&v| (v.clamp(0.0, 1.0) * 255.0).round() as u8);
@@ -529,19 +547,19 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
     } else {
         None
     };
-    let e2e_fine = {
+    let e2e_stage = {
         let d = SunDirectionParams::default();
         SunDirectionParams {
             sunlit_threshold: args.sunlit_threshold.unwrap_or(d.sunlit_threshold),
             min_sunlit_fraction: args.min_sunlit_fraction.unwrap_or(d.min_sunlit_fraction),
             min_score: args.min_score.unwrap_or(d.min_score),
+            window_sunlit_threshold: args
+                .window_sunlit_threshold
+                .unwrap_or(d.window_sunlit_threshold),
             ..d
         }
-        .fine()
     };
-    let e2e_window_threshold = args
-        .window_sunlit_threshold
-        .unwrap_or(SunDirectionParams::default().window_sunlit_threshold);
+    let e2e_fine = e2e_stage.fine();
     let mut sweep = PresenceSweep::default();
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     for k in 0..args.count {
@@ -568,7 +586,7 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
             &sc,
             &sc.semantic,
             args.strong_spec,
-            &FineParams::default(),
+            Fine::Search(&FineParams::default()),
             out_gt.as_deref(),
             &mut gt,
         )?;
@@ -589,7 +607,7 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
                 &sc,
                 &sem,
                 args.strong_spec,
-                &FineParams::default(),
+                Fine::Search(&FineParams::default()),
                 out_pred.as_deref(),
                 &mut pred,
             )?;
@@ -601,26 +619,27 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
             let mut pred_sc = sc.clone();
             pred_sc.sunlight = e.sunlight.luminance();
             let out_e2e = args.out.as_ref().map(|o| o.join("end_to_end"));
-            // As the `sun_direction` kind does: window labels on predicted sunlight are
-            // relabelled, and both searches run on the relabelled map.
-            let refined = pano_lighting::sunlit_windows::unlabel_sunlit_windows(
-                &m.semantic,
-                &pred_sc.sunlight,
-                e2e_window_threshold,
-            );
+            // The pipeline's path: coarse candidates on the predicted map (`coarse_masks`),
+            // then the `sun_direction` stage's search.
             evaluate(
                 &pred_sc,
-                &refined,
+                &m.semantic,
                 args.strong_spec,
-                &e2e_fine,
+                Fine::Stage(&e2e_stage),
                 out_e2e.as_deref(),
                 &mut e2e,
             )?;
+            // The map that search sees, for the diagnostics below.
+            let refined = unlabel_sunlit_windows(
+                &m.semantic,
+                &pred_sc.sunlight,
+                e2e_stage.window_sunlit_threshold,
+            );
             evaluate(
                 &pred_sc,
                 &sc.semantic,
                 args.strong_spec,
-                &e2e_fine,
+                Fine::Search(&e2e_fine),
                 None,
                 &mut e2e_gt_sem,
             )?;
@@ -629,7 +648,7 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
                     &pred_sc,
                     &with_windows_of(&refined, &sc.semantic),
                     args.strong_spec,
-                    &e2e_fine,
+                    Fine::Search(&e2e_fine),
                     None,
                     &mut e2e_gt_windows,
                 )?;
@@ -637,7 +656,7 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
                     &pred_sc,
                     &with_windows_of(&sc.semantic, &refined),
                     args.strong_spec,
-                    &e2e_fine,
+                    Fine::Search(&e2e_fine),
                     None,
                     &mut e2e_pred_windows,
                 )?;

@@ -77,6 +77,14 @@ pub fn class_weights(scenes: &[Scene]) -> [f32; NUM_CLASSES] {
     w
 }
 
+/// Each pixel's loss weight: its class's (1 for ids past the table).
+fn label_weights(labels: &[u8], class_weights: &[f32; NUM_CLASSES]) -> Vec<f32> {
+    labels
+        .iter()
+        .map(|&c| class_weights.get(c as usize).copied().unwrap_or(1.0))
+        .collect()
+}
+
 fn pick<'a>(scenes: &'a [Scene], rng: &mut impl Rng) -> Result<&'a Scene> {
     if scenes.is_empty() {
         return Err(LearnError::Data("no training scenes".into()));
@@ -106,11 +114,7 @@ pub fn teacher_loss(
         labels.extend(sem.map(|g| g.data).unwrap_or_default());
     }
     let logits = net.forward(&batch(&xs)?)?;
-    let weights: Vec<f32> = labels
-        .iter()
-        .map(|&c| p.class_weights.get(c as usize).copied().unwrap_or(1.0))
-        .collect();
-    weighted_cross_entropy(&logits, &labels, &weights)
+    weighted_cross_entropy(&logits, &labels, &label_weights(&labels, &p.class_weights))
 }
 
 /// One student step's loss (see the module doc). `teacher` is used without gradients.
@@ -174,11 +178,11 @@ pub fn student_loss(
     if p.w_sup <= 0.0 {
         return Ok(unsup);
     }
-    let weights: Vec<f32> = sup_labels
-        .iter()
-        .map(|&c| p.class_weights.get(c as usize).copied().unwrap_or(1.0))
-        .collect();
-    let sup = weighted_cross_entropy(&flat, &sup_labels, &weights)?;
+    let sup = weighted_cross_entropy(
+        &flat,
+        &sup_labels,
+        &label_weights(&sup_labels, &p.class_weights),
+    )?;
     Ok((unsup + (sup * p.w_sup as f64)?)?)
 }
 

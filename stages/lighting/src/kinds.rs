@@ -6,8 +6,7 @@
 //!   (the `effects` stage's prediction in the main pipeline, never ground truth), seeded by
 //!   the optional coarse candidates, deciding whether direct sunlight is present (`sun.json`;
 //!   port `sun`). Window labels on pixels the sunlight lights are relabelled first
-//!   ([`crate::sunlit_windows`]); when that changes the map and the optional `image` port is
-//!   wired, the coarse candidates are searched again on the relabelled map.
+//!   ([`crate::sunlit_windows`]).
 
 use crate::sunlit_windows::unlabel_sunlit_windows;
 use crate::LightingError;
@@ -17,7 +16,7 @@ use crate::{
 };
 use pano_contract::artifacts::{decode_grid_u8, decode_image, encode_grid_u8};
 use pano_contract::{failed, ArtifactType, Artifacts, Kind, Port, Stage, StageError, StageInput};
-use pano_core::{Grid, Image};
+use pano_core::Grid;
 use serde::{Deserialize, Serialize};
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -196,7 +195,9 @@ impl Kind for SunDirectionKind {
         "sun_direction"
     }
     fn version(&self) -> u32 {
-        4
+        // 4: window labels on sunlight relabelled; 5: the coarse candidates no longer
+        // searched again (they only give the direction reported when no sun is found).
+        5
     }
     fn description(&self) -> &'static str {
         "fine (1 deg) sun direction search against a sunlight image, floor and walls (sun.json)"
@@ -206,7 +207,6 @@ impl Kind for SunDirectionKind {
             Port::new("semantic", ArtifactType::Labels),
             Port::new("sunlight", ArtifactType::Image),
             Port::optional("sun_coarse", ArtifactType::Json),
-            Port::optional("image", ArtifactType::Image),
         ]
     }
     fn outputs(&self) -> Vec<Port> {
@@ -238,35 +238,29 @@ struct SunDirection {
 }
 
 /// The `sun_direction` kind's search as a library call, on predictions only: window
-/// labels on `sunlight` (luminance) are relabelled ([`unlabel_sunlit_windows`]); when that
-/// changes the map (or `coarse` is empty) and `image` is given, the coarse candidates are
-/// searched on the relabelled map (default [`CoarseParams`]), otherwise `coarse` seeds the
-/// fine search. A map without floor gives an absent sun.
+/// labels on `sunlight` (luminance) are relabelled ([`unlabel_sunlit_windows`]), then the
+/// fine search runs on the relabelled map. The fine search scans every direction; the
+/// `coarse` candidates (the `coarse_masks` stage's, on the map as predicted) only give the
+/// direction reported when it finds nothing and are copied into the report. A map without
+/// floor gives an absent sun.
 pub fn find_sun(
     sem: &Grid<u8>,
     sunlight: &Grid<f32>,
-    image: Option<&Image>,
-    mut coarse: Vec<SunCandidate>,
+    coarse: Vec<SunCandidate>,
     p: &SunDirectionParams,
 ) -> Result<SunReport, LightingError> {
     let refined = unlabel_sunlit_windows(sem, sunlight, p.window_sunlit_threshold);
-    let search = match SunSearch::new(&refined) {
-        Ok(s) => s,
-        Err(LightingError::Room(_)) => {
-            return Ok(SunReport {
-                present: false,
-                elevation_deg: 90.0,
-                azimuth_deg: 0.0,
-                score: 0.0,
-                coarse,
-            })
-        }
-        Err(e) => return Err(e),
-    };
-    if let (true, Some(img)) = (coarse.is_empty() || refined.data != sem.data, image) {
-        coarse = search.coarse(img, &CoarseParams::default())?;
+    match SunSearch::new(&refined) {
+        Ok(search) => search.fine(sunlight, &coarse, &p.fine()),
+        Err(LightingError::Room(_)) => Ok(SunReport {
+            present: false,
+            elevation_deg: 90.0,
+            azimuth_deg: 0.0,
+            score: 0.0,
+            coarse,
+        }),
+        Err(e) => Err(e),
     }
-    search.fine(sunlight, &coarse, &p.fine())
 }
 
 impl Stage for SunDirection {
@@ -279,11 +273,7 @@ impl Stage for SunDirection {
             Ok(b) => serde_json::from_slice(b).map_err(failed)?,
             Err(_) => Vec::new(),
         };
-        let image = match input.get("image") {
-            Ok(b) => Some(decode_image(b, "@image").map_err(failed)?),
-            Err(_) => None,
-        };
-        let report = find_sun(&sem, &sunlight, image.as_ref(), coarse, &self.p).map_err(failed)?;
+        let report = find_sun(&sem, &sunlight, coarse, &self.p).map_err(failed)?;
         let json = report.to_json().map_err(failed)?;
         Ok(Artifacts::new()
             .with("@sun", json.clone())

@@ -76,12 +76,12 @@ mod tests {
     }
 
     /// The analytic box room with its sun patches labelled window, as a segmentation
-    /// network does: the fine search loses the sun, and finds it again on the relabelled
-    /// map.
+    /// network does: the `sun_direction` stage's search ([`crate::kinds::find_sun`]) loses
+    /// the sun without the relabelling, and finds it with the default threshold.
     #[test]
-    fn the_sun_search_recovers_the_sun_once_sunlit_false_windows_are_relabelled() {
+    fn the_stage_search_recovers_the_sun_once_sunlit_false_windows_are_relabelled() {
         use crate::box_scene::BoxScene;
-        use crate::{FineParams, SunSearch};
+        use crate::kinds::{find_sun, SunDirectionParams};
         use pano_core::geometry;
         let scene = BoxScene::example();
         let truth = geometry::report_angles_to_dir(35.0, 12.0);
@@ -92,26 +92,26 @@ mod tests {
                 *c = WINDOW;
             }
         }
-        let error_with = |sem: &Grid<u8>| {
-            let rep = SunSearch::new(sem)
-                .expect("search")
-                .fine(&r.sunlight, &[], &FineParams::default())
-                .expect("fine");
+        let error_with = |threshold: f32| {
+            let p = SunDirectionParams {
+                window_sunlit_threshold: threshold,
+                ..Default::default()
+            };
+            let rep = find_sun(&corrupted, &r.sunlight, Vec::new(), &p).expect("search");
             (
                 rep.present,
                 geometry::angle_between_deg(rep.direction(), truth),
             )
         };
-        let (present, err) = error_with(&corrupted);
+        let (present, err) = error_with(0.0);
         assert!(
             !present || err > 10.0,
-            "corrupted map still found the sun ({err} deg)"
+            "without relabelling the sun was found ({err} deg)"
         );
-        let refined = unlabel_sunlit_windows(&corrupted, &r.sunlight, 0.16);
-        let (present, err) = error_with(&refined);
+        let (present, err) = error_with(SunDirectionParams::default().window_sunlit_threshold);
         assert!(
             present && err <= 2.0,
-            "relabelled map: present {present}, {err} deg"
+            "relabelled: present {present}, {err} deg"
         );
     }
 }
