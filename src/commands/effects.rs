@@ -279,37 +279,37 @@ pub struct EvalEffectsArgs {
     real: PathBuf,
 }
 
-/// The rows of Table 1: (row label, model file stem or None for the coarse masks).
-const ROWS: [(&str, Option<&str>); 11] = [
-    ("coarse masks", None),
-    ("no GAN (masks as labels)", Some("effects_no_gan")),
-    ("GAN, no overlap D", Some("effects_no_overlap")),
-    ("full GAN (paper)", Some("effects_full")),
-    ("supervised", Some("effects_supervised")),
-    ("supervised, effect-weighted", Some("effects_supervised_w")),
-    ("hybrid", Some("effects_hybrid")),
-    ("supervised, mirror + mask", Some("effects_supervised_mm")),
-    ("... mask weight 1", Some("effects_supervised_mmk")),
-    ("... wider, 320 rooms", Some("effects_supervised_mmw")),
-    ("shipped (effects)", Some("effects")),
-];
-
-/// The paper's figures on real ZInD (spec, sunlight), per row.
-fn paper(row: usize) -> Option<(f64, f64)> {
-    [
-        Some((6.7, 3.0)),
+/// The rows of Table 1: (row label, model file stem or None for the coarse masks, the
+/// paper's figures on real ZInD as (spec, sunlight) where it has the row).
+const ROWS: [(&str, Option<&str>, Option<(f64, f64)>); 11] = [
+    ("coarse masks", None, Some((6.7, 3.0))),
+    (
+        "no GAN (masks as labels)",
+        Some("effects_no_gan"),
         Some((8.7, 19.9)),
+    ),
+    (
+        "GAN, no overlap D",
+        Some("effects_no_overlap"),
         Some((34.6, 30.0)),
-        Some((38.9, 47.2)),
+    ),
+    ("full GAN (paper)", Some("effects_full"), Some((38.9, 47.2))),
+    ("supervised", Some("effects_supervised"), None),
+    (
+        "supervised, effect-weighted",
+        Some("effects_supervised_w"),
         None,
+    ),
+    ("hybrid", Some("effects_hybrid"), None),
+    (
+        "supervised, mirror + mask",
+        Some("effects_supervised_mm"),
         None,
-        None,
-        None,
-        None,
-        None,
-        None,
-    ][row]
-}
+    ),
+    ("... mask weight 1", Some("effects_supervised_mmk"), None),
+    ("... wider, 320 rooms", Some("effects_supervised_mmw"), None),
+    ("shipped (effects)", Some("effects"), None),
+];
 
 /// Score maps (spec, sunlight) of one scene under one method.
 fn scores(
@@ -391,7 +391,7 @@ pub fn eval(a: EvalEffectsArgs) -> anyhow::Result<ExitCode> {
         "{:<26} {:>7} {:>6} {:>7} {:>6} | {:>9} {:>9} | {:>11}",
         "method", "spec", "t", "sun", "t", "spec@dev", "sun@dev", "paper s/l"
     );
-    for (k, (label, stem)) in ROWS.iter().enumerate() {
+    for (label, stem, paper) in ROWS.iter() {
         let net = match stem {
             None => None,
             Some(st) => {
@@ -434,7 +434,7 @@ pub fn eval(a: EvalEffectsArgs) -> anyhow::Result<ExitCode> {
             },
             fmt(at_dev.map(|x| x.0)),
             fmt(at_dev.map(|x| x.1)),
-            paper(k)
+            paper
                 .map(|(s, l)| format!("{s} / {l}"))
                 .unwrap_or_else(|| "-".into())
         );
