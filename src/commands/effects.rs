@@ -279,36 +279,72 @@ pub struct EvalEffectsArgs {
     real: PathBuf,
 }
 
-/// The rows of Table 1: (row label, model file stem or None for the coarse masks, the
-/// paper's figures on real ZInD as (spec, sunlight) where it has the row).
-const ROWS: [(&str, Option<&str>, Option<(f64, f64)>); 11] = [
-    ("coarse masks", None, Some((6.7, 3.0))),
-    (
-        "no GAN (masks as labels)",
-        Some("effects_no_gan"),
-        Some((8.7, 19.9)),
-    ),
-    (
-        "GAN, no overlap D",
-        Some("effects_no_overlap"),
-        Some((34.6, 30.0)),
-    ),
-    ("full GAN (paper)", Some("effects_full"), Some((38.9, 47.2))),
-    ("supervised", Some("effects_supervised"), None),
-    (
-        "supervised, effect-weighted",
-        Some("effects_supervised_w"),
-        None,
-    ),
-    ("hybrid", Some("effects_hybrid"), None),
-    (
-        "supervised, mirror + mask",
-        Some("effects_supervised_mm"),
-        None,
-    ),
-    ("... mask weight 1", Some("effects_supervised_mmk"), None),
-    ("... wider, 320 rooms", Some("effects_supervised_mmw"), None),
-    ("shipped (effects)", Some("effects"), None),
+/// One row of Table 1.
+struct Row {
+    label: &'static str,
+    /// Model file stem, or `None` for the coarse masks.
+    stem: Option<&'static str>,
+    /// The paper's figures on real ZInD (spec, sunlight), where it has the row.
+    paper: Option<(f64, f64)>,
+}
+
+/// The rows of Table 1.
+const ROWS: [Row; 11] = [
+    Row {
+        label: "coarse masks",
+        stem: None,
+        paper: Some((6.7, 3.0)),
+    },
+    Row {
+        label: "no GAN (masks as labels)",
+        stem: Some("effects_no_gan"),
+        paper: Some((8.7, 19.9)),
+    },
+    Row {
+        label: "GAN, no overlap D",
+        stem: Some("effects_no_overlap"),
+        paper: Some((34.6, 30.0)),
+    },
+    Row {
+        label: "full GAN (paper)",
+        stem: Some("effects_full"),
+        paper: Some((38.9, 47.2)),
+    },
+    Row {
+        label: "supervised",
+        stem: Some("effects_supervised"),
+        paper: None,
+    },
+    Row {
+        label: "supervised, effect-weighted",
+        stem: Some("effects_supervised_w"),
+        paper: None,
+    },
+    Row {
+        label: "hybrid",
+        stem: Some("effects_hybrid"),
+        paper: None,
+    },
+    Row {
+        label: "supervised, mirror + mask",
+        stem: Some("effects_supervised_mm"),
+        paper: None,
+    },
+    Row {
+        label: "... mask weight 1",
+        stem: Some("effects_supervised_mmk"),
+        paper: None,
+    },
+    Row {
+        label: "... wider, 320 rooms",
+        stem: Some("effects_supervised_mmw"),
+        paper: None,
+    },
+    Row {
+        label: "shipped (effects)",
+        stem: Some("effects"),
+        paper: None,
+    },
 ];
 
 /// Score maps (spec, sunlight) of one scene under one method.
@@ -391,7 +427,7 @@ pub fn eval(a: EvalEffectsArgs) -> anyhow::Result<ExitCode> {
         "{:<26} {:>7} {:>6} {:>7} {:>6} | {:>9} {:>9} | {:>11}",
         "method", "spec", "t", "sun", "t", "spec@dev", "sun@dev", "paper s/l"
     );
-    for (label, stem, paper) in ROWS.iter() {
+    for Row { label, stem, paper } in ROWS.iter() {
         let net = match stem {
             None => None,
             Some(st) => {
