@@ -50,6 +50,11 @@ pub struct SynthArgs {
     /// Sub-pixel rays per axis.
     #[arg(long, default_value_t = 2)]
     supersampling: usize,
+    /// Share of the scenes drawn as large open spaces (halls, open-plan floors: 4.8-22 m,
+    /// ceilings up to 5.8 m, more windows and lamps). 0 renders every recorded split as it
+    /// was; the training sets of issue 13 use 0.2 (`pano_synth::generate::HALL_FRACTION`).
+    #[arg(long, default_value_t = 0.0)]
+    hall_fraction: f64,
     /// GGX reflection rays per sub-pixel ray on glossy floors (default 8, 4 above 512 rows).
     #[arg(long)]
     spec_samples: Option<usize>,
@@ -118,6 +123,7 @@ pub fn run(args: SynthArgs) -> anyhow::Result<ExitCode> {
     cfg.textures_dir = textures_dir(&args.textures);
     cfg.outdoor_dir = data_dir(&args.outdoor, DEFAULT_OUTDOOR);
     cfg.supersampling = args.supersampling;
+    cfg.hall_fraction = args.hall_fraction;
     if let Some(n) = args.spec_samples {
         cfg.spec_samples = n;
     }

@@ -9,12 +9,48 @@ use crate::scene::{
     CameraParams, Door, Emitter, Lamp, LampMount, Rect, Rgb, SceneDesc, Sun, Wall, Window,
 };
 use crate::texture::Texture;
-use rand::Rng;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::sync::Arc;
 
 /// Number of stratified directions sampling the sun disk.
 pub const SUN_SAMPLES: usize = 32;
+
+/// The share of scenes drawn as a large open space (a hall, an open-plan floor, a loft)
+/// instead of a 3-8 m room, for the training sets of issue 13 (`synth --hall-fraction`):
+/// real panoramas show floors that reach close to the horizon and high ceilings, which the
+/// renderer's rooms never did (`docs/real_semantic_sheet.png`). The renderer's default is 0,
+/// so that every split recorded before halls existed renders again as it was.
+pub const HALL_FRACTION: f64 = 0.2;
+
+/// A large open space's scale on the drawn room: its plan, its height, and the extra
+/// windows and ceiling lamps a space of that size has.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Hall {
+    pub plan: f64,
+    pub height: f64,
+    pub extra_windows: usize,
+    pub extra_lamps: usize,
+}
+
+/// Whether scene `salt` is a large open space (with probability `fraction`), and its
+/// scale. It is drawn from its own stream, so that the other scenes of a run draw exactly
+/// what they draw without halls.
+pub fn hall_of(salt: u64, fraction: f64) -> Option<Hall> {
+    if fraction <= 0.0 {
+        return None;
+    }
+    let mut r = ChaCha8Rng::seed_from_u64(hash(&[salt, 0x4A11_5CA1E]));
+    if !r.random_bool(fraction.min(1.0)) {
+        return None;
+    }
+    Some(Hall {
+        plan: r.random_range(1.6..2.8),
+        height: r.random_range(1.15..1.8),
+        extra_windows: r.random_range(1..=4),
+        extra_lamps: r.random_range(2..=7),
+    })
+}
 
 fn rgb(r: f64, g: f64, b: f64) -> Rgb {
     Rgb::new(r as f32, g as f32, b as f32)
@@ -182,12 +218,20 @@ fn place_on_wall(
     None
 }
 
-/// Draws scene `index` of run `seed` (the stream must be the scene's own).
-pub fn generate(rng: &mut ChaCha8Rng, salt: u64, textures: &[Arc<Texture>]) -> SceneDesc {
+/// Draws scene `index` of run `seed` (the stream must be the scene's own); a share
+/// `hall_fraction` of the scenes are large open spaces ([`hall_of`]).
+pub fn generate(
+    rng: &mut ChaCha8Rng,
+    salt: u64,
+    textures: &[Arc<Texture>],
+    hall_fraction: f64,
+) -> SceneDesc {
     // Room shape.
-    let w: f64 = rng.random_range(3.0..8.0);
-    let d: f64 = rng.random_range(3.0..8.0);
-    let height: f64 = rng.random_range(2.4..3.2);
+    let hall = hall_of(salt, hall_fraction);
+    let (plan, tall) = hall.map_or((1.0, 1.0), |h| (h.plan, h.height));
+    let w: f64 = rng.random_range(3.0..8.0) * plan;
+    let d: f64 = rng.random_range(3.0..8.0) * plan;
+    let height: f64 = rng.random_range(2.4..3.2) * tall;
     let l_shape = rng.random_bool(0.3) && w > 3.6 && d > 3.6;
     let polygon: Vec<DVec2> = if l_shape {
         let a = rng.random_range(1.2..(w - 2.0).max(1.3));
@@ -310,7 +354,7 @@ pub fn generate(rng: &mut ChaCha8Rng, salt: u64, textures: &[Arc<Texture>]) -> S
 
     // Windows (1-3), a glass door sometimes.
     let mut taken: Vec<Vec<Rect>> = vec![vec![]; n];
-    let n_windows = 1 + pick(rng, &[0.4, 0.4, 0.2]);
+    let n_windows = 1 + pick(rng, &[0.4, 0.4, 0.2]) + hall.map_or(0, |h| h.extra_windows);
     let lengths: Vec<f64> = scene
         .walls
         .iter()
@@ -410,7 +454,7 @@ pub fn generate(rng: &mut ChaCha8Rng, salt: u64, textures: &[Arc<Texture>]) -> S
     }
 
     // Lamps (0-3): ceiling panels or wall sconces.
-    let n_lamps = pick(rng, &[0.35, 0.3, 0.2, 0.15]);
+    let n_lamps = pick(rng, &[0.35, 0.3, 0.2, 0.15]) + hall.map_or(0, |h| h.extra_lamps);
     let warmth = rng.random_range(0.0..1.0f64);
     let lamp_color = rgb(1.0, 0.86 - 0.12 * warmth, 0.70 - 0.25 * warmth);
     let lamp_power = rng.random_range(0.6..2.0);

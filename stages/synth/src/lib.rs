@@ -71,6 +71,9 @@ pub struct SynthConfig {
     pub indirect_step: f64,
     /// Radiosity patch size (metres).
     pub patch_size: f64,
+    /// Share of the scenes drawn as large open spaces ([`generate::hall_of`]); 0 (the
+    /// default) keeps every scene as it was before halls existed.
+    pub hall_fraction: f64,
 }
 
 impl SynthConfig {
@@ -87,6 +90,7 @@ impl SynthConfig {
             lightmap_step: 0.05,
             indirect_step: 0.25,
             patch_size: 0.3,
+            hall_fraction: 0.0,
         }
     }
 
@@ -102,6 +106,12 @@ impl SynthConfig {
             return Err(SynthError::BadConfig(format!(
                 "supersampling {} must be 1..8 and spec_samples {} 1..256",
                 self.supersampling, self.spec_samples
+            )));
+        }
+        if !(0.0..=1.0).contains(&self.hall_fraction) {
+            return Err(SynthError::BadConfig(format!(
+                "hall fraction {} must lie in 0..1",
+                self.hall_fraction
             )));
         }
         let steps = [self.lightmap_step, self.indirect_step, self.patch_size];
@@ -123,6 +133,8 @@ pub struct SceneInfo {
     pub height: usize,
     pub width: usize,
     pub l_shaped: bool,
+    /// A large open space ([`generate::hall_of`], `SynthConfig::hall_fraction`).
+    pub hall: bool,
     pub floor: String,
     pub floor_texture: Option<String>,
     pub floor_roughness: Option<f64>,
@@ -258,7 +270,7 @@ impl Synth {
     ) -> (scene::SceneDesc, rand_chacha::ChaCha8Rng) {
         let mut rng = rng::scene_rng(seed, index);
         let salt = rng::hash(&[seed, index, 0x5A17]);
-        let mut desc = generate::generate(&mut rng, salt, &self.textures);
+        let mut desc = generate::generate(&mut rng, salt, &self.textures, self.cfg.hall_fraction);
         furnish::furnish(&mut desc, salt, &self.envs);
         (desc, rng)
     }
@@ -390,6 +402,7 @@ impl Synth {
             height: h,
             width: w,
             l_shaped: !desc.convex,
+            hall: generate::hall_of(desc.salt, self.cfg.hall_fraction).is_some(),
             floor: match &desc.floor.pattern {
                 materials::FloorPattern::Wood { .. } => "wood",
                 materials::FloorPattern::Tiles { .. } => "tiles",
