@@ -2,7 +2,8 @@
 //!
 //! A scene is drawn from a random stream seeded by `(seed, index)` ([`generate`]): a
 //! rectangular or L-shaped room with windows, doors, lamps, baseboards, materials, a sky and
-//! (often) a sun. It is lit by analytic area lights (windows, lamps, open doors), a sun disk
+//! (often) a sun; with `SynthConfig::hall_fraction`, a share of them are large open spaces
+//! ([`generate::hall_of`]). It is lit by analytic area lights (windows, lamps, open doors), a sun disk
 //! with exact visibility through the window glass, and a radiosity solve for the indirect
 //! light ([`lighting`], [`radiosity`], [`lightmap`]), then rendered per pixel with a GGX
 //! glossy floor ([`render`]) and passed through a camera ([`camera`]).
