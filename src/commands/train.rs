@@ -124,6 +124,10 @@ struct SemanticArgs {
     /// (synthetic scenes only; 0 is the paper's unlabelled student).
     #[arg(long, default_value_t = 0.0)]
     w_sup: f32,
+    /// Student: re-texture the floor, walls and ceiling of its input at random
+    /// (`pano_learn::retexture`; synthetic scenes only, the teacher sees them untouched).
+    #[arg(long)]
+    retexture: bool,
 }
 
 #[derive(clap::Args)]
@@ -265,6 +269,9 @@ fn train_semantic(a: SemanticArgs) -> anyhow::Result<ExitCode> {
             w_reg: a.w_reg,
             w_sup: a.w_sup,
             class_weights: class_weights(&scenes),
+            retexture: a
+                .retexture
+                .then(pano_learn::retexture::RetextureParams::default),
         };
         let run = run_for(c, "semantic_student", a.student_steps, c.lr * 0.5);
         let s = run_training(

@@ -47,6 +47,7 @@ pub mod net;
 pub mod plot;
 pub mod postprocess;
 pub mod real_labels;
+pub mod retexture;
 pub mod segment;
 pub mod shading_ratio;
 pub mod train_effects;

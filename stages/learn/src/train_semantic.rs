@@ -16,6 +16,7 @@ use crate::data::{batch, input_tensor, pano_elevation, Scene};
 use crate::error::{LearnError, Result};
 use crate::loss::{argmax_confidence, weighted_cross_entropy};
 use crate::net::Net;
+use crate::retexture::{retexture, RetextureParams};
 use crate::views::{crop, random_view, view_elevation, view_pano_index};
 use candle_core::{Device, Tensor};
 use pano_core::semantic::NUM_CLASSES;
@@ -49,6 +50,11 @@ pub struct StudentParams {
     /// Per-class weights of the supervised term (the teacher's, [`class_weights`]).
     #[serde(default = "unit_weights")]
     pub class_weights: [f32; NUM_CLASSES],
+    /// Re-texture the labelled surfaces of the student's input ([`crate::retexture`]); the
+    /// teacher's pseudo-labels come from the untouched panorama, so the two unlabelled
+    /// terms also teach invariance to it. Synthetic scenes only (it needs the labels).
+    #[serde(default)]
+    pub retexture: Option<RetextureParams>,
 }
 
 fn unit_weights() -> [f32; NUM_CLASSES] {
@@ -154,7 +160,17 @@ pub fn student_loss(
         let (l, c) = argmax_confidence(&teacher.infer(&x)?)?;
         reg_labels.extend(l);
         reg_conf.extend(c);
-        xs.push(x);
+        match &p.retexture {
+            Some(rp) => {
+                let labels = roll_flip_grid(&s.semantic, shift, flip);
+                let re = retexture(&img, &labels, rp, rng);
+                xs.push(input_tensor(
+                    &re,
+                    student.spec.elevation_input.then_some(&el[..]),
+                )?);
+            }
+            None => xs.push(x),
+        }
         for _ in 0..p.views {
             let v = random_view(rng, p.crop);
             let (vi, _) = crop(&img, None, &v);

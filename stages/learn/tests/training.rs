@@ -85,6 +85,7 @@ fn student_transfer_loss_reaches_the_network_through_the_warp() {
         w_reg: 0.0,
         w_sup: 0.0,
         class_weights: [1.0; pano_core::semantic::NUM_CLASSES],
+        retexture: None,
     };
     let loss =
         student_loss(&student, &teacher, &sc, &only_trans, &mut step_rng(1, 0)).expect("loss");

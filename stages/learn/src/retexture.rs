@@ -1,0 +1,261 @@
+//! Surface re-texturing, a training augmentation of labelled panoramas (issue 13).
+//!
+//! Real floors are carpet, stained concrete, patterned parquet and tiles; the renderer's are
+//! cleaner, and the student calls the real ones wall. Given a panorama's labels, this
+//! multiplies the floor, and less often the walls and the ceiling, by a random pattern laid
+//! out on the surface itself, so that it is foreshortened as a real texture is: floor and
+//! ceiling points are placed on their planes (camera height 1, the ceiling at a random
+//! height), wall points on a cylinder around the camera. A pattern is a mix of large
+//! stains (value noise at 0.5-3 units), stripes or a checkerboard (planks, tiles, carpet
+//! tiles: period 0.1-1 unit, random orientation) and a colour tint (carpets and paints).
+//! Labels never change; the lighting already in the image is kept, because the pattern
+//! multiplies it.
+
+use pano_core::semantic::{CEILING, FLOOR, WALL};
+use pano_core::{Grid, Image};
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+use std::f32::consts::PI;
+
+/// Probabilities and strengths of the re-texturing.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RetextureParams {
+    /// Chance that the floor, the walls, the ceiling are re-textured in one sample.
+    pub floor: f64,
+    pub wall: f64,
+    pub ceiling: f64,
+    /// Largest pattern contrast (relative modulation, 0..1).
+    pub max_contrast: f32,
+}
+
+impl Default for RetextureParams {
+    fn default() -> Self {
+        RetextureParams {
+            floor: 0.6,
+            wall: 0.3,
+            ceiling: 0.2,
+            max_contrast: 0.45,
+        }
+    }
+}
+
+/// One random surface pattern.
+#[derive(Clone, Copy, Debug)]
+struct Pattern {
+    seed: u64,
+    stain_scale: f32,
+    stain: f32,
+    period: f32,
+    stripe: f32,
+    checker: bool,
+    angle: f32,
+    tint: [f32; 3],
+}
+
+impl Pattern {
+    fn draw(rng: &mut impl Rng, max_contrast: f32) -> Pattern {
+        let tinted = rng.random_bool(0.6);
+        let mut tint = [1.0f32; 3];
+        if tinted {
+            let base = rng.random_range(0.55f32..1.25);
+            for t in &mut tint {
+                *t = base * rng.random_range(0.8f32..1.2);
+            }
+        }
+        Pattern {
+            seed: rng.random(),
+            stain_scale: rng.random_range(0.5f32..3.0),
+            stain: if rng.random_bool(0.6) {
+                rng.random_range(0.0..max_contrast)
+            } else {
+                0.0
+            },
+            period: rng.random_range(0.1f32..1.0),
+            stripe: if rng.random_bool(0.6) {
+                rng.random_range(0.0..max_contrast)
+            } else {
+                0.0
+            },
+            checker: rng.random_bool(0.4),
+            angle: rng.random_range(0.0..PI),
+            tint,
+        }
+    }
+
+    /// The multiplier at surface coordinates `(u, v)`, per channel.
+    fn at(&self, u: f32, v: f32) -> [f32; 3] {
+        let (s, c) = self.angle.sin_cos();
+        let (a, b) = (c * u + s * v, -s * u + c * v);
+        let mut m =
+            1.0 - self.stain * value_noise(self.seed, u / self.stain_scale, v / self.stain_scale);
+        if self.stripe > 0.0 {
+            let fa = (a / self.period).rem_euclid(1.0);
+            let wave = if self.checker {
+                let fb = (b / self.period).rem_euclid(1.0);
+                if (fa < 0.5) == (fb < 0.5) {
+                    1.0
+                } else {
+                    0.0
+                }
+            } else {
+                // Planks: each strip its own shade.
+                let strip = (a / self.period).floor() as i64;
+                unit(hash2(self.seed ^ 0x57A1, strip, 0))
+            };
+            m *= 1.0 - self.stripe * wave;
+        }
+        [m * self.tint[0], m * self.tint[1], m * self.tint[2]]
+    }
+}
+
+fn hash2(seed: u64, x: i64, y: i64) -> u64 {
+    let mut z = seed
+        ^ (x as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        ^ (y as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+fn unit(h: u64) -> f32 {
+    (h >> 40) as f32 / (1u64 << 24) as f32
+}
+
+/// Smooth value noise in [0, 1] (bilinear between hashed lattice values, smoothstep).
+fn value_noise(seed: u64, x: f32, y: f32) -> f32 {
+    let (x0, y0) = (x.floor(), y.floor());
+    let (fx, fy) = (x - x0, y - y0);
+    let (sx, sy) = (fx * fx * (3.0 - 2.0 * fx), fy * fy * (3.0 - 2.0 * fy));
+    let (i, j) = (x0 as i64, y0 as i64);
+    let v = |a: i64, b: i64| unit(hash2(seed, a, b));
+    let top = v(i, j) * (1.0 - sx) + v(i + 1, j) * sx;
+    let bottom = v(i, j + 1) * (1.0 - sx) + v(i + 1, j + 1) * sx;
+    top * (1.0 - sy) + bottom * sy
+}
+
+/// A pattern with probability `chance`.
+fn pick(rng: &mut impl Rng, chance: f64, max_contrast: f32) -> Option<Pattern> {
+    if rng.random_bool(chance.clamp(0.0, 1.0)) {
+        Some(Pattern::draw(rng, max_contrast))
+    } else {
+        None
+    }
+}
+
+/// Re-textures the floor, walls and ceiling of `img` (sRGB, labels `sem` of the same size)
+/// at random; see the module doc.
+pub fn retexture(img: &Image, sem: &Grid<u8>, p: &RetextureParams, rng: &mut impl Rng) -> Image {
+    let mut out = img.clone();
+    if (img.height, img.width) != (sem.height, sem.width) || img.channels < 3 {
+        return out;
+    }
+    let floor = pick(rng, p.floor, p.max_contrast);
+    let wall = pick(rng, p.wall, p.max_contrast);
+    let ceiling = pick(rng, p.ceiling, p.max_contrast);
+    if floor.is_none() && wall.is_none() && ceiling.is_none() {
+        return out;
+    }
+    let ceiling_height: f32 = rng.random_range(0.6..2.5);
+    let (h, w) = (img.height, img.width);
+    for i in 0..h {
+        let el = PI / 2.0 - (i as f32 + 0.5) * PI / h as f32;
+        let t = el.tan();
+        for j in 0..w {
+            let az = (j as f32 + 0.5) * 2.0 * PI / w as f32;
+            let (sa, ca) = az.sin_cos();
+            let (pattern, u, v) = match *sem.get(i, j) {
+                FLOOR if t < -1e-3 => match floor {
+                    Some(pt) => (pt, ca / -t, sa / -t),
+                    None => continue,
+                },
+                CEILING if t > 1e-3 => match ceiling {
+                    Some(pt) => (pt, ca * ceiling_height / t, sa * ceiling_height / t),
+                    None => continue,
+                },
+                // A cylinder of radius 2 around the camera.
+                WALL => match wall {
+                    Some(pt) => (pt, 2.0 * az, 2.0 * t),
+                    None => continue,
+                },
+                _ => continue,
+            };
+            let m = pattern.at(u, v);
+            let k = out.index(i, j);
+            for (v, f) in out.data[k..k + 3].iter_mut().zip(m) {
+                *v = (*v * f).clamp(0.0, 1.0);
+            }
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pano_core::semantic::{DOOR, WINDOW};
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    fn scene() -> (Image, Grid<u8>) {
+        let (h, w) = (32usize, 64usize);
+        let mut sem = Grid::new(h, w, WALL);
+        for i in 0..h {
+            for j in 0..w {
+                let l = if i < 8 {
+                    CEILING
+                } else if i >= 22 {
+                    FLOOR
+                } else if (10..20).contains(&j) {
+                    WINDOW
+                } else if (30..34).contains(&j) {
+                    DOOR
+                } else {
+                    WALL
+                };
+                sem.set(i, j, l);
+            }
+        }
+        (Image::filled(h, w, 3, 0.5), sem)
+    }
+
+    #[test]
+    fn only_the_chosen_surfaces_change_and_they_vary() {
+        let (img, sem) = scene();
+        let p = RetextureParams {
+            floor: 1.0,
+            wall: 0.0,
+            ceiling: 0.0,
+            max_contrast: 0.45,
+        };
+        let mut changed_floor = 0;
+        for seed in 0..8 {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let out = retexture(&img, &sem, &p, &mut rng);
+            let mut values = Vec::new();
+            for k in 0..sem.data.len() {
+                let same = (0..3).all(|c| out.data[3 * k + c] == img.data[3 * k + c]);
+                if sem.data[k] == FLOOR {
+                    values.push(out.data[3 * k]);
+                    changed_floor += usize::from(!same);
+                } else {
+                    assert!(same, "seed {seed}: class {} changed", sem.data[k]);
+                }
+            }
+            assert!(values.iter().all(|v| (0.0..=1.0).contains(v)));
+        }
+        assert!(changed_floor > 8 * 64 * 5, "{changed_floor}");
+    }
+
+    #[test]
+    fn nothing_changes_at_zero_chance() {
+        let (img, sem) = scene();
+        let p = RetextureParams {
+            floor: 0.0,
+            wall: 0.0,
+            ceiling: 0.0,
+            max_contrast: 0.45,
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        assert_eq!(retexture(&img, &sem, &p, &mut rng), img);
+    }
+}
