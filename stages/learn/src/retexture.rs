@@ -196,6 +196,16 @@ mod tests {
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
 
+    /// Re-texturing of the floor only, with chance `floor`.
+    fn floor_only(floor: f64) -> RetextureParams {
+        RetextureParams {
+            floor,
+            wall: 0.0,
+            ceiling: 0.0,
+            ..RetextureParams::default()
+        }
+    }
+
     fn scene() -> (Image, Grid<u8>) {
         let (h, w) = (32usize, 64usize);
         let mut sem = Grid::new(h, w, WALL);
@@ -221,12 +231,7 @@ mod tests {
     #[test]
     fn only_the_chosen_surfaces_change_and_they_vary() {
         let (img, sem) = scene();
-        let p = RetextureParams {
-            floor: 1.0,
-            wall: 0.0,
-            ceiling: 0.0,
-            max_contrast: 0.45,
-        };
+        let p = floor_only(1.0);
         let mut changed_floor = 0;
         for seed in 0..8 {
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -249,12 +254,7 @@ mod tests {
     #[test]
     fn nothing_changes_at_zero_chance() {
         let (img, sem) = scene();
-        let p = RetextureParams {
-            floor: 0.0,
-            wall: 0.0,
-            ceiling: 0.0,
-            max_contrast: 0.45,
-        };
+        let p = floor_only(0.0);
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         assert_eq!(retexture(&img, &sem, &p, &mut rng), img);
     }

@@ -50,7 +50,8 @@ fn same_seed_same_bytes_whatever_the_threads_or_batch() {
 /// hashes, SIMD-free JPEG decoding), so every machine must reproduce it. An intentional
 /// change to the renderer changes it: print the new value with
 /// `cargo test -p pano-synth --release --test determinism -- --nocapture` and update it.
-const GOLDEN_1_0_32X64: &str = "61e519a3317e1ac1ee6a80aae35d63295838c51828463f14ecfd7d771538a602";
+// Session 14: `scene.json` gained `hall` (the images are unchanged).
+const GOLDEN_1_0_32X64: &str = "93a1b605231dd41f2a7d6ae7c8dcef496168390aa75621c499c028770b3b8cc5";
 
 #[test]
 fn files_match_the_golden_hash_of_the_development_machine() {
