@@ -124,8 +124,10 @@ struct SemanticArgs {
     /// (synthetic scenes only; 0 is the paper's unlabelled student).
     #[arg(long, default_value_t = 0.0)]
     w_sup: f32,
-    /// Student: re-texture the floor, walls and ceiling of its input at random
-    /// (`pano_learn::retexture`; synthetic scenes only, the teacher sees them untouched).
+    /// Re-texture the floor, walls and ceiling of the training panoramas at random
+    /// (`pano_learn::retexture`; synthetic scenes only): the teacher's crops, and the
+    /// student's input (the teacher's pseudo-labels for the student come from the
+    /// untouched panorama).
     #[arg(long)]
     retexture: bool,
 }
@@ -238,6 +240,9 @@ fn train_semantic(a: SemanticArgs) -> anyhow::Result<ExitCode> {
             batch: a.crop_batch,
             crop: a.crop,
             class_weights: class_weights(&scenes),
+            retexture: a
+                .retexture
+                .then(pano_learn::retexture::RetextureParams::default),
         };
         let (mut net, init) = initial_net(c, spec.clone())?;
         let run = run_for(c, "semantic_teacher", a.teacher_steps, c.lr);

@@ -32,6 +32,9 @@ pub struct TeacherParams {
     pub crop: usize,
     /// Per-class loss weights (rare classes weigh more).
     pub class_weights: [f32; NUM_CLASSES],
+    /// Re-texture the labelled surfaces of the panorama before cropping
+    /// ([`crate::retexture`]).
+    pub retexture: Option<RetextureParams>,
 }
 
 /// Student training parameters.
@@ -110,7 +113,15 @@ pub fn teacher_loss(
     for _ in 0..p.batch {
         let s = pick(scenes, rng)?;
         let v = random_view(rng, p.crop);
-        let (img, sem) = crop(&s.rgb, Some(&s.semantic), &v);
+        let re;
+        let src = match &p.retexture {
+            Some(rp) => {
+                re = retexture(&s.rgb, &s.semantic, rp, rng);
+                &re
+            }
+            None => &s.rgb,
+        };
+        let (img, sem) = crop(src, Some(&s.semantic), &v);
         let img = gain(&img, rng.random_range(0.7f32..1.3));
         let el = view_elevation(&v);
         xs.push(input_tensor(

@@ -17,6 +17,7 @@ fn teacher_loss_falls_and_training_resumes() {
         batch: 4,
         crop: 32,
         class_weights: class_weights(&sc),
+        retexture: None,
     };
     let dir = tempfile::tempdir().expect("tempdir");
     let mut run = TrainRun {
@@ -119,6 +120,7 @@ fn interrupted_and_resumed_run_equals_the_uninterrupted_one() {
         batch: 2,
         crop: 32,
         class_weights: class_weights(&sc),
+        retexture: None,
     };
     let spec = NetSpec::segmentation(vec![8, 16], 16);
     let run_in = |dir: &std::path::Path| TrainRun {
