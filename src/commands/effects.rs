@@ -288,63 +288,24 @@ struct Row {
     paper: Option<(f64, f64)>,
 }
 
-/// The rows of Table 1.
+const fn row(label: &'static str, stem: Option<&'static str>, paper: Option<(f64, f64)>) -> Row {
+    Row { label, stem, paper }
+}
+
+/// The rows of Table 1: label, model file stem, the paper's figures.
+#[rustfmt::skip]
 const ROWS: [Row; 11] = [
-    Row {
-        label: "coarse masks",
-        stem: None,
-        paper: Some((6.7, 3.0)),
-    },
-    Row {
-        label: "no GAN (masks as labels)",
-        stem: Some("effects_no_gan"),
-        paper: Some((8.7, 19.9)),
-    },
-    Row {
-        label: "GAN, no overlap D",
-        stem: Some("effects_no_overlap"),
-        paper: Some((34.6, 30.0)),
-    },
-    Row {
-        label: "full GAN (paper)",
-        stem: Some("effects_full"),
-        paper: Some((38.9, 47.2)),
-    },
-    Row {
-        label: "supervised",
-        stem: Some("effects_supervised"),
-        paper: None,
-    },
-    Row {
-        label: "supervised, effect-weighted",
-        stem: Some("effects_supervised_w"),
-        paper: None,
-    },
-    Row {
-        label: "hybrid",
-        stem: Some("effects_hybrid"),
-        paper: None,
-    },
-    Row {
-        label: "supervised, mirror + mask",
-        stem: Some("effects_supervised_mm"),
-        paper: None,
-    },
-    Row {
-        label: "... mask weight 1",
-        stem: Some("effects_supervised_mmk"),
-        paper: None,
-    },
-    Row {
-        label: "... wider, 320 rooms",
-        stem: Some("effects_supervised_mmw"),
-        paper: None,
-    },
-    Row {
-        label: "shipped (effects)",
-        stem: Some("effects"),
-        paper: None,
-    },
+    row("coarse masks", None, Some((6.7, 3.0))),
+    row("no GAN (masks as labels)", Some("effects_no_gan"), Some((8.7, 19.9))),
+    row("GAN, no overlap D", Some("effects_no_overlap"), Some((34.6, 30.0))),
+    row("full GAN (paper)", Some("effects_full"), Some((38.9, 47.2))),
+    row("supervised", Some("effects_supervised"), None),
+    row("supervised, effect-weighted", Some("effects_supervised_w"), None),
+    row("hybrid", Some("effects_hybrid"), None),
+    row("supervised, mirror + mask", Some("effects_supervised_mm"), None),
+    row("... mask weight 1", Some("effects_supervised_mmk"), None),
+    row("... wider, 320 rooms", Some("effects_supervised_mmw"), None),
+    row("shipped (effects)", Some("effects"), None),
 ];
 
 /// Score maps (spec, sunlight) of one scene under one method.

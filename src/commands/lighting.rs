@@ -23,7 +23,7 @@ use std::process::ExitCode;
 
 /// The held-out synthetic split: never used for training.
 use super::provenance::HELD_OUT_SEED;
-use pano_lighting::kinds::{find_sun, SunDirectionParams};
+use pano_lighting::kinds::{find_sun_on, SunDirectionParams};
 use pano_lighting::sunlit_windows::unlabel_sunlit_windows;
 const DEFAULT_TEXTURES: &str = "../shared/data/textures";
 
@@ -243,10 +243,10 @@ struct Accumulator {
 enum Fine<'a> {
     /// The search alone, on the map as given.
     Search(&'a FineParams),
-    /// The `sun_direction` stage's search ([`find_sun`]: sunlit windows relabelled first),
-    /// seeded by the coarse candidates of the map as given, as the `coarse_masks` stage
-    /// seeds it in the pipeline.
-    Stage(&'a SunDirectionParams),
+    /// The `sun_direction` stage's search ([`pano_lighting::kinds::find_sun`]) on the map as given, whose
+    /// relabelled map ([`unlabel_sunlit_windows`]) is the second field, seeded by the coarse
+    /// candidates of the map as given, as the `coarse_masks` stage seeds it in the pipeline.
+    Stage(&'a SunDirectionParams, &'a Grid<u8>),
 }
 
 /// Runs masks and searches of one scene with one semantic map and adds them up.
@@ -272,7 +272,7 @@ fn evaluate(
         .with_context(|| format!("{}: coarse search", sc.id))?;
     let report = match fine {
         Fine::Search(p) => search.fine(&sc.sunlight, &cands, p),
-        Fine::Stage(p) => find_sun(sem, &sc.sunlight, cands.clone(), p),
+        Fine::Stage(p, searched) => find_sun_on(searched, &sc.sunlight, cands.clone(), p),
     }
     .with_context(|| format!("{}: fine search", sc.id))?;
     let spec_mask = coarse_spec_mask(sem, &SpecMaskParams::default());
@@ -326,10 +326,10 @@ fn evaluate(
         write("coarse_sun.png", encode_mask_png(&sun_mask)?)?;
         write("sun.json", report.to_json()?)?;
         let searched = match fine {
-            Fine::Search(_) => sem.clone(),
-            Fine::Stage(p) => unlabel_sunlit_windows(sem, &sc.sunlight, p.window_sunlit_threshold),
+            Fine::Search(_) => sem,
+            Fine::Stage(_, m) => m,
         };
-        write("semantic.png", io::encode_gray8(&searched)?)?;
+        write("semantic.png", io::encode_gray8(searched)?)?;
         let lum = sc
             .sunlight
             .map(|&v| (v.clamp(0.0, 1.0) * 255.0).round() as u8);
@@ -620,21 +620,21 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
             pred_sc.sunlight = e.sunlight.luminance();
             let out_e2e = args.out.as_ref().map(|o| o.join("end_to_end"));
             // The pipeline's path: coarse candidates on the predicted map (`coarse_masks`),
-            // then the `sun_direction` stage's search.
-            evaluate(
-                &pred_sc,
-                &m.semantic,
-                args.strong_spec,
-                Fine::Stage(&e2e_stage),
-                out_e2e.as_deref(),
-                &mut e2e,
-            )?;
-            // The map that search sees, for the diagnostics below.
+            // then the `sun_direction` stage's search (`find_sun`: relabel, then search
+            // the relabelled map, which the diagnostics below reuse).
             let refined = unlabel_sunlit_windows(
                 &m.semantic,
                 &pred_sc.sunlight,
                 e2e_stage.window_sunlit_threshold,
             );
+            evaluate(
+                &pred_sc,
+                &m.semantic,
+                args.strong_spec,
+                Fine::Stage(&e2e_stage, &refined),
+                out_e2e.as_deref(),
+                &mut e2e,
+            )?;
             evaluate(
                 &pred_sc,
                 &sc.semantic,

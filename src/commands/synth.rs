@@ -52,7 +52,7 @@ pub struct SynthArgs {
     supersampling: usize,
     /// Share of the scenes drawn as large open spaces (halls, open-plan floors: 4.8-22 m,
     /// ceilings up to 5.8 m, more windows and lamps). 0 renders every recorded split as it
-    /// was; the training sets of issue 13 use 0.2 (`pano_synth::generate::HALL_FRACTION`).
+    /// was; the training sets of issue 13 use 0.2 (`pano_synth::generate::hall_of`).
     #[arg(long, default_value_t = 0.0)]
     hall_fraction: f64,
     /// GGX reflection rays per sub-pixel ray on glossy floors (default 8, 4 above 512 rows).

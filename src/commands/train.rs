@@ -222,6 +222,9 @@ pub fn train(args: TrainArgs) -> anyhow::Result<ExitCode> {
 }
 
 fn train_semantic(a: SemanticArgs) -> anyhow::Result<ExitCode> {
+    let retexture = a
+        .retexture
+        .then(pano_learn::retexture::RetextureParams::default);
     let c = &a.common;
     if !["teacher", "student", "both"].contains(&a.phase.as_str()) {
         bail!("--phase must be teacher, student or both (got {})", a.phase);
@@ -240,9 +243,7 @@ fn train_semantic(a: SemanticArgs) -> anyhow::Result<ExitCode> {
             batch: a.crop_batch,
             crop: a.crop,
             class_weights: class_weights(&scenes),
-            retexture: a
-                .retexture
-                .then(pano_learn::retexture::RetextureParams::default),
+            retexture,
         };
         let (mut net, init) = initial_net(c, spec.clone())?;
         let run = run_for(c, "semantic_teacher", a.teacher_steps, c.lr);
@@ -274,9 +275,7 @@ fn train_semantic(a: SemanticArgs) -> anyhow::Result<ExitCode> {
             w_reg: a.w_reg,
             w_sup: a.w_sup,
             class_weights: class_weights(&scenes),
-            retexture: a
-                .retexture
-                .then(pano_learn::retexture::RetextureParams::default),
+            retexture,
         };
         let run = run_for(c, "semantic_student", a.student_steps, c.lr * 0.5);
         let s = run_training(

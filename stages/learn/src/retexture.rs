@@ -11,8 +11,11 @@
 //! Labels never change; the lighting already in the image is kept, because the pattern
 //! multiplies it.
 
+use pano_core::geometry::{col_to_azimuth, pixel_to_dir};
 use pano_core::semantic::{CEILING, FLOOR, WALL};
 use pano_core::{Grid, Image};
+use pano_synth::noise::value_noise;
+use pano_synth::rng::{hash, unit};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 use std::f32::consts::PI;
@@ -86,8 +89,9 @@ impl Pattern {
     fn at(&self, u: f32, v: f32) -> [f32; 3] {
         let (s, c) = self.angle.sin_cos();
         let (a, b) = (c * u + s * v, -s * u + c * v);
-        let mut m =
-            1.0 - self.stain * value_noise(self.seed, u / self.stain_scale, v / self.stain_scale);
+        let scale = f64::from(self.stain_scale);
+        let noise = value_noise(f64::from(u) / scale, f64::from(v) / scale, self.seed) as f32;
+        let mut m = 1.0 - self.stain * noise;
         if self.stripe > 0.0 {
             let fa = (a / self.period).rem_euclid(1.0);
             let wave = if self.checker {
@@ -100,37 +104,12 @@ impl Pattern {
             } else {
                 // Planks: each strip its own shade.
                 let strip = (a / self.period).floor() as i64;
-                unit(hash2(self.seed ^ 0x57A1, strip, 0))
+                unit(hash(&[self.seed, 0x57A1, strip as u64])) as f32
             };
             m *= 1.0 - self.stripe * wave;
         }
         [m * self.tint[0], m * self.tint[1], m * self.tint[2]]
     }
-}
-
-fn hash2(seed: u64, x: i64, y: i64) -> u64 {
-    let mut z = seed
-        ^ (x as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
-        ^ (y as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
-fn unit(h: u64) -> f32 {
-    (h >> 40) as f32 / (1u64 << 24) as f32
-}
-
-/// Smooth value noise in [0, 1] (bilinear between hashed lattice values, smoothstep).
-fn value_noise(seed: u64, x: f32, y: f32) -> f32 {
-    let (x0, y0) = (x.floor(), y.floor());
-    let (fx, fy) = (x - x0, y - y0);
-    let (sx, sy) = (fx * fx * (3.0 - 2.0 * fx), fy * fy * (3.0 - 2.0 * fy));
-    let (i, j) = (x0 as i64, y0 as i64);
-    let v = |a: i64, b: i64| unit(hash2(seed, a, b));
-    let top = v(i, j) * (1.0 - sx) + v(i + 1, j) * sx;
-    let bottom = v(i, j + 1) * (1.0 - sx) + v(i + 1, j + 1) * sx;
-    top * (1.0 - sy) + bottom * sy
 }
 
 /// A pattern with probability `chance`.
@@ -158,23 +137,24 @@ pub fn retexture(img: &Image, sem: &Grid<u8>, p: &RetextureParams, rng: &mut imp
     let ceiling_height: f32 = rng.random_range(0.6..2.5);
     let (h, w) = (img.height, img.width);
     for i in 0..h {
-        let el = PI / 2.0 - (i as f32 + 0.5) * PI / h as f32;
-        let t = el.tan();
         for j in 0..w {
-            let az = (j as f32 + 0.5) * 2.0 * PI / w as f32;
-            let (sa, ca) = az.sin_cos();
+            let [x, y, z] = pixel_to_dir(i, j, h, w);
             let (pattern, u, v) = match *sem.get(i, j) {
-                FLOOR if t < -1e-3 => match floor {
-                    Some(pt) => (pt, ca / -t, sa / -t),
+                // The floor plane one unit below the camera.
+                FLOOR if z < -1e-3 => match floor {
+                    Some(pt) => (pt, x / -z, y / -z),
                     None => continue,
                 },
-                CEILING if t > 1e-3 => match ceiling {
-                    Some(pt) => (pt, ca * ceiling_height / t, sa * ceiling_height / t),
+                CEILING if z > 1e-3 => match ceiling {
+                    Some(pt) => (pt, x * ceiling_height / z, y * ceiling_height / z),
                     None => continue,
                 },
                 // A cylinder of radius 2 around the camera.
                 WALL => match wall {
-                    Some(pt) => (pt, 2.0 * az, 2.0 * t),
+                    Some(pt) => {
+                        let r = (x * x + y * y).sqrt().max(1e-6);
+                        (pt, 2.0 * col_to_azimuth(j as f32, w), 2.0 * z / r)
+                    }
                     None => continue,
                 },
                 _ => continue,

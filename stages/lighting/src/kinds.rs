@@ -9,10 +9,9 @@
 //!   ([`crate::sunlit_windows`]).
 
 use crate::sunlit_windows::unlabel_sunlit_windows;
-use crate::LightingError;
 use crate::{
-    coarse_spec_mask, encode_mask_png, CoarseParams, FineParams, SpecMaskParams, SunCandidate,
-    SunMaskParams, SunReport, SunSearch,
+    coarse_spec_mask, encode_mask_png, CoarseParams, FineParams, LightingError, SpecMaskParams,
+    SunCandidate, SunMaskParams, SunReport, SunSearch,
 };
 use pano_contract::artifacts::{decode_grid_u8, decode_image, encode_grid_u8};
 use pano_contract::{failed, ArtifactType, Artifacts, Kind, Port, Stage, StageError, StageInput};
@@ -238,19 +237,29 @@ struct SunDirection {
 }
 
 /// The `sun_direction` kind's search as a library call, on predictions only: window
-/// labels on `sunlight` (luminance) are relabelled ([`unlabel_sunlit_windows`]), then the
-/// fine search runs on the relabelled map. The fine search scans every direction; the
-/// `coarse` candidates (the `coarse_masks` stage's, on the map as predicted) only give the
-/// direction reported when it finds nothing and are copied into the report. A map without
-/// floor gives an absent sun.
+/// labels on `sunlight` (luminance) are relabelled ([`unlabel_sunlit_windows`]), then
+/// [`find_sun_on`] searches the relabelled map.
 pub fn find_sun(
     sem: &Grid<u8>,
     sunlight: &Grid<f32>,
     coarse: Vec<SunCandidate>,
     p: &SunDirectionParams,
 ) -> Result<SunReport, LightingError> {
-    let refined = unlabel_sunlit_windows(sem, sunlight, p.window_sunlit_threshold);
-    match SunSearch::new(&refined) {
+    let searched = unlabel_sunlit_windows(sem, sunlight, p.window_sunlit_threshold);
+    find_sun_on(&searched, sunlight, coarse, p)
+}
+
+/// [`find_sun`] on a map whose sunlit windows are already relabelled: the fine search. It
+/// scans every direction; the `coarse` candidates (the `coarse_masks` stage's, on the map
+/// as predicted) only give the direction reported when it finds nothing and are copied
+/// into the report. A map without floor gives an absent sun.
+pub fn find_sun_on(
+    searched: &Grid<u8>,
+    sunlight: &Grid<f32>,
+    coarse: Vec<SunCandidate>,
+    p: &SunDirectionParams,
+) -> Result<SunReport, LightingError> {
+    match SunSearch::new(searched) {
         Ok(search) => search.fine(sunlight, &coarse, &p.fine()),
         Err(LightingError::Room(_)) => Ok(SunReport {
             present: false,

@@ -16,13 +16,6 @@ use std::sync::Arc;
 /// Number of stratified directions sampling the sun disk.
 pub const SUN_SAMPLES: usize = 32;
 
-/// The share of scenes drawn as a large open space (a hall, an open-plan floor, a loft)
-/// instead of a 3-8 m room, for the training sets of issue 13 (`synth --hall-fraction`):
-/// real panoramas show floors that reach close to the horizon and high ceilings, which the
-/// renderer's rooms never did (`docs/real_semantic_sheet.png`). The renderer's default is 0,
-/// so that every split recorded before halls existed renders again as it was.
-pub const HALL_FRACTION: f64 = 0.2;
-
 /// A large open space's scale on the drawn room: its plan, its height, and the extra
 /// windows and ceiling lamps a space of that size has.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -34,7 +27,9 @@ pub struct Hall {
 }
 
 /// Whether scene `salt` is a large open space (with probability `fraction`), and its
-/// scale. It is drawn from its own stream, so that the other scenes of a run draw exactly
+/// scale. Real panoramas show floors that reach close to the horizon and high ceilings,
+/// which the 3-8 m rooms never do (issue 13); the training sets of session 14 use 0.2
+/// (`synth --hall-fraction`), the default 0 renders every split recorded before halls. It is drawn from its own stream, so that the other scenes of a run draw exactly
 /// what they draw without halls.
 pub fn hall_of(salt: u64, fraction: f64) -> Option<Hall> {
     if fraction <= 0.0 {

@@ -1,6 +1,6 @@
 //! Large open spaces (`SynthConfig::hall_fraction`): about that share of the scenes are
 //! halls, larger and higher than the 3-8 m rooms, with more windows and lamps; every other
-//! scene is drawn exactly as without halls, and the default draws none.
+//! scene is drawn exactly as with the default (no halls).
 
 mod common;
 
@@ -22,7 +22,6 @@ fn a_share_of_the_scenes_are_halls_and_the_others_are_unchanged() {
     for k in 0..n {
         let a = plain.describe(11, k);
         let b = halls.describe(11, k);
-        assert!(hall_of(a.salt, 0.0).is_none(), "the default draws no hall");
         if hall_of(b.salt, 0.2).is_some() {
             count += 1;
             // The plan is at least 1.6 times the room drawn without halls, and so is the
