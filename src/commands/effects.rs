@@ -75,6 +75,11 @@ pub struct TrainEffectsArgs {
     /// Supervised variants: weight of the ground-truth mask cross-entropy (0 = none).
     #[arg(long, default_value_t = 0.0)]
     mask_weight: f32,
+    /// Supervised variants with --effect-weight: an image whose component covers less
+    /// than this share of it has its visible pixels weighted up by share-ref / share (at
+    /// most 10x; 0 = off).
+    #[arg(long, default_value_t = 0.0)]
+    area_balance: f32,
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Continue from the checkpoint in --out.
@@ -162,6 +167,7 @@ pub fn train(a: TrainEffectsArgs) -> anyhow::Result<ExitCode> {
         d_lr: a.d_lr,
         effect_weight: a.effect_weight,
         mask_weight: a.mask_weight,
+        area_balance: a.area_balance,
         ..EffectsTrainParams::paper(variant)
     };
     let (g, init_sha) = match &a.init {

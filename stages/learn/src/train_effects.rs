@@ -119,13 +119,43 @@ pub struct EffectsTrainParams {
     /// cross-entropy's gradient on the pre-activation stays of order 1 there.
     #[serde(default)]
     pub mask_weight: f32,
+    /// Supervised variants with an effect weight: the visible pixels of an image whose
+    /// component covers less than this share of it are weighted up by `share_ref / share`
+    /// (at most [`AREA_BOOST_MAX`] times), so that a sliver of sunlight through a small
+    /// window counts as much as a large patch (0 = off). Without it the weighted L1 is
+    /// ruled by the batch's large patches, and the network learns the small ones as 0,
+    /// which is where the end-to-end sun search fails (models/README.md, session 14).
+    #[serde(default)]
+    pub area_balance: f32,
 }
+
+/// The largest up-weighting [`EffectsTrainParams::area_balance`] gives a small component.
+pub const AREA_BOOST_MAX: f64 = 10.0;
 
 /// Ground-truth specular label: largest channel at or above 8/255 (`gt_spec_mask.png`'s
 /// code, without its 3x3 mean).
 pub const SPEC_LABEL: f64 = 8.0 / 255.0;
 /// Ground-truth sunlight label: largest channel above 4/255.
 pub const SUN_LABEL: f64 = 4.0 / 255.0;
+
+/// Per-pixel weights of the effect-weighted L1 ([`EffectsTrainParams::effect_weight`]) for
+/// a ground-truth component `gt` (NHWC): `1` on the background, `1 + ew` where the component
+/// is visible (largest channel above 4/255), the visible part of an image whose component
+/// covers less than `share_ref` of it weighted up by `share_ref / share` (at most
+/// [`AREA_BOOST_MAX`]; `share_ref = 0`: off). Shape `[B, H, W, 1]`.
+pub fn effect_pixel_weights(gt: &Tensor, ew: f32, share_ref: f64) -> Result<Tensor> {
+    let visible = gt.max_keepdim(3)?.gt(4.0 / 255.0)?.to_dtype(DType::F32)?;
+    if share_ref <= 0.0 {
+        return Ok(((visible * ew as f64)? + 1.0)?);
+    }
+    let share = visible.mean_keepdim(1)?.mean_keepdim(2)?;
+    let boost = share
+        .affine(1.0, 1e-6)?
+        .recip()?
+        .affine(share_ref, 0.0)?
+        .clamp(1.0f32, AREA_BOOST_MAX as f32)?;
+    Ok((visible.broadcast_mul(&boost)? * ew as f64)?.affine(1.0, 1.0)?)
+}
 
 /// Mean binary cross-entropy of `pred`'s largest channel, read as the probability
 /// `1 - exp(-x / t)`, against the mask `gt >= t` (NHWC tensors): `-m log p + (1 - m) x / t`.
@@ -151,6 +181,7 @@ impl EffectsTrainParams {
             d_lr: 2e-4,
             effect_weight: 0.0,
             mask_weight: 0.0,
+            area_balance: 0.0,
         }
     }
 }
@@ -517,9 +548,9 @@ impl EffectsTrainer {
         let (s, u) = self.g.forward(&b.x)?;
         let loss = if self.params.effect_weight > 0.0 {
             let ew = self.params.effect_weight;
+            let share_ref = self.params.area_balance as f64;
             let weighted = |pred: &Tensor, gt: &Tensor| -> Result<Tensor> {
-                let visible = gt.max_keepdim(3)?.gt(4.0 / 255.0)?.to_dtype(DType::F32)?;
-                let w = ((visible * ew as f64)? + 1.0)?;
+                let w = effect_pixel_weights(gt, ew, share_ref)?;
                 let per = (pred - gt)?.abs()?.broadcast_mul(&w)?;
                 let ws = 3.0 * w.sum_all()?.to_scalar::<f32>()? as f64;
                 Ok((per.sum_all()? / ws)?)
@@ -758,5 +789,29 @@ mod tests {
         let want = (-(1.0 - (-x0 / t).exp()).ln() + x1 / t) / 2.0;
         let got = loss(x0 as f32, x1 as f32) as f64;
         assert!((got - want).abs() < 1e-4, "{got} vs {want}");
+    }
+
+    #[test]
+    fn area_balance_weights_a_small_component_up_to_a_large_ones_share() {
+        // Two 10x10 images: one visible pixel (1%) and 20 visible pixels (20%).
+        let mut v = vec![0f32; 2 * 100 * 3];
+        v[0] = 0.5;
+        for p in 0..20 {
+            v[(100 + p) * 3 + 1] = 0.5;
+        }
+        let gt = Tensor::from_vec(v, (2, 10, 10, 3), &Device::Cpu).expect("tensor");
+        let w = |share_ref: f64| -> Vec<f32> {
+            effect_pixel_weights(&gt, 10.0, share_ref)
+                .and_then(|t| Ok(t.flatten_all()?.to_vec1::<f32>()?))
+                .expect("weights")
+        };
+        let (off, on) = (w(0.0), w(0.05));
+        // Off: 1 + ew on every visible pixel, 1 elsewhere.
+        assert_eq!((off[0], off[1], off[100], off[199]), (11.0, 1.0, 11.0, 1.0));
+        // On: the 1% image's pixel gets 5x the effect weight, the 20% image none.
+        assert!((on[0] - 51.0).abs() < 0.01, "{}", on[0]);
+        assert_eq!((on[1], on[100], on[199]), (1.0, 11.0, 1.0));
+        // A share far below the reference is capped at AREA_BOOST_MAX.
+        assert!((w(1.0)[0] - (1.0 + 10.0 * AREA_BOOST_MAX as f32)).abs() < 0.01);
     }
 }
