@@ -64,7 +64,7 @@ fn committed_models_segment_held_out_rooms() {
     assert!(st > STUDENT_SYNTH_BAR, "student+post mIoU {st:.3}");
     assert!(vote > VOTING_SYNTH_BAR, "voting+post mIoU {vote:.3}");
     // The paper's claim, on synthetic rooms: the student beats voting with the same
-    // post-processing (measured 0.763 against 0.750).
+    // post-processing (measured 0.815 against 0.750).
     assert!(
         st > vote + STUDENT_OVER_VOTING_SYNTH,
         "student+post {st:.3} against voting+post {vote:.3}"
@@ -90,12 +90,18 @@ fn committed_models_on_the_real_development_set() {
     let (st, vote) = (miou(&r.student_post), miou(&r.voting_post));
     assert!(st > STUDENT_REAL_BAR, "student+post mIoU {st:.3}");
     assert!(vote > VOTING_REAL_BAR, "voting+post mIoU {vote:.3}");
+    // ... and on the real set (measured 0.391 against 0.361).
+    assert!(
+        st > vote + STUDENT_OVER_VOTING_REAL,
+        "student+post {st:.3} against voting+post {vote:.3}"
+    );
 }
 
 // Bars: the figures measured by these tests for the committed models, minus a margin of
 // 3 points (see models/README.md for the full evaluation).
-const STUDENT_SYNTH_BAR: f64 = 0.73; // measured 0.763 (session 14's student, lamp rule 1.5)
+const STUDENT_SYNTH_BAR: f64 = 0.78; // measured 0.815 (session 15's student, lamp rule 1.5)
 const VOTING_SYNTH_BAR: f64 = 0.72; // measured 0.750 (session 14's teacher)
-const STUDENT_OVER_VOTING_SYNTH: f64 = 0.005; // measured 0.013
-const STUDENT_REAL_BAR: f64 = 0.32; // measured 0.357 (session 14's student)
+const STUDENT_OVER_VOTING_SYNTH: f64 = 0.03; // measured 0.065
+const STUDENT_REAL_BAR: f64 = 0.36; // measured 0.391 (session 15's student)
 const VOTING_REAL_BAR: f64 = 0.33; // measured 0.361 (session 14's teacher)
+const STUDENT_OVER_VOTING_REAL: f64 = 0.01; // measured 0.030
