@@ -29,8 +29,9 @@ pub enum EffectsSource {
     DegradedGroundTruth,
 }
 
-/// The height the pipeline's `effects` stage runs its network at (`decompose.yaml`:
-/// `params: { height: 128 }`): the components are predicted there and area-resized back.
+/// The height the pipelines' `effects` stage runs its network at (`decompose.yaml` and
+/// `stage.yaml`: `params: { height: 128 }`; a test checks that they agree): the components
+/// are predicted there and area-resized back.
 pub const EFFECTS_HEIGHT: usize = 128;
 
 /// The networks that make the removal stages' inputs.
@@ -239,4 +240,29 @@ pub fn real_samples(
         }
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::EFFECTS_HEIGHT;
+    use panodecomp::pipeline::Pipeline;
+    use std::path::Path;
+
+    /// The removal networks are trained and evaluated on effects predicted at the height the
+    /// pipelines' `effects` stage runs at: the constant and the YAML must agree.
+    #[test]
+    fn effects_height_matches_the_pipelines() {
+        let registry = panodecomp::registry::standard();
+        let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+        for file in ["pipelines/decompose.yaml", "pipelines/stage.yaml"] {
+            let (p, _) = Pipeline::load(&root.join(file), &registry).expect("pipeline");
+            let effects: Vec<_> = p.stages.iter().filter(|s| s.kind == "effects").collect();
+            assert_eq!(effects.len(), 1, "{file}: one effects stage");
+            assert_eq!(
+                effects[0].params["height"].as_u64(),
+                Some(EFFECTS_HEIGHT as u64),
+                "{file}: the effects stage's height is not EFFECTS_HEIGHT"
+            );
+        }
+    }
 }
