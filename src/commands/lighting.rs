@@ -243,9 +243,10 @@ struct Accumulator {
 enum Fine<'a> {
     /// The search alone, on the map as given.
     Search(&'a FineParams),
-    /// The `sun_direction` stage's search ([`pano_lighting::kinds::find_sun`]) on the map as given, whose
-    /// relabelled map ([`unlabel_sunlit_windows`]) is the second field, seeded by the coarse
-    /// candidates of the map as given, as the `coarse_masks` stage seeds it in the pipeline.
+    /// The `sun_direction` stage's search ([`pano_lighting::kinds::find_sun`]) on the map
+    /// as given: the second field is its relabelled map ([`unlabel_sunlit_windows`]). The
+    /// coarse candidates come from the map as given, as the `coarse_masks` stage seeds the
+    /// search in the pipeline.
     Stage(&'a SunDirectionParams, &'a Grid<u8>),
 }
 

@@ -28,8 +28,9 @@ pub struct Hall {
 
 /// Whether scene `salt` is a large open space (with probability `fraction`), and its
 /// scale. Real panoramas show floors that reach close to the horizon and high ceilings,
-/// which the 3-8 m rooms never do (issue 13); the training sets of session 14 use 0.2
-/// (`synth --hall-fraction`), the default 0 renders every split recorded before halls. It is drawn from its own stream, so that the other scenes of a run draw exactly
+/// which the 3-8 m rooms never do (issue 13). The training sets of session 14 use 0.2
+/// (`synth --hall-fraction`); the default 0 renders every split recorded before halls.
+/// The draw comes from the scene's own stream, so the other scenes of a run draw exactly
 /// what they draw without halls.
 pub fn hall_of(salt: u64, fraction: f64) -> Option<Hall> {
     if fraction <= 0.0 {
