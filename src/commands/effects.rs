@@ -14,13 +14,14 @@ use super::provenance::{
 };
 use anyhow::{bail, Context};
 use pano_core::{Grid, Image};
-use pano_learn::effects::{Effects, EffectsNet};
+use pano_learn::effects::{Effects, EffectsNet, InputMode};
 use pano_learn::effects_data::{
     default_cache, real_sample, synthetic_samples, EffectsSample, MaskPredictor,
 };
 use pano_learn::eval_effects::{iou_curve, per_scene, FloorCase, IouCurve, THRESHOLDS};
 use pano_learn::manifest;
 use pano_learn::net::Net;
+use pano_learn::reflection::{floor_reflection, predicted_layout};
 use pano_learn::train_effects::{
     train_effects, EffectsTrainParams, EffectsTrainer, StepLosses, Variant,
 };
@@ -75,6 +76,9 @@ pub struct TrainEffectsArgs {
     /// Supervised variants: weight of the ground-truth mask cross-entropy (0 = none).
     #[arg(long, default_value_t = 0.0)]
     mask_weight: f32,
+    /// The cross-entropy's weight on the sunlight alone (default: --mask-weight).
+    #[arg(long)]
+    sun_mask_weight: Option<f32>,
     /// Supervised variants with --effect-weight: an image whose component covers less
     /// than this share of it has its visible pixels weighted up by share-ref / share (at
     /// most 10x; 0 = off).
@@ -95,6 +99,11 @@ pub struct TrainEffectsArgs {
     /// --init is widened, its new input weights zero).
     #[arg(long)]
     mirror: bool,
+    /// The reflecting network: the mirrored one that also reads the floor's mirror image
+    /// of the room through the layout of its predicted semantics (implies --mirror; a
+    /// narrower --init is widened, its new input weights zero).
+    #[arg(long)]
+    reflect: bool,
 }
 
 fn load_split(
@@ -167,23 +176,36 @@ pub fn train(a: TrainEffectsArgs) -> anyhow::Result<ExitCode> {
         d_lr: a.d_lr,
         effect_weight: a.effect_weight,
         mask_weight: a.mask_weight,
+        sun_mask_weight: a.sun_mask_weight,
         area_balance: a.area_balance,
         ..EffectsTrainParams::paper(variant)
     };
+    let mode = if a.reflect {
+        InputMode::Reflected
+    } else if a.mirror {
+        InputMode::Mirrored
+    } else {
+        InputMode::Plain
+    };
     let (g, init_sha) = match &a.init {
         None => (
-            EffectsNet::fresh(a.net.channels.clone(), a.net.bottleneck, a.mirror, a.seed)?,
+            EffectsNet::fresh(a.net.channels.clone(), a.net.bottleneck, mode, a.seed)?,
             None,
         ),
         Some(p) => {
             let (c, b) = (&a.net.channels, a.net.bottleneck);
             let spec = |m| pano_learn::net::NetSpec::effects(c.clone(), b, m);
-            let (net, sha) = load_init_among(p, &[spec(false), spec(true)])?;
+            let specs = [InputMode::Plain, InputMode::Mirrored, InputMode::Reflected].map(spec);
+            let (net, sha) = load_init_among(p, &specs)?;
             let g = EffectsNet::new(net)?;
-            match (a.mirror, g.mirrored()) {
-                (true, false) => (g.widened_to_mirrored()?, Some(sha)),
-                (false, true) => bail!("--init {} is mirrored: pass --mirror", p.display()),
-                _ => (g, Some(sha)),
+            match g.mode().cmp(&mode) {
+                std::cmp::Ordering::Less => (g.widened_to(mode)?, Some(sha)),
+                std::cmp::Ordering::Greater => bail!(
+                    "--init {} reads {:?} inputs: pass --mirror or --reflect to match",
+                    p.display(),
+                    g.mode()
+                ),
+                std::cmp::Ordering::Equal => (g, Some(sha)),
             }
         }
     };
@@ -326,7 +348,8 @@ fn scores(
             s.coarse_sun.map(|&v| f32::from(u8::from(v))),
         ),
         Some(n) => {
-            let e = n.predict_at(&s.rgb, h)?;
+            let layout = predicted_layout(&s.semantic);
+            let e = n.predict_at(&s.rgb, layout.as_ref(), h)?;
             (e.spec.luminance(), e.sunlight.luminance())
         }
     })
@@ -503,7 +526,8 @@ pub fn eval(a: EvalEffectsArgs) -> anyhow::Result<ExitCode> {
 const SHEET_GAIN: f32 = 2.0;
 
 /// input | predicted spec | predicted sunlight | gt spec | gt sunlight (x2), one row per
-/// scene; the real panoramas have no ground truth (black panels).
+/// scene, and for a reflecting network the floor's mirror image it read; the real
+/// panoramas have no ground truth (black panels).
 pub fn effects_sheet(
     net: &EffectsNet,
     synthetic: &[EffectsSample],
@@ -513,10 +537,23 @@ pub fn effects_sheet(
     use pano_synth::sheet::{panel, tile};
     let ph = 128;
     let gain = |i: &Image| i.map(|v| (v * SHEET_GAIN).min(1.0));
+    let reflects = net.mode() == InputMode::Reflected;
+    let black = Image::new(ph, 2 * ph, 3);
     let mut panels = Vec::new();
     for s in synthetic.iter().chain(real) {
-        let e: Effects = net.predict_at(&s.rgb, h)?;
+        let layout = predicted_layout(&s.semantic);
+        let e: Effects = net.predict_at(&s.rgb, layout.as_ref(), h)?;
         panels.push(panel(&s.rgb, ph, &s.id));
+        if reflects {
+            match &layout {
+                Some(l) => panels.push(panel(
+                    &floor_reflection(&s.rgb, l),
+                    ph,
+                    "floor mirror image",
+                )),
+                None => panels.push(panel(&black, ph, "no layout")),
+            }
+        }
         panels.push(panel(&gain(&e.spec), ph, "pred spec x2"));
         panels.push(panel(&gain(&e.sunlight), ph, "pred sunlight x2"));
         match &s.gt {
@@ -525,11 +562,10 @@ pub fn effects_sheet(
                 panels.push(panel(&gain(&g.sunlight), ph, "gt sunlight x2"));
             }
             None => {
-                let black = Image::new(ph, 2 * ph, 3);
                 panels.push(panel(&black, ph, "no ground truth"));
                 panels.push(panel(&black, ph, "no ground truth"));
             }
         }
     }
-    Ok(tile(&panels, 5))
+    Ok(tile(&panels, if reflects { 6 } else { 5 }))
 }

@@ -77,11 +77,13 @@ impl Predictors {
         &self,
         id: &str,
         rgb: &Image,
+        sem: &Grid<u8>,
         gt: Option<&Components>,
     ) -> anyhow::Result<(Image, Image)> {
         match &self.effects {
             EffectsSource::Net(net, _) => {
-                let e = net.predict_at(rgb, Some(EFFECTS_HEIGHT))?;
+                let layout = pano_learn::reflection::predicted_layout(sem);
+                let e = net.predict_at(rgb, layout.as_ref(), Some(EFFECTS_HEIGHT))?;
                 Ok((e.spec, e.sunlight))
             }
             EffectsSource::DegradedGroundTruth => {
@@ -111,8 +113,9 @@ impl Predictors {
         rgb: &Image,
         gt: Option<&Components>,
     ) -> anyhow::Result<(Image, Image, Grid<u8>)> {
-        let (s, l) = self.effects(id, rgb, gt)?;
-        Ok((s, l, self.semantics(rgb)?))
+        let m = self.semantics(rgb)?;
+        let (s, l) = self.effects(id, rgb, &m, gt)?;
+        Ok((s, l, m))
     }
 
     /// [`Predictors::predict`] with the semantics cached in the scene folder.
@@ -123,7 +126,6 @@ impl Predictors {
         rgb: &Image,
         gt: Option<&Components>,
     ) -> anyhow::Result<(Image, Image, Grid<u8>)> {
-        let (s, l) = self.effects(id, rgb, gt)?;
         let pm = dir.join(format!("pred-{}-semantic.png", &self.semantic_hash[..12]));
         let m = if pm.is_file() {
             io::read_gray8(&pm)?
@@ -132,6 +134,7 @@ impl Predictors {
             io::write_gray8(&pm, &m)?;
             m
         };
+        let (s, l) = self.effects(id, rgb, &m, gt)?;
         Ok((s, l, m))
     }
 }

@@ -7,8 +7,10 @@
 //! in its mirrored form ([`MIRRORED_INPUTS`] channels), the panorama flipped upside down
 //! after them: a glossy floor reflects what is above the horizon at the mirrored
 //! elevation of the same column, further away in the image than a small U-Net's
-//! receptive field reaches; the flipped copy puts it at the floor pixel itself. It
-//! writes six sigmoid channels: specular RGB, then sunlight RGB. At inference the outputs
+//! receptive field reaches; the flipped copy puts it at the floor pixel itself. The
+//! reflecting form ([`REFLECTED_INPUTS`] channels) also reads the floor's mirror image of
+//! the room through the predicted layout ([`crate::reflection`]), where a glossy floor
+//! shows the reflection rather than at the flipped row. It writes six sigmoid channels: specular RGB, then sunlight RGB. At inference the outputs
 //! are made physically consistent: `0 <= spec <= I` and `0 <= sunlight <= I - spec`, so
 //! `I - spec` and `I - spec - sunlight` are valid images for the removal stages.
 //!
@@ -19,7 +21,9 @@
 use crate::data::{input_tensor, pano_elevation};
 use crate::error::{LearnError, Result};
 use crate::net::{Net, NetSpec};
+use crate::reflection::floor_reflection;
 use candle_core::{Device, Tensor};
+use pano_core::layout::Layout;
 use pano_core::{resize, Image};
 
 /// Output channels of the effects network: specular RGB, then sunlight RGB.
@@ -29,6 +33,38 @@ pub const OUTPUTS: usize = 6;
 pub const INPUTS: usize = 4;
 /// Input channels of the mirrored network: RGB, elevation, and RGB flipped upside down.
 pub const MIRRORED_INPUTS: usize = 7;
+/// Input channels of the reflecting network: the mirrored network's, then the floor's
+/// mirror image of the room ([`crate::reflection::floor_reflection`]).
+pub const REFLECTED_INPUTS: usize = 10;
+
+/// What the network reads besides RGB and elevation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub enum InputMode {
+    /// Nothing else ([`INPUTS`] channels).
+    Plain,
+    /// The panorama flipped upside down ([`MIRRORED_INPUTS`]).
+    Mirrored,
+    /// The flipped panorama and the floor's mirror image through the layout
+    /// ([`REFLECTED_INPUTS`]).
+    Reflected,
+}
+
+impl InputMode {
+    /// Input channels of the mode.
+    pub fn channels(self) -> usize {
+        match self {
+            InputMode::Plain => INPUTS,
+            InputMode::Mirrored => MIRRORED_INPUTS,
+            InputMode::Reflected => REFLECTED_INPUTS,
+        }
+    }
+
+    fn of_channels(c: usize) -> Option<InputMode> {
+        [InputMode::Plain, InputMode::Mirrored, InputMode::Reflected]
+            .into_iter()
+            .find(|m| m.channels() == c)
+    }
+}
 
 /// Initial bias of the output logits: sigmoid(-4) = 0.018, so a fresh network starts
 /// from (almost) no lighting effect instead of half the image.
@@ -47,12 +83,11 @@ pub struct EffectsNet {
 }
 
 impl NetSpec {
-    /// The effects network: RGB + elevation in, specular and sunlight (sigmoid) out.
-    /// The effects network; `mirrored`: with the flipped copy of the input
-    /// ([`MIRRORED_INPUTS`]).
-    pub fn effects(channels: Vec<usize>, bottleneck: usize, mirrored: bool) -> NetSpec {
+    /// The effects network: RGB + elevation (and what `mode` adds) in, specular and
+    /// sunlight (sigmoid) out.
+    pub fn effects(channels: Vec<usize>, bottleneck: usize, mode: InputMode) -> NetSpec {
         let mut s = NetSpec::segmentation(channels, bottleneck);
-        s.unet.in_channels = if mirrored { MIRRORED_INPUTS } else { INPUTS };
+        s.unet.in_channels = mode.channels();
         s.unet.out_channels = OUTPUTS;
         s.unet.out_act = pano_nn::ops::Activation::Sigmoid;
         s
@@ -60,10 +95,13 @@ impl NetSpec {
 }
 
 /// Network input of an sRGB panorama: RGB - 0.5 and the elevation channel, `(1, h, w, 4)`;
-/// `mirrored`: then RGB - 0.5 of the panorama flipped upside down, `(1, h, w, 7)`.
-pub fn effects_input(rgb: &Image, mirrored: bool) -> Result<Tensor> {
+/// [`InputMode::Mirrored`]: then RGB - 0.5 of the panorama flipped upside down, `(1, h, w,
+/// 7)`; [`InputMode::Reflected`]: then the floor's mirror image `reflection` (sRGB, black
+/// where there is none; all black when `None`: no layout, no floor to reflect in), `(1, h,
+/// w, 10)`.
+pub fn effects_input(rgb: &Image, mode: InputMode, reflection: Option<&Image>) -> Result<Tensor> {
     let elevation = pano_elevation(rgb.height, rgb.width);
-    if !mirrored {
+    if mode == InputMode::Plain {
         return input_tensor(rgb, Some(&elevation));
     }
     if rgb.channels != 3 {
@@ -72,55 +110,69 @@ pub fn effects_input(rgb: &Image, mirrored: bool) -> Result<Tensor> {
             rgb.channels
         )));
     }
-    // One pass: each pixel's RGB - 0.5, its elevation, then the RGB - 0.5 of the pixel in
-    // the same column of the mirrored row.
     let (h, w) = (rgb.height, rgb.width);
-    let mut v = Vec::with_capacity(h * w * MIRRORED_INPUTS);
+    if let Some(r) = reflection {
+        if (r.height, r.width, r.channels) != (h, w, 3) {
+            return Err(LearnError::Data(format!(
+                "reflection image {}x{}x{} for a {h}x{w} panorama",
+                r.height, r.width, r.channels
+            )));
+        }
+    }
+    // One pass: each pixel's RGB - 0.5, its elevation, the RGB - 0.5 of the pixel in the
+    // same column of the mirrored row, then its reflection.
+    let c = mode.channels();
+    let mut v = Vec::with_capacity(h * w * c);
     for i in 0..h {
         for j in 0..w {
             let (p, q) = (i * w + j, (h - 1 - i) * w + j);
             v.extend(rgb.data[3 * p..3 * p + 3].iter().map(|x| x - 0.5));
             v.push(elevation[p]);
             v.extend(rgb.data[3 * q..3 * q + 3].iter().map(|x| x - 0.5));
+            if mode == InputMode::Reflected {
+                match reflection {
+                    Some(r) => v.extend_from_slice(&r.data[3 * p..3 * p + 3]),
+                    None => v.extend_from_slice(&[0.0; 3]),
+                }
+            }
         }
     }
-    Ok(Tensor::from_vec(
-        v,
-        (1, h, w, MIRRORED_INPUTS),
-        &Device::Cpu,
-    )?)
+    Ok(Tensor::from_vec(v, (1, h, w, c), &Device::Cpu)?)
 }
 
 impl EffectsNet {
     /// Wraps a loaded network, refusing one that is not an effects network.
     pub fn new(net: Net) -> Result<EffectsNet> {
         let u = &net.spec.unet;
-        if ![INPUTS, MIRRORED_INPUTS].contains(&u.in_channels)
+        if InputMode::of_channels(u.in_channels).is_none()
             || u.out_channels != OUTPUTS
             || !net.spec.elevation_input
         {
             return Err(LearnError::Model(
-                "not a lighting-effects network (RGB + elevation [+ flipped RGB] -> 6 channels)"
+                "not a lighting-effects network (RGB + elevation [+ flipped RGB [+ reflection]] -> 6 channels)"
                     .into(),
             ));
         }
         Ok(EffectsNet { net })
     }
 
-    /// Whether the network reads the flipped copy of its input.
-    pub fn mirrored(&self) -> bool {
-        self.net.spec.unet.in_channels == MIRRORED_INPUTS
+    /// What the network reads besides RGB and elevation.
+    pub fn mode(&self) -> InputMode {
+        InputMode::of_channels(self.net.spec.unet.in_channels).unwrap_or(InputMode::Plain)
     }
 
-    /// The same network reading the flipped copy too: every parameter copied, the first
-    /// convolution's weights for the new input channels zero, so it computes exactly
-    /// what this one does until training moves them (fine-tuning a plain network).
-    pub fn widened_to_mirrored(&self) -> Result<EffectsNet> {
-        if self.mirrored() {
-            return Err(LearnError::Model("the network is already mirrored".into()));
+    /// The same network reading more inputs (`mode` after its own): every parameter
+    /// copied, the first convolution's weights for the new input channels zero, so it
+    /// computes exactly what this one does until training moves them (fine-tuning).
+    pub fn widened_to(&self, mode: InputMode) -> Result<EffectsNet> {
+        if mode <= self.mode() {
+            return Err(LearnError::Model(format!(
+                "the network already reads {:?} inputs",
+                self.mode()
+            )));
         }
         let mut spec = self.net.spec.clone();
-        spec.unet.in_channels = MIRRORED_INPUTS;
+        spec.unet.in_channels = mode.channels();
         let wide = Net::new(spec, 0)?;
         {
             let poisoned = || LearnError::Model("poisoned VarMap".into());
@@ -135,11 +187,11 @@ impl EffectsNet {
                 let new = if old.dims() == var.dims() {
                     old
                 } else {
-                    // The first convolution, (cout, cin, k, k): zero weights for the
-                    // flipped channels, appended after the old inputs.
+                    // The first convolution, (cout, cin, k, k): zero weights for the new
+                    // channels, appended after the old inputs.
                     let (co, ci, kh, kw) = old.dims4()?;
                     let zeros = Tensor::zeros(
-                        (co, MIRRORED_INPUTS - ci, kh, kw),
+                        (co, mode.channels() - ci, kh, kw),
                         old.dtype(),
                         &Device::Cpu,
                     )?;
@@ -155,10 +207,10 @@ impl EffectsNet {
     pub fn fresh(
         channels: Vec<usize>,
         bottleneck: usize,
-        mirrored: bool,
+        mode: InputMode,
         seed: u64,
     ) -> Result<EffectsNet> {
-        let net = Net::new(NetSpec::effects(channels, bottleneck, mirrored), seed)?;
+        let net = Net::new(NetSpec::effects(channels, bottleneck, mode), seed)?;
         {
             let data = net
                 .vm
@@ -180,10 +232,17 @@ impl EffectsNet {
         Ok((y.narrow(3, 0, 3)?, y.narrow(3, 3, 3)?))
     }
 
-    /// The components of an sRGB panorama at its own size.
-    pub fn predict(&self, rgb: &Image) -> Result<Effects> {
+    /// The components of an sRGB panorama at its own size; `layout`, the room's predicted
+    /// layout, is read by a reflecting network only (`None`: no floor to reflect in).
+    pub fn predict(&self, rgb: &Image, layout: Option<&Layout>) -> Result<Effects> {
         self.net.check_size(rgb.height, rgb.width)?;
-        let y = self.net.infer(&effects_input(rgb, self.mirrored())?)?;
+        let reflection = match (self.mode(), layout) {
+            (InputMode::Reflected, Some(l)) => Some(floor_reflection(rgb, l)),
+            _ => None,
+        };
+        let y = self
+            .net
+            .infer(&effects_input(rgb, self.mode(), reflection.as_ref())?)?;
         let y = y.flatten_all()?.to_vec1::<f32>()?;
         let n = rgb.height * rgb.width;
         let (mut spec, mut sun) = (Vec::with_capacity(3 * n), Vec::with_capacity(3 * n));
@@ -199,15 +258,20 @@ impl EffectsNet {
     /// The components of an sRGB panorama, computed at working height `height` (the input
     /// area-resized to `height x 2 height`, the components area-resized back to the input's
     /// size); `None` or the input's own height runs at full size.
-    pub fn predict_at(&self, rgb: &Image, height: Option<usize>) -> Result<Effects> {
+    pub fn predict_at(
+        &self,
+        rgb: &Image,
+        layout: Option<&Layout>,
+        height: Option<usize>,
+    ) -> Result<Effects> {
         match height {
             Some(h) if h != rgb.height => {
                 let small = resize::resize_area(rgb, h, 2 * h);
-                let e = self.predict(&small)?;
+                let e = self.predict(&small, layout)?;
                 let up = |c: &Image| resize::resize_area(c, rgb.height, rgb.width);
                 Ok(consistent(rgb, up(&e.spec), up(&e.sunlight)))
             }
-            _ => self.predict(rgb),
+            _ => self.predict(rgb, layout),
         }
     }
 }
@@ -239,27 +303,41 @@ mod tests {
     }
 
     #[test]
-    fn a_widened_network_computes_what_the_plain_one_did() {
-        let plain = EffectsNet::fresh(vec![8, 16], 16, false, 5).expect("net");
-        let wide = plain.widened_to_mirrored().expect("widen");
-        assert!(wide.mirrored() && !plain.mirrored());
+    fn a_widened_network_computes_what_the_narrower_one_did() {
+        let plain = EffectsNet::fresh(vec![8, 16], 16, InputMode::Plain, 5).expect("net");
+        let mirrored = plain.widened_to(InputMode::Mirrored).expect("widen");
+        let reflected = mirrored.widened_to(InputMode::Reflected).expect("widen");
+        assert_eq!(mirrored.mode(), InputMode::Mirrored);
+        assert_eq!(reflected.mode(), InputMode::Reflected);
+        assert!(mirrored.widened_to(InputMode::Plain).is_err());
         let img = textured(16, 32);
-        let (a, b) = (
-            plain.predict(&img).expect("a"),
-            wide.predict(&img).expect("b"),
-        );
-        for (x, y) in a.spec.data.iter().zip(&b.spec.data) {
-            assert!((x - y).abs() < 1e-5, "{x} vs {y}");
-        }
-        for (x, y) in a.sunlight.data.iter().zip(&b.sunlight.data) {
-            assert!((x - y).abs() < 1e-5, "{x} vs {y}");
+        let room = pano_core::layout::Layout {
+            camera_height: 1.0,
+            ceiling_height: 2.5,
+            floor_polygon: vec![[-2.0, -2.0], [2.0, -2.0], [2.0, 2.0], [-2.0, 2.0]],
+            windows: Vec::new(),
+            doors: Vec::new(),
+            lamps: Vec::new(),
+            nadir_occluder_deg: None,
+        };
+        let a = plain.predict(&img, None).expect("a");
+        for b in [
+            mirrored.predict(&img, None).expect("b"),
+            reflected.predict(&img, Some(&room)).expect("c"),
+        ] {
+            for (x, y) in a.spec.data.iter().zip(&b.spec.data) {
+                assert!((x - y).abs() < 1e-5, "{x} vs {y}");
+            }
+            for (x, y) in a.sunlight.data.iter().zip(&b.sunlight.data) {
+                assert!((x - y).abs() < 1e-5, "{x} vs {y}");
+            }
         }
     }
 
     #[test]
     fn the_mirrored_input_carries_the_flipped_panorama() {
         let img = textured(4, 8);
-        let x = effects_input(&img, true).expect("input");
+        let x = effects_input(&img, InputMode::Mirrored, None).expect("input");
         assert_eq!(x.dims(), &[1, 4, 8, MIRRORED_INPUTS]);
         let v = x
             .flatten_all()

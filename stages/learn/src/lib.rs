@@ -15,7 +15,8 @@
 //!   original resolution; [`components`] holds the additive component algebra and
 //!   [`image_metrics`] PSNR / SSIM.
 //! - [`layout`]: room geometry from a semantic map (floor/ceiling-wall boundaries, wall
-//!   points at camera height 1, an optional Manhattan fit) as a `layout.json` `Layout`.
+//!   points at camera height 1, an optional Manhattan fit) as a `layout.json` `Layout`;
+//!   [`reflection`]: the floor's mirror image of the room through it (an effects input).
 //! - [`trainer`]: the seeded, resumable training loop with CSV/PNG loss curves;
 //!   [`net`]: networks with their weights (safetensors + JSON spec); [`eval`]: the
 //!   held-out evaluation; [`manifest`]: `models/manifest.json`.
@@ -47,6 +48,7 @@ pub mod net;
 pub mod plot;
 pub mod postprocess;
 pub mod real_labels;
+pub mod reflection;
 pub mod retexture;
 pub mod segment;
 pub mod shading_ratio;

@@ -25,10 +25,11 @@
 use crate::augment::{roll_flip_grid, roll_flip_image};
 use crate::checkpoint::{load_adams, open_loss_log, save_adams, sorted_vars};
 use crate::discriminator::{balanced_weights, weighted_bce_with_logits, LocalDiscriminator};
-use crate::effects::{effects_input, EffectsNet};
+use crate::effects::{effects_input, EffectsNet, InputMode};
 use crate::effects_data::{resize_sample, EffectsSample};
 use crate::error::{LearnError, Result};
 use crate::plot::{plot_curves_labelled, smooth};
+use crate::reflection::{floor_reflection, predicted_layout};
 use crate::trainer::{step_rng, TrainRun};
 use candle_core::{DType, Device, Tensor};
 use pano_core::semantic::{DOOR, FLOOR, WALL};
@@ -119,6 +120,12 @@ pub struct EffectsTrainParams {
     /// cross-entropy's gradient on the pre-activation stays of order 1 there.
     #[serde(default)]
     pub mask_weight: f32,
+    /// The cross-entropy's weight on the sunlight alone, when it differs from
+    /// [`EffectsTrainParams::mask_weight`] (`None`: the same weight on both). The specular,
+    /// fainter, gains from a heavier weight that costs the sunlight's end-to-end sun search
+    /// (models/README.md, session 16).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sun_mask_weight: Option<f32>,
     /// Supervised variants with an effect weight: the visible pixels of an image whose
     /// component covers less than this share of it are weighted up by `share_ref / share`
     /// (at most [`AREA_BOOST_MAX`] times), so that a sliver of sunlight through a small
@@ -181,6 +188,7 @@ impl EffectsTrainParams {
             d_lr: 2e-4,
             effect_weight: 0.0,
             mask_weight: 0.0,
+            sun_mask_weight: None,
             area_balance: 0.0,
         }
     }
@@ -289,7 +297,9 @@ fn sparsity_weight(in_roi: bool, in_mask: bool, l: [f32; 3]) -> f32 {
     }
 }
 
-fn make_batch(samples: &[EffectsSample], p: &EffectsTrainParams, mirrored: bool) -> Result<Batch> {
+/// A batch of augmented samples; a reflecting network's floor mirror image comes from the
+/// layout of each sample's own (augmented) predicted semantics, as at inference.
+fn make_batch(samples: &[EffectsSample], p: &EffectsTrainParams, mode: InputMode) -> Result<Batch> {
     let n = samples.len();
     let (h, w) = (samples[0].rgb.height, samples[0].rgb.width);
     let mut xs = Vec::with_capacity(n);
@@ -304,7 +314,13 @@ fn make_batch(samples: &[EffectsSample], p: &EffectsTrainParams, mirrored: bool)
                 "samples of different sizes in a batch".into(),
             ));
         }
-        xs.push(effects_input(&s.rgb, mirrored)?);
+        let reflection = match mode {
+            InputMode::Reflected => {
+                predicted_layout(&s.semantic).map(|l| floor_reflection(&s.rgb, &l))
+            }
+            _ => None,
+        };
+        xs.push(effects_input(&s.rgb, mode, reflection.as_ref())?);
         img.extend_from_slice(&s.rgb.data);
         for k in 0..h * w {
             let c = s.semantic.data[k];
@@ -496,15 +512,15 @@ impl EffectsTrainer {
         rng: &mut impl Rng,
     ) -> Result<StepLosses> {
         let p = self.params.clone();
-        let mirrored = self.g.mirrored();
+        let mode = self.g.mode();
         let mut l = StepLosses::default();
         let (total, paper_batch) = match p.variant {
             Variant::Supervised => {
-                let b = make_batch(&draw(sup, p.batch, &p, rng), &p, mirrored)?;
+                let b = make_batch(&draw(sup, p.batch, &p, rng), &p, mode)?;
                 (self.supervised_term(&b, &mut l)?, None)
             }
             Variant::NoGan => {
-                let b = make_batch(&draw(sup, p.batch, &p, rng), &p, mirrored)?;
+                let b = make_batch(&draw(sup, p.batch, &p, rng), &p, mode)?;
                 let (s, u) = self.g.forward(&b.x)?;
                 let ts = b.img.broadcast_mul(&b.m_spec)?;
                 let tu = b.img.broadcast_mul(&b.m_sun)?;
@@ -513,16 +529,16 @@ impl EffectsTrainer {
                 (loss, None)
             }
             Variant::NoOverlap | Variant::Full => {
-                let b = make_batch(&draw(sup, p.batch, &p, rng), &p, mirrored)?;
+                let b = make_batch(&draw(sup, p.batch, &p, rng), &p, mode)?;
                 let (t, s, u) = self.paper_terms(&b, &mut l)?;
                 (t, Some((b, s, u)))
             }
             Variant::Hybrid => {
                 let ns = p.batch.div_ceil(2);
-                let bs = make_batch(&draw(sup, ns, &p, rng), &p, mirrored)?;
+                let bs = make_batch(&draw(sup, ns, &p, rng), &p, mode)?;
                 let sup_t = self.supervised_term(&bs, &mut l)?;
                 let pool = if unsup.is_empty() { sup } else { unsup };
-                let bu = make_batch(&draw(pool, (p.batch - ns).max(1), &p, rng), &p, mirrored)?;
+                let bu = make_batch(&draw(pool, (p.batch - ns).max(1), &p, rng), &p, mode)?;
                 let (t, s, u) = self.paper_terms(&bu, &mut l)?;
                 ((sup_t + t)?, Some((bu, s, u)))
             }
@@ -560,10 +576,16 @@ impl EffectsTrainer {
             (pano_nn::loss::l1(&s, gs)? + pano_nn::loss::l1(&u, gl)?)?
         };
         l.supervised += scalar(&loss)?;
-        if self.params.mask_weight > 0.0 {
-            let bce = (mask_bce(&s, gs, SPEC_LABEL)? + mask_bce(&u, gl, SUN_LABEL)?)?;
-            l.mask_label += scalar(&bce)?;
-            return Ok((loss + (bce * self.params.mask_weight as f64)?)?);
+        let (ws, wl) = (
+            self.params.mask_weight as f64,
+            self.params
+                .sun_mask_weight
+                .unwrap_or(self.params.mask_weight) as f64,
+        );
+        if ws > 0.0 || wl > 0.0 {
+            let (bs, bl) = (mask_bce(&s, gs, SPEC_LABEL)?, mask_bce(&u, gl, SUN_LABEL)?);
+            l.mask_label += scalar(&(&bs + &bl)?)?;
+            return Ok(((loss + (bs * ws)?)? + (bl * wl)?)?);
         }
         Ok(loss)
     }

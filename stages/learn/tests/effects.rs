@@ -10,7 +10,7 @@
 //! - a supervised run resumed from its checkpoint (Adam state included) ends with the same
 //!   weights as an uninterrupted one.
 
-use pano_learn::effects::{Effects, EffectsNet};
+use pano_learn::effects::{Effects, EffectsNet, InputMode};
 use pano_learn::effects_data::{with_predictions, EffectsSample, MaskPredictor};
 use pano_learn::eval_effects::{iou_curve, FloorCase, THRESHOLDS};
 use pano_learn::net::Net;
@@ -63,7 +63,10 @@ fn table1(s: &[EffectsSample], net: Option<&EffectsNet>) -> (f64, f64) {
                 x.coarse_sun.map(|&v| f32::from(u8::from(v))),
             ),
             Some(n) => {
-                let e = n.predict_at(&x.rgb, Some(128)).expect("predict");
+                let layout = pano_learn::reflection::predicted_layout(&x.semantic);
+                let e = n
+                    .predict_at(&x.rgb, layout.as_ref(), Some(128))
+                    .expect("predict");
                 (e.spec.luminance(), e.sunlight.luminance())
             }
         })
@@ -139,7 +142,7 @@ fn mean(v: &[f64]) -> f64 {
 fn gan_losses_move_as_the_formulation_expects() {
     let s = samples(100, 3);
     let dir = tempfile::tempdir().expect("tempdir");
-    let g = EffectsNet::fresh(vec![8, 16], 16, false, 1).expect("net");
+    let g = EffectsNet::fresh(vec![8, 16], 16, InputMode::Plain, 1).expect("net");
     let mut t = EffectsTrainer::new(g, params(Variant::Full), 2e-3, 1).expect("trainer");
     let mut log: Vec<StepLosses> = Vec::new();
     train_effects(
@@ -195,7 +198,7 @@ fn a_resumed_run_matches_an_uninterrupted_one() {
     };
     let fresh = || {
         EffectsTrainer::new(
-            EffectsNet::fresh(vec![8, 16], 16, false, 3).expect("net"),
+            EffectsNet::fresh(vec![8, 16], 16, InputMode::Plain, 3).expect("net"),
             params(Variant::Supervised),
             2e-3,
             3,

@@ -90,9 +90,13 @@ struct Decomposed {
 
 fn decompose(m: &Models, rgb: &Image) -> Decomposed {
     // As the pipeline runs it: `effects` at height 128 (decompose.yaml).
-    let e = m.effects.predict_at(rgb, Some(128)).expect("effects");
     let (sem, _) = m.student.segment_pano(rgb).expect("semantics");
     let sem = postprocess(&sem, None, &PostParams::default());
+    let layout = pano_learn::reflection::predicted_layout(&sem);
+    let e = m
+        .effects
+        .predict_at(rgb, layout.as_ref(), Some(128))
+        .expect("effects");
     let d = m.diffuse.remove(rgb, &e.spec).expect("diffuse");
     // The coarse sunlight mask of the `coarse_masks` stage widens the region, as in the
     // pipeline.

@@ -1,13 +1,16 @@
 //! `effects`: lighting-effects detection by the effects network ([`crate::effects`]). Reads
-//! port `image` (sRGB); provides the specular and direct-sunlight components as ports `spec`
+//! port `image` (sRGB) and, for a network that reads the floor's mirror image
+//! ([`crate::effects::InputMode::Reflected`]), port `layout` (the `layout` stage's room);
+//! provides the specular and direct-sunlight components as ports `spec`
 //! and `sunlight` (float images, for `sun_direction` and the removal stages) and writes them
 //! as `spec.png` and `sunlight.png` (8-bit sRGB-encoded, additive, CONVENTIONS). It reads no
 //! ground truth.
 
-use crate::effects::EffectsNet;
+use crate::effects::{EffectsNet, InputMode};
 use crate::net::{sha256_file, Net};
 use pano_contract::artifacts::{decode_image, encode_image};
 use pano_contract::{failed, ArtifactType, Artifacts, Kind, Port, Stage, StageError, StageInput};
+use pano_core::layout::Layout;
 use pano_nn::precision::Precision;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
@@ -43,13 +46,16 @@ impl Kind for EffectsKind {
         "effects"
     }
     fn version(&self) -> u32 {
-        1
+        2
     }
     fn description(&self) -> &'static str {
         "lighting effects: specular and direct-sunlight components (spec.png, sunlight.png)"
     }
     fn inputs(&self) -> Vec<Port> {
-        vec![Port::new("image", ArtifactType::Image)]
+        vec![
+            Port::new("image", ArtifactType::Image),
+            Port::optional("layout", ArtifactType::Json),
+        ]
     }
     fn outputs(&self) -> Vec<Port> {
         vec![
@@ -99,7 +105,24 @@ impl Stage for EffectsStage {
             .net
             .check_size(h, 2 * h)
             .map_err(|e| StageError::BadInput(format!("effects network: {e}")))?;
-        let e = self.net.predict_at(&img, self.height).map_err(failed)?;
+        let layout: Option<Layout> = match (self.net.mode(), input.get("layout")) {
+            (InputMode::Reflected, Ok(b)) => Some(
+                serde_json::from_slice(b)
+                    .map_err(|e| StageError::BadInput(format!("layout.json: {e}")))?,
+            ),
+            (InputMode::Reflected, Err(_)) => {
+                return Err(StageError::BadInput(
+                    "this effects network reads the floor's mirror image of the room: the \
+                     pipeline needs a `layout` stage"
+                        .into(),
+                ))
+            }
+            _ => None,
+        };
+        let e = self
+            .net
+            .predict_at(&img, layout.as_ref(), self.height)
+            .map_err(failed)?;
         Ok(Artifacts::new()
             .with("@spec", encode_image(&e.spec))
             .with("@sunlight", encode_image(&e.sunlight))
