@@ -8,9 +8,10 @@
 # could. The synthetic source's ground truth has its own ports (`gt.semantic`,
 # `gt.sunlight`), which only evaluation kinds may read: nothing here can run on it.
 #
-# Everything is predicted from the panorama alone: semantics, HDR, the lighting effects
-# (stage `effects`: spec.png, sunlight.png) and the sun direction, found by the fine search
-# on the PREDICTED sunlight (stage `sun`).
+# Everything is predicted from the panorama alone: semantics, HDR, the room layout, the
+# lighting effects (stage `effects`: spec.png, sunlight.png; it reads the panorama and the
+# floor's mirror image of the room through the predicted layout) and the sun direction,
+# found by the fine search on the PREDICTED sunlight (stage `sun`).
 #
 # The removal stages complete the decomposition: `diffuse` (specular removal), `ambient`
 # (sunlight removal by semantic-aware inpainting) and `hires` (the components at the
@@ -35,7 +36,8 @@ stages:
   - id: masks
     kind: coarse_masks        # image <- input, semantic <- semantic
   - id: effects
-    kind: effects             # image <- input; provides spec, sunlight
+    kind: effects             # image <- input, layout <- layout (the floor's mirror image
+                              # of the room); provides spec, sunlight
     params: { height: 128 }
   - id: sun
     kind: sun_direction       # semantic <- semantic, sunlight <- effects, sun_coarse <- masks

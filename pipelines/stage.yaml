@@ -23,7 +23,7 @@ stages:
   - id: masks
     kind: coarse_masks
   - id: effects
-    kind: effects
+    kind: effects             # image <- input, layout <- layout
     params: { height: 128 }
   - id: sun
     kind: sun_direction

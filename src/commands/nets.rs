@@ -24,7 +24,7 @@ const KEYS: [&str; 8] = [
 ];
 
 /// The lighting-effects network of `pano_nn::bench::project_networks` and its report key.
-const EFFECTS_NET: &str = "learn-effects-7to6";
+const EFFECTS_NET: &str = "learn-effects-10to6";
 const EFFECTS_KEY: &str = "effects_forward_ms_256x512_b1";
 
 /// Freed tensors are large; without this mimalloc returns their pages to the OS within
@@ -42,7 +42,7 @@ pub struct NetsBenchArgs {
     /// Only the U-Net, without the batch-4 forward pass.
     #[arg(long)]
     quick: bool,
-    /// Only the networks with this name (e.g. learn-effects-7to6), without the batch-4
+    /// Only the networks with this name (e.g. learn-effects-10to6), without the batch-4
     /// forward pass.
     #[arg(long)]
     only: Option<String>,

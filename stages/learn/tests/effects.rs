@@ -100,12 +100,12 @@ fn shipped_effects_model_beats_the_coarse_masks_on_held_out_rooms() {
     let (cs, cl) = table1(&s, None);
     let (ns, nl) = table1(&s, Some(&net));
     eprintln!("floor mIoU: coarse {cs:.1} / {cl:.1}, shipped {ns:.1} / {nl:.1}");
-    // Margins set from the measured numbers (session 15): held-out Table 1 (24 rooms at
-    // 256x512) spec 37.8 against 32.7 and sunlight 64.7 against 21.9; here (6 rooms)
-    // 43.9 against 32.0 and 81.7 against 23.4.
-    assert!(ns > cs + 8.0, "spec: shipped {ns:.1} vs coarse {cs:.1}");
+    // Margins set from the measured numbers (session 16, the reflecting network):
+    // held-out Table 1 (24 rooms at 256x512) spec 46.5 against 32.7 and sunlight 59.1
+    // against 21.9; here (6 rooms) 59.9 against 31.4 and 70.3 against 24.9.
+    assert!(ns > cs + 24.0, "spec: shipped {ns:.1} vs coarse {cs:.1}");
     assert!(
-        nl > cl + 50.0,
+        nl > cl + 40.0,
         "sunlight: shipped {nl:.1} vs coarse {cl:.1}"
     );
 }

@@ -58,14 +58,15 @@ pub fn project_networks() -> Vec<(String, UNetConfig)> {
         ("learn-segmentation-4to7".to_string(), learn(4, 7)),
         ("learn-hdr-3to3".to_string(), learn(3, 3)),
         (
-            // pano_learn::effects, the mirrored network the main pipeline ships (since
-            // session 12): RGB + elevation + flipped RGB -> spec RGB + sunlight RGB (sigmoid).
-            "learn-effects-7to6".to_string(),
+            // pano_learn::effects, the reflecting network the main pipeline ships (since
+            // session 16): RGB + elevation + flipped RGB + the floor's mirror image -> spec
+            // RGB + sunlight RGB (sigmoid).
+            "learn-effects-10to6".to_string(),
             UNetConfig {
                 channels: vec![16, 32, 64],
                 bottleneck: 64,
                 out_act: crate::ops::Activation::Sigmoid,
-                ..learn(7, 6)
+                ..learn(10, 6)
             },
         ),
     ]
