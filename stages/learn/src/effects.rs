@@ -311,15 +311,7 @@ mod tests {
         assert_eq!(reflected.mode(), InputMode::Reflected);
         assert!(mirrored.widened_to(InputMode::Plain).is_err());
         let img = textured(16, 32);
-        let room = pano_core::layout::Layout {
-            camera_height: 1.0,
-            ceiling_height: 2.5,
-            floor_polygon: vec![[-2.0, -2.0], [2.0, -2.0], [2.0, 2.0], [-2.0, 2.0]],
-            windows: Vec::new(),
-            doors: Vec::new(),
-            lamps: Vec::new(),
-            nadir_occluder_deg: None,
-        };
+        let room = crate::reflection::tests::square_room();
         let a = plain.predict(&img, None).expect("a");
         for b in [
             mirrored.predict(&img, None).expect("b"),

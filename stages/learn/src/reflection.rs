@@ -71,11 +71,11 @@ pub fn predicted_layout(sem: &Grid<u8>) -> Option<Layout> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     /// A square room 4 x 4 around the camera (walls at distance 2 on the axes), ceiling 2.5.
-    fn square_room() -> Layout {
+    pub(crate) fn square_room() -> Layout {
         Layout {
             camera_height: 1.0,
             ceiling_height: 2.5,
