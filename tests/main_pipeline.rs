@@ -3,7 +3,8 @@
 //! the same scenes given as plain image files, with no ground truth at all, give
 //! byte-identical outputs (ground truth cannot reach an inference stage); and on the real
 //! CC0 panoramas of `../shared/data/real` the exit code and the failed-item list are as
-//! documented.
+//! documented. A pipeline whose reflecting effects network has no `layout` stage to read
+//! fails its items with that reason.
 
 mod common;
 use common::*;
@@ -242,4 +243,55 @@ fn the_main_pipeline_on_the_real_panoramas() {
         done += 1;
     }
     assert_eq!(done + failed.len(), n, "every panorama is done or failed");
+}
+
+/// The shipped effects network reads the floor's mirror image through the room's layout: in
+/// a pipeline without a `layout` stage its items fail, each with that reason, and the run
+/// goes on to the end (exit 3).
+#[test]
+fn the_reflecting_effects_network_needs_a_layout_stage() {
+    let d = tmpdir("effects-no-layout");
+    let yaml = d.join("effects_only.yaml");
+    let out = d.join("out");
+    std::fs::write(
+        &yaml,
+        format!(
+            "name: effects_only\nsource:\n  synth: {{ count: 2, seed: 3 }}\n  size: 128x256\n  \
+             workers: 1\nstages:\n  - id: effects\n    kind: effects\nsink:\n  dir: {}\n  \
+             stages: [effects]\n",
+            out.display()
+        ),
+    )
+    .expect("yaml");
+    let state = d.join("state");
+    let run = Command::new(bin())
+        .arg("run")
+        .arg(&yaml)
+        .arg("--state")
+        .arg(&state)
+        .current_dir(repo())
+        .output()
+        .expect("run");
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert_eq!(run.status.code(), Some(3), "{err}");
+    let st = Command::new(bin())
+        .args(["status", "--json", "--state"])
+        .arg(&state)
+        .output()
+        .expect("status");
+    let jobs: serde_json::Value = serde_json::from_slice(&st.stdout).expect("status --json");
+    let job = jobs[0]["id"].as_str().expect("one job").to_string();
+    let st = Command::new(bin())
+        .args(["status", "--json", "--state"])
+        .arg(&state)
+        .arg(&job)
+        .output()
+        .expect("status");
+    let v: serde_json::Value = serde_json::from_slice(&st.stdout).expect("status --json");
+    let failed = v["dead_letters"].as_array().expect("dead letters");
+    assert_eq!(failed.len(), 2, "{v}");
+    for f in failed {
+        let e = f["error"].as_str().unwrap_or_default();
+        assert!(e.contains("`layout` stage"), "reason: {e}");
+    }
 }
