@@ -322,7 +322,7 @@ const fn row(label: &'static str, stem: Option<&'static str>, paper: Option<(f64
 
 /// The rows of Table 1: label, model file stem, the paper's figures.
 #[rustfmt::skip]
-const ROWS: [Row; 13] = [
+const ROWS: [Row; 14] = [
     row("coarse masks", None, Some((6.7, 3.0))),
     row("no GAN (masks as labels)", Some("effects_no_gan"), Some((8.7, 19.9))),
     row("GAN, no overlap D", Some("effects_no_overlap"), Some((34.6, 30.0))),
@@ -335,6 +335,7 @@ const ROWS: [Row; 13] = [
     row("... wider, 320 rooms", Some("effects_supervised_mmw"), None),
     row("... 640 rooms, area balance", Some("effects_supervised_c2b"), None),
     row("... + specular mask weight 1", Some("effects_supervised_c2s"), None),
+    row("reflecting, specular weight 3", Some("effects_supervised_r2"), None),
     row("shipped (effects)", Some("effects"), None),
 ];
 

@@ -101,8 +101,8 @@ fn shipped_effects_model_beats_the_coarse_masks_on_held_out_rooms() {
     let (ns, nl) = table1(&s, Some(&net));
     eprintln!("floor mIoU: coarse {cs:.1} / {cl:.1}, shipped {ns:.1} / {nl:.1}");
     // Margins set from the measured numbers (session 16, the reflecting network):
-    // held-out Table 1 (24 rooms at 256x512) spec 46.5 against 32.7 and sunlight 59.1
-    // against 21.9; here (6 rooms) 59.9 against 31.4 and 70.3 against 24.9.
+    // held-out Table 1 (24 rooms at 256x512) spec 46.9 against 32.7 and sunlight 61.4
+    // against 21.9; here (6 rooms) 60.1 against 31.4 and 69.9 against 24.9.
     assert!(ns > cs + 24.0, "spec: shipped {ns:.1} vs coarse {cs:.1}");
     assert!(
         nl > cl + 40.0,
