@@ -21,7 +21,7 @@ use pano_learn::effects_data::{
 use pano_learn::eval_effects::{iou_curve, per_scene, FloorCase, IouCurve, THRESHOLDS};
 use pano_learn::manifest;
 use pano_learn::net::Net;
-use pano_learn::reflection::{floor_reflection, predicted_layout};
+use pano_learn::reflection::floor_reflection;
 use pano_learn::train_effects::{
     train_effects, EffectsTrainParams, EffectsTrainer, StepLosses, Variant,
 };
@@ -351,8 +351,7 @@ fn scores(
             s.coarse_sun.map(|&v| f32::from(u8::from(v))),
         ),
         Some(n) => {
-            let layout = predicted_layout(&s.semantic);
-            let e = n.predict_at(&s.rgb, layout.as_ref(), h)?;
+            let e = n.predict_at(&s.rgb, n.layout_for(&s.semantic).as_ref(), h)?;
             (e.spec.luminance(), e.sunlight.luminance())
         }
     })
@@ -544,7 +543,7 @@ pub fn effects_sheet(
     let black = Image::new(ph, 2 * ph, 3);
     let mut panels = Vec::new();
     for s in synthetic.iter().chain(real) {
-        let layout = predicted_layout(&s.semantic);
+        let layout = net.layout_for(&s.semantic);
         let e: Effects = net.predict_at(&s.rgb, layout.as_ref(), h)?;
         panels.push(panel(&s.rgb, ph, &s.id));
         if reflects {

@@ -616,7 +616,7 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
         if let Some((predictor, effects)) = &e2e_models {
             // Predictions only: the scene's ground truth is used for scoring, never as input.
             let m = predictor.predict(&sc.rgb)?;
-            let layout = pano_learn::reflection::predicted_layout(&m.semantic);
+            let layout = effects.layout_for(&m.semantic);
             let e = effects.predict_at(&sc.rgb, layout.as_ref(), args.effects_height)?;
             let mut pred_sc = sc.clone();
             pred_sc.sunlight = e.sunlight.luminance();

@@ -82,7 +82,7 @@ impl Predictors {
     ) -> anyhow::Result<(Image, Image)> {
         match &self.effects {
             EffectsSource::Net(net, _) => {
-                let layout = pano_learn::reflection::predicted_layout(sem);
+                let layout = net.layout_for(sem);
                 let e = net.predict_at(rgb, layout.as_ref(), Some(EFFECTS_HEIGHT))?;
                 Ok((e.spec, e.sunlight))
             }

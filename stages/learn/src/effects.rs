@@ -9,8 +9,9 @@
 //! elevation of the same column, further away in the image than a small U-Net's
 //! receptive field reaches; the flipped copy puts it at the floor pixel itself. The
 //! reflecting form ([`REFLECTED_INPUTS`] channels) also reads the floor's mirror image of
-//! the room through the predicted layout ([`crate::reflection`]), where a glossy floor
-//! shows the reflection rather than at the flipped row. It writes six sigmoid channels: specular RGB, then sunlight RGB. At inference the outputs
+//! the room through the predicted layout ([`crate::reflection`]): the reflection at the row
+//! where a glossy floor shows it, not at the flipped row. It writes six sigmoid channels:
+//! specular RGB, then sunlight RGB. At inference the outputs
 //! are made physically consistent: `0 <= spec <= I` and `0 <= sunlight <= I - spec`, so
 //! `I - spec` and `I - spec - sunlight` are valid images for the removal stages.
 //!
@@ -21,10 +22,10 @@
 use crate::data::{input_tensor, pano_elevation};
 use crate::error::{LearnError, Result};
 use crate::net::{Net, NetSpec};
-use crate::reflection::floor_reflection;
+use crate::reflection::{floor_reflection, predicted_layout};
 use candle_core::{Device, Tensor};
 use pano_core::layout::Layout;
-use pano_core::{resize, Image};
+use pano_core::{resize, Grid, Image};
 
 /// Output channels of the effects network: specular RGB, then sunlight RGB.
 pub const OUTPUTS: usize = 6;
@@ -159,6 +160,16 @@ impl EffectsNet {
     /// What the network reads besides RGB and elevation.
     pub fn mode(&self) -> InputMode {
         InputMode::of_channels(self.net.spec.unet.in_channels).unwrap_or(InputMode::Plain)
+    }
+
+    /// The layout this network reads, from the panorama's predicted semantics: the `layout`
+    /// stage's default estimate for a reflecting network ([`predicted_layout`]), `None`
+    /// for the others (which read none) or when there is no floor. Tools that hold the
+    /// predicted semantics rather than the `layout` stage's output call this.
+    pub fn layout_for(&self, sem: &Grid<u8>) -> Option<Layout> {
+        (self.mode() == InputMode::Reflected)
+            .then(|| predicted_layout(sem))
+            .flatten()
     }
 
     /// The same network reading more inputs (`mode` after its own): every parameter
@@ -324,6 +335,25 @@ mod tests {
                 assert!((x - y).abs() < 1e-5, "{x} vs {y}");
             }
         }
+    }
+
+    #[test]
+    fn only_a_reflecting_network_asks_for_the_layout() {
+        // Floor below the horizon, walls above: a room the layout estimate can place.
+        let (h, w) = (32, 64);
+        let mut sem = Grid::new(h, w, pano_core::semantic::WALL);
+        for k in (h * w * 3 / 4)..(h * w) {
+            sem.data[k] = pano_core::semantic::FLOOR;
+        }
+        let plain = EffectsNet::fresh(vec![8, 16], 16, InputMode::Plain, 5).expect("net");
+        let reflected = plain.widened_to(InputMode::Reflected).expect("widen");
+        assert!(plain.layout_for(&sem).is_none());
+        assert!(reflected.layout_for(&sem).is_some());
+        let walls = Grid::new(h, w, pano_core::semantic::WALL);
+        assert!(
+            reflected.layout_for(&walls).is_none(),
+            "no floor, no layout"
+        );
     }
 
     #[test]

@@ -19,7 +19,7 @@
 use pano_core::geometry::{elevation_to_row, row_to_elevation};
 use pano_core::layout::Layout;
 use pano_core::room::CAMERA_HEIGHT;
-use pano_core::{semantic, Grid, Image};
+use pano_core::{Grid, Image};
 
 /// The floor's mirror image of `rgb` under `layout` (any size: the layout is in camera
 /// height units and the columns are read at `rgb`'s width); same size and channels.
@@ -60,11 +60,8 @@ pub fn floor_reflection(rgb: &Image, layout: &Layout) -> Image {
 }
 
 /// The room layout the `layout` stage would estimate, with its default settings, from a
-/// predicted semantic map; `None` when there is no floor to place walls on.
+/// predicted semantic map; `None` when it cannot (no floor to place walls on).
 pub fn predicted_layout(sem: &Grid<u8>) -> Option<Layout> {
-    if !sem.data.contains(&semantic::FLOOR) {
-        return None;
-    }
     crate::layout::estimate_layout(sem, &crate::layout::LayoutParams::default())
         .ok()
         .map(|e| e.layout)
@@ -131,6 +128,7 @@ pub(crate) mod tests {
 
     #[test]
     fn no_floor_no_layout() {
+        use pano_core::semantic;
         let sem = Grid::new(16, 32, semantic::WALL);
         assert!(predicted_layout(&sem).is_none());
     }

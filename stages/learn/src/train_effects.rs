@@ -298,7 +298,9 @@ fn sparsity_weight(in_roi: bool, in_mask: bool, l: [f32; 3]) -> f32 {
 }
 
 /// A batch of augmented samples; a reflecting network's floor mirror image comes from the
-/// layout of each sample's own (augmented) predicted semantics, as at inference.
+/// layout of each sample's own (augmented) predicted semantics, as at inference. Made per
+/// draw, it follows the roll and flip exactly; it costs 0.9 ms per 128x256 sample (layout
+/// and image, measured in session 16), under 1% of a training step.
 fn make_batch(samples: &[EffectsSample], p: &EffectsTrainParams, mode: InputMode) -> Result<Batch> {
     let n = samples.len();
     let (h, w) = (samples[0].rgb.height, samples[0].rgb.width);
@@ -318,7 +320,7 @@ fn make_batch(samples: &[EffectsSample], p: &EffectsTrainParams, mode: InputMode
             InputMode::Reflected => {
                 predicted_layout(&s.semantic).map(|l| floor_reflection(&s.rgb, &l))
             }
-            _ => None,
+            InputMode::Plain | InputMode::Mirrored => None,
         };
         xs.push(effects_input(&s.rgb, mode, reflection.as_ref())?);
         img.extend_from_slice(&s.rgb.data);

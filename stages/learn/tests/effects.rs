@@ -63,7 +63,7 @@ fn table1(s: &[EffectsSample], net: Option<&EffectsNet>) -> (f64, f64) {
                 x.coarse_sun.map(|&v| f32::from(u8::from(v))),
             ),
             Some(n) => {
-                let layout = pano_learn::reflection::predicted_layout(&x.semantic);
+                let layout = n.layout_for(&x.semantic);
                 let e = n
                     .predict_at(&x.rgb, layout.as_ref(), Some(128))
                     .expect("predict");

@@ -29,12 +29,13 @@ mod common;
 /// diffuse`: 34.67 against 34.16). The session-12 effects network's specular makes naive
 /// subtraction itself 1 dB better than before (33.95 here in session 10), so the margin is
 /// smaller than session 10's 1.0. Session 15: 36.19 against 35.47 (24 rooms: 34.88 against
-/// 34.17).
+/// 34.17). Session 16 (the reflecting effects network): 36.44 against 35.65 (24 rooms: 35.00
+/// against 34.43).
 const DIFFUSE_MARGIN_DB: f64 = 0.5;
 /// Margin (dB, mean over the sunny rooms) inside the truly sunlit region. Session 12, the 5
 /// sunny rooms of the 6 here: 14.65 against 14.30 dB (24 held-out rooms of `panodecomp eval
 /// ambient`: 16.93 against 16.41). Session 15: 15.83 against 15.54 (24 rooms: 17.54
-/// against 16.68).
+/// against 16.68). Session 16: 15.51 against 14.89 (24 rooms: 16.73 against 15.72).
 const AMBIENT_SUNLIT_MARGIN_DB: f64 = 0.2;
 /// How much the ambient stage may lose to naive subtraction over the whole image (dB, mean
 /// over the 6 rooms): it changes only the sunlit region, where it must gain the margin
@@ -42,7 +43,9 @@ const AMBIENT_SUNLIT_MARGIN_DB: f64 = 0.2;
 /// naive subtraction itself better), the 6 rooms here: 31.20 against 31.26; 24 held-out
 /// rooms of `panodecomp eval ambient`: 31.80 against 31.62, and the dev splits 32.19
 /// against 31.91 and 31.14 against 30.89. Until session 14 this asserted a gain (30.59
-/// against 30.30 on the 24 rooms).
+/// against 30.30 on the 24 rooms). Session 16, with the reflecting effects network: a gain
+/// again, 30.64 against 30.58 here and 31.85 against 31.50 on the 24 rooms; the tolerance
+/// stays, since 0.06 dB is too thin a margin to assert.
 const AMBIENT_IMAGE_TOLERANCE_DB: f64 = 0.2;
 
 fn model(name: &str) -> Net {
@@ -92,7 +95,7 @@ fn decompose(m: &Models, rgb: &Image) -> Decomposed {
     // As the pipeline runs it: `effects` at height 128 (decompose.yaml).
     let (sem, _) = m.student.segment_pano(rgb).expect("semantics");
     let sem = postprocess(&sem, None, &PostParams::default());
-    let layout = pano_learn::reflection::predicted_layout(&sem);
+    let layout = m.effects.layout_for(&sem);
     let e = m
         .effects
         .predict_at(rgb, layout.as_ref(), Some(128))
@@ -123,8 +126,8 @@ fn decompose(m: &Models, rgb: &Image) -> Decomposed {
 /// The shipped diffuse network beats naive specular subtraction by a margin, and the
 /// shipped ambient stage beats naive sunlight subtraction inside the truly sunlit region
 /// (ground-truth sunlight >= 4/255) by a margin and loses at most a tolerance over the
-/// whole image; its network
-/// never brightens the naive estimate, and it does darken it somewhere.
+/// whole image; its network never brightens the naive estimate, and it does darken it
+/// somewhere.
 #[test]
 fn removal_models_beat_naive_subtraction_on_held_out_rooms() {
     let m = models();
