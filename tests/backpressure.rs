@@ -27,9 +27,7 @@ fn slow(input: &StageInput<'_>) -> Result<Artifacts, StageError> {
 
 #[test]
 fn a_slow_stage_back_pressures_its_upstream_within_the_byte_bound() {
-    let d = std::env::temp_dir().join(format!("pd-bp-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).expect("dir");
+    let d = common::tmpdir("backpressure");
     let manifest = d.join("m.txt");
     let mut f = std::fs::File::create(&manifest).expect("manifest");
     for k in 0..60 {

@@ -283,8 +283,7 @@ fn validate_file(dir: &Path, name: &str, yaml: &str) -> (Option<i32>, String) {
 
 #[test]
 fn validate_command_exits_2_on_errors() {
-    let d = std::env::temp_dir().join(format!("pd-validate-{}", std::process::id()));
-    std::fs::create_dir_all(&d).expect("dir");
+    let d = common::tmpdir("validate");
     let (code, err) = validate_file(
         &d,
         "bad.yaml",
