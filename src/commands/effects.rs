@@ -18,7 +18,9 @@ use pano_learn::effects::{Effects, EffectsNet, InputMode};
 use pano_learn::effects_data::{
     default_cache, real_sample, synthetic_samples, EffectsSample, MaskPredictor,
 };
-use pano_learn::eval_effects::{iou_curve, per_scene, FloorCase, IouCurve, THRESHOLDS};
+use pano_learn::eval_effects::{
+    floor_stats, iou_curve, per_scene, FloorCase, FloorStats, IouCurve, THRESHOLDS,
+};
 use pano_learn::manifest;
 use pano_learn::net::Net;
 use pano_learn::reflection::floor_reflection;
@@ -84,6 +86,10 @@ pub struct TrainEffectsArgs {
     /// most 10x; 0 = off).
     #[arg(long, default_value_t = 0.0)]
     area_balance: f32,
+    /// Supervised variants: weight of the term that pushes the specular under a small
+    /// margin everywhere in the images that have none (carpet, matte concrete; 0 = off).
+    #[arg(long, default_value_t = 0.0)]
+    spec_absent_weight: f32,
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Continue from the checkpoint in --out.
@@ -178,6 +184,7 @@ pub fn train(a: TrainEffectsArgs) -> anyhow::Result<ExitCode> {
         mask_weight: a.mask_weight,
         sun_mask_weight: a.sun_mask_weight,
         area_balance: a.area_balance,
+        spec_absent_weight: a.spec_absent_weight,
         ..EffectsTrainParams::paper(variant)
     };
     let mode = if a.reflect {
@@ -361,8 +368,9 @@ fn scores(
 struct Curves {
     spec: IouCurve,
     sun: IouCurve,
-    /// `(scene id, spec IoU %, sunlight IoU %)` at each curve's best threshold.
-    scenes: Vec<(String, Option<f64>, Option<f64>)>,
+    /// `(scene id, spec IoU %, sunlight IoU %, spec floor stats)` at each curve's best
+    /// threshold.
+    scenes: Vec<(String, Option<f64>, Option<f64>, FloorStats)>,
 }
 
 fn curves(
@@ -397,7 +405,8 @@ fn curves(
     let scenes = samples
         .iter()
         .zip(ps.into_iter().zip(pl))
-        .map(|(s, (a, b))| (s.id.clone(), a, b))
+        .zip(&cs)
+        .map(|((s, (a, b)), c)| (s.id.clone(), a, b, floor_stats(c, spec.best().0)))
         .collect();
     Ok(Curves { spec, sun, scenes })
 }
@@ -476,7 +485,9 @@ pub fn eval(a: EvalEffectsArgs) -> anyhow::Result<ExitCode> {
             "spec_curve": cs, "sun_curve": cl,
             "per_scene": scenes
                 .iter()
-                .map(|(id, a, b)| json!({"scene": id, "spec_iou": a, "sun_iou": b}))
+                .map(|(id, a, b, st)| {
+                    json!({"scene": id, "spec_iou": a, "sun_iou": b, "spec_floor": st})
+                })
                 .collect::<Vec<_>>(),
         });
         if a.update_manifest {

@@ -202,7 +202,8 @@ struct SourceReport {
     spec_vs_gt_spec_mask: MaskCounts,
     spec_vs_strong_spec: MaskCounts,
     sun_vs_gt_sun_mask: MaskCounts,
-    #[serde(skip)]
+    /// Each sunny scene's fine-search errors, `(scene id, errors)`.
+    #[serde(rename = "fine_errors")]
     errors: Vec<(String, AngleErrors)>,
 }
 

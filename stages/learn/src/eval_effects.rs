@@ -77,6 +77,45 @@ pub fn floor_iou(c: &FloorCase<'_>, t: f32) -> Option<f64> {
     (union > 0).then(|| inter as f64 / union as f64)
 }
 
+/// What one scene's floor shows at a threshold: the ground-truth and the binarised
+/// prediction's pixel counts, and the score's upper quantiles (to study presence rules).
+#[derive(Clone, Debug, Serialize)]
+pub struct FloorStats {
+    pub floor_pixels: usize,
+    pub truth_pixels: usize,
+    pub predicted_pixels: usize,
+    /// The score's 99th and 99.9th percentiles and maximum over the floor.
+    pub score_p99: f32,
+    pub score_p999: f32,
+    pub score_max: f32,
+}
+
+/// [`FloorStats`] of one scene at threshold `t`.
+pub fn floor_stats(c: &FloorCase<'_>, t: f32) -> FloorStats {
+    let mut v: Vec<f32> = Vec::new();
+    let mut truth_pixels = 0;
+    for k in 0..c.truth.data.len() {
+        if c.gt_semantic.data[k] == semantic::FLOOR {
+            v.push(c.score.data[k]);
+            truth_pixels += usize::from(c.truth.data[k]);
+        }
+    }
+    v.sort_by(f32::total_cmp);
+    let q = |p: f64| {
+        v.get(((v.len() as f64 - 1.0) * p).round() as usize)
+            .copied()
+            .unwrap_or(0.0)
+    };
+    FloorStats {
+        floor_pixels: v.len(),
+        truth_pixels,
+        predicted_pixels: v.iter().filter(|&&x| x > t).count(),
+        score_p99: q(0.99),
+        score_p999: q(0.999),
+        score_max: v.last().copied().unwrap_or(0.0),
+    }
+}
+
 /// Per-scene floor IoU (%) at threshold `t`, `None` where the union is empty.
 pub fn per_scene(cases: &[FloorCase<'_>], t: f32) -> Vec<Option<f64>> {
     cases

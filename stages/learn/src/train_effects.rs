@@ -134,7 +134,22 @@ pub struct EffectsTrainParams {
     /// which is where the end-to-end sun search fails (models/README.md, session 14).
     #[serde(default)]
     pub area_balance: f32,
+    /// Supervised variants: weight of a term that pushes the predicted specular under
+    /// [`ABSENT_MARGIN`] everywhere in the images whose ground truth has no specular at all
+    /// (carpet, matte concrete): per such image, the mean excess `max(x - margin, 0)` of the
+    /// component's largest channel `x` over the pixels that exceed the margin, so that a
+    /// few stray pixels weigh as much as a large false reflection (0 = off). Table 1 scores
+    /// such a room 0 as soon as one floor pixel passes the threshold, and the averaged L1
+    /// and cross-entropy terms weigh those pixels as little as any background pixel
+    /// (models/README.md, session 17).
+    #[serde(default)]
+    pub spec_absent_weight: f32,
 }
+
+/// The level under which [`EffectsTrainParams::spec_absent_weight`] pushes the specular of
+/// an image without ground-truth specular (largest channel; Table 1's lowest useful
+/// thresholds are 0.005-0.01 in luminance).
+pub const ABSENT_MARGIN: f64 = 0.004;
 
 /// The largest up-weighting [`EffectsTrainParams::area_balance`] gives a small component.
 pub const AREA_BOOST_MAX: f64 = 10.0;
@@ -164,6 +179,28 @@ pub fn effect_pixel_weights(gt: &Tensor, ew: f32, share_ref: f64) -> Result<Tens
     Ok((visible.broadcast_mul(&boost)? * ew as f64)?.affine(1.0, 1.0)?)
 }
 
+/// The absence term of [`EffectsTrainParams::spec_absent_weight`] (NHWC tensors): over the
+/// images whose `gt` has no pixel at or above [`SPEC_LABEL`], the mean of each image's mean
+/// excess of `pred`'s largest channel over `margin`, taken over its pixels above `margin`
+/// (0 when no image of the batch is without specular).
+pub fn absent_excess(pred: &Tensor, gt: &Tensor, margin: f64) -> Result<Tensor> {
+    let absent = gt
+        .max_keepdim(3)?
+        .max_keepdim(2)?
+        .max_keepdim(1)?
+        .lt(SPEC_LABEL)?
+        .to_dtype(DType::F32)?;
+    let excess = pred.max_keepdim(3)?.affine(1.0, -margin)?.relu()?;
+    let over = excess.gt(0.0)?.to_dtype(DType::F32)?;
+    let count = over
+        .sum_keepdim(1)?
+        .sum_keepdim(2)?
+        .clamp(1.0f32, f32::MAX)?;
+    let per_image = (excess.sum_keepdim(1)?.sum_keepdim(2)? / count)?;
+    let n = absent.sum_all()?.to_scalar::<f32>()?.max(1.0) as f64;
+    Ok(((per_image * absent)?.sum_all()? / n)?)
+}
+
 /// Mean binary cross-entropy of `pred`'s largest channel, read as the probability
 /// `1 - exp(-x / t)`, against the mask `gt >= t` (NHWC tensors): `-m log p + (1 - m) x / t`.
 fn mask_bce(pred: &Tensor, gt: &Tensor, t: f64) -> Result<Tensor> {
@@ -190,6 +227,7 @@ impl EffectsTrainParams {
             mask_weight: 0.0,
             sun_mask_weight: None,
             area_balance: 0.0,
+            spec_absent_weight: 0.0,
         }
     }
 }
@@ -205,6 +243,7 @@ pub struct StepLosses {
     pub sparse_sun: f64,
     pub supervised: f64,
     pub mask_label: f64,
+    pub spec_absent: f64,
     pub d_spec: f64,
     pub d_sun: f64,
     pub d_overlap: f64,
@@ -212,7 +251,7 @@ pub struct StepLosses {
 
 impl StepLosses {
     /// Every term in the loss CSV's column order (after `step`).
-    pub fn terms(&self) -> [f64; 11] {
+    pub fn terms(&self) -> [f64; 12] {
         [
             self.generator,
             self.adv_spec,
@@ -222,6 +261,7 @@ impl StepLosses {
             self.sparse_sun,
             self.supervised,
             self.mask_label,
+            self.spec_absent,
             self.d_spec,
             self.d_sun,
             self.d_overlap,
@@ -232,15 +272,15 @@ impl StepLosses {
 impl std::fmt::Display for StepLosses {
     /// One progress line: the generator total, its terms, then the discriminators.
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let [g, a1, a2, a3, s1, s2, sup, mask, d1, d2, d3] = self.terms();
+        let [g, a1, a2, a3, s1, s2, sup, mask, abs, d1, d2, d3] = self.terms();
         write!(
             f,
-            "G {g:.4} (adv {a1:.3}/{a2:.3}/{a3:.3} sparse {s1:.4}/{s2:.4} sup {sup:.4} mask {mask:.4}) D {d1:.3}/{d2:.3}/{d3:.3}"
+            "G {g:.4} (adv {a1:.3}/{a2:.3}/{a3:.3} sparse {s1:.4}/{s2:.4} sup {sup:.4} mask {mask:.4} absent {abs:.4}) D {d1:.3}/{d2:.3}/{d3:.3}"
         )
     }
 }
 
-const CSV_HEADER: &str = "step,loss,adv_spec,adv_sun,adv_overlap,sparse_spec,sparse_sun,supervised,mask_label,d_spec,d_sun,d_overlap,lr,elapsed_s";
+const CSV_HEADER: &str = "step,loss,adv_spec,adv_sun,adv_overlap,sparse_spec,sparse_sun,supervised,mask_label,spec_absent,d_spec,d_sun,d_overlap,lr,elapsed_s";
 
 /// One batch as tensors.
 struct Batch {
@@ -584,10 +624,18 @@ impl EffectsTrainer {
                 .sun_mask_weight
                 .unwrap_or(self.params.mask_weight) as f64,
         );
-        if ws > 0.0 || wl > 0.0 {
+        let loss = if ws > 0.0 || wl > 0.0 {
             let (bs, bl) = (mask_bce(&s, gs, SPEC_LABEL)?, mask_bce(&u, gl, SUN_LABEL)?);
             l.mask_label += scalar(&(&bs + &bl)?)?;
-            return Ok(((loss + (bs * ws)?)? + (bl * wl)?)?);
+            ((loss + (bs * ws)?)? + (bl * wl)?)?
+        } else {
+            loss
+        };
+        let wa = self.params.spec_absent_weight as f64;
+        if wa > 0.0 {
+            let a = absent_excess(&s, gs, ABSENT_MARGIN)?;
+            l.spec_absent += scalar(&a)?;
+            return Ok((loss + (a * wa)?)?);
         }
         Ok(loss)
     }
@@ -793,6 +841,34 @@ mod tests {
     fn px(a: [f32; 3], b: [f32; 3]) -> Tensor {
         let v: Vec<f32> = a.iter().chain(&b).copied().collect();
         Tensor::from_vec(v, (1, 1, 2, 3), &Device::Cpu).expect("tensor")
+    }
+
+    #[test]
+    fn the_absence_term_counts_only_images_without_specular_and_their_stray_pixels() {
+        // Two images of two pixels: the first has a ground-truth specular, the second none.
+        let gt = Tensor::from_vec(
+            vec![
+                0.2f32, 0.2, 0.2, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+            ],
+            (2, 1, 2, 3),
+            &Device::Cpu,
+        )
+        .expect("gt");
+        let term = |v: [f32; 4]| {
+            let pred: Vec<f32> = v.iter().flat_map(|&x| [x, x * 0.5, 0.0]).collect();
+            let p = Tensor::from_vec(pred, (2, 1, 2, 3), &Device::Cpu).expect("pred");
+            absent_excess(&p, &gt, 0.004)
+                .and_then(|l| Ok(l.to_scalar::<f32>()? as f64))
+                .expect("absent")
+        };
+        // Whatever the image with a specular predicts, it does not count.
+        assert!(term([0.5, 0.5, 0.0, 0.0]).abs() < 1e-9);
+        // One stray pixel of the second image: its excess alone, not halved by the clean one.
+        let one = term([0.0, 0.0, 0.054, 0.001]);
+        assert!((one - 0.05).abs() < 1e-6, "{one}");
+        // Two stray pixels: their mean excess.
+        let two = term([0.0, 0.0, 0.054, 0.024]);
+        assert!((two - 0.035).abs() < 1e-6, "{two}");
     }
 
     #[test]
