@@ -83,7 +83,7 @@ pub struct TrainEffectsArgs {
     sun_mask_weight: Option<f32>,
     /// Supervised variants with --effect-weight: an image whose component covers less
     /// than this share of it has its visible pixels weighted up by share-ref / share (at
-    /// most 10x; 0 = off).
+    /// most 10x, `train_effects::AREA_BOOST_MAX`; 0 = off).
     #[arg(long, default_value_t = 0.0)]
     area_balance: f32,
     /// Supervised variants: weight of the term that pushes the specular under a small

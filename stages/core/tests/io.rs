@@ -5,10 +5,9 @@ use pano_core::io::{self, Encoding, Format, ReadOptions};
 use pano_core::{Image, ImageError};
 use std::path::PathBuf;
 
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("pano-core-io-{}", std::process::id()));
-    std::fs::create_dir_all(&d).expect("tmp dir");
-    d.join(name)
+/// A scratch folder of one test, removed when it is dropped.
+fn scratch() -> tempfile::TempDir {
+    tempfile::tempdir().expect("tmp dir")
 }
 
 fn gradient(h: usize, w: usize) -> Image {
@@ -36,6 +35,8 @@ fn shared_real() -> Option<PathBuf> {
 
 #[test]
 fn png8_png16_exr_round_trip() {
+    let dir = scratch();
+    let tmp = |name: &str| dir.path().join(name);
     let img = gradient(32, 64);
     let p8 = tmp("a8.png");
     io::write_png8(&p8, &img).expect("write");
@@ -111,6 +112,8 @@ fn expect_kind(path: &std::path::Path, kind: &str) -> ImageError {
 
 #[test]
 fn every_bad_input_gives_its_specific_error() {
+    let dir = scratch();
+    let tmp = |name: &str| dir.path().join(name);
     let img = gradient(64, 128);
     // Zero bytes.
     let p = tmp("empty.jpg");
