@@ -76,7 +76,24 @@ pub fn load_adams(path: &Path, opts: &mut [(&str, &mut Adam)], steps: &[u64]) ->
 }
 
 /// The loss CSV of a run: appended to when `resumed`, else truncated and given `header`.
+///
+/// A resumed run appends to the CSV only when its header is `header`: a log written with
+/// other columns (an older version's loss terms) would be misread by every column after the
+/// first difference, so it is refused with the reason.
 pub fn open_loss_log(csv: &Path, header: &str, resumed: bool) -> Result<std::fs::File> {
+    if resumed && csv.is_file() {
+        let old = std::fs::read_to_string(csv).map_err(|e| LearnError::io(csv, e))?;
+        let first = old.lines().next().unwrap_or_default();
+        if !first.is_empty() && first != header {
+            return Err(LearnError::BadFile {
+                path: csv.into(),
+                reason: format!(
+                    "its columns `{first}` are not this version's `{header}`; resume \
+                     from a copy of the checkpoint in a new --out, or move the CSV away"
+                ),
+            });
+        }
+    }
     let mut log = std::fs::OpenOptions::new()
         .create(true)
         .append(resumed)
@@ -88,4 +105,31 @@ pub fn open_loss_log(csv: &Path, header: &str, resumed: bool) -> Result<std::fs:
         writeln!(log, "{header}").map_err(|e| LearnError::io(csv, e))?;
     }
     Ok(log)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_resumed_loss_log_must_have_the_same_columns() {
+        let dir = tempfile::tempdir().expect("tmp");
+        let csv = dir.path().join("run.loss.csv");
+        drop(open_loss_log(&csv, "step,loss", false).expect("fresh"));
+        // The same header: appended to.
+        let mut log = open_loss_log(&csv, "step,loss", true).expect("resume");
+        writeln!(log, "1,0.5").expect("write");
+        drop(log);
+        assert_eq!(
+            std::fs::read_to_string(&csv).expect("read"),
+            "step,loss\n1,0.5\n"
+        );
+        // Another header: refused, and the log is left as it was.
+        let e = open_loss_log(&csv, "step,loss,extra", true).expect_err("other columns");
+        assert!(e.to_string().contains("step,loss,extra"), "{e}");
+        assert_eq!(
+            std::fs::read_to_string(&csv).expect("read"),
+            "step,loss\n1,0.5\n"
+        );
+    }
 }
