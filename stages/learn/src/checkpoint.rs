@@ -75,15 +75,18 @@ pub fn load_adams(path: &Path, opts: &mut [(&str, &mut Adam)], steps: &[u64]) ->
     Ok(())
 }
 
-/// The loss CSV of a run: appended to when `resumed`, else truncated and given `header`.
+/// The loss CSV of a run: appended to when `resumed`, else truncated and given `header`
+/// (a resumed run without a CSV, or with an empty one, gets the header too).
 ///
 /// A resumed run appends to the CSV only when its header is `header`: a log written with
 /// other columns (an older version's loss terms) would be misread by every column after the
 /// first difference, so it is refused with the reason.
 pub fn open_loss_log(csv: &Path, header: &str, resumed: bool) -> Result<std::fs::File> {
+    let mut first_line = String::new();
     if resumed && csv.is_file() {
         let old = std::fs::read_to_string(csv).map_err(|e| LearnError::io(csv, e))?;
-        let first = old.lines().next().unwrap_or_default();
+        first_line = old.lines().next().unwrap_or_default().to_string();
+        let first = first_line.as_str();
         if !first.is_empty() && first != header {
             return Err(LearnError::BadFile {
                 path: csv.into(),
@@ -101,7 +104,7 @@ pub fn open_loss_log(csv: &Path, header: &str, resumed: bool) -> Result<std::fs:
         .truncate(!resumed)
         .open(csv)
         .map_err(|e| LearnError::io(csv, e))?;
-    if !resumed {
+    if !resumed || first_line.is_empty() {
         writeln!(log, "{header}").map_err(|e| LearnError::io(csv, e))?;
     }
     Ok(log)
@@ -115,6 +118,9 @@ mod tests {
     fn a_resumed_loss_log_must_have_the_same_columns() {
         let dir = tempfile::tempdir().expect("tmp");
         let csv = dir.path().join("run.loss.csv");
+        // Resumed without a CSV (a checkpoint copied into a new folder): the header first.
+        drop(open_loss_log(&csv, "step,loss", true).expect("resume without a log"));
+        assert_eq!(std::fs::read_to_string(&csv).expect("read"), "step,loss\n");
         drop(open_loss_log(&csv, "step,loss", false).expect("fresh"));
         // The same header: appended to.
         let mut log = open_loss_log(&csv, "step,loss", true).expect("resume");
