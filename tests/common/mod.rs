@@ -9,38 +9,38 @@ pub mod pool;
 use pano_core::{io, Image};
 use std::path::{Path, PathBuf};
 
-/// A fresh folder under the system temp dir, removed with everything in it when the test
-/// that made it ends, unless it ends by panicking (then it stays, to be looked at). A full
-/// test run writes several GB of pipeline state; left behind, run after run, it filled the
-/// machine's disk.
-pub struct TmpDir(PathBuf);
+/// A fresh folder under the system temp dir (`tempfile`), removed with everything in it
+/// when the test that made it ends, unless it ends by panicking (then it stays, to be
+/// looked at). A full test run writes several GB of pipeline state; left behind, run after
+/// run, it filled the machine's disk.
+pub struct TmpDir(tempfile::TempDir);
 
 impl std::ops::Deref for TmpDir {
     type Target = Path;
     fn deref(&self) -> &Path {
-        &self.0
+        self.0.path()
     }
 }
 
 impl AsRef<Path> for TmpDir {
     fn as_ref(&self) -> &Path {
-        &self.0
+        self.0.path()
     }
 }
 
 impl Drop for TmpDir {
     fn drop(&mut self) {
-        if !std::thread::panicking() {
-            let _ = std::fs::remove_dir_all(&self.0);
-        }
+        self.0.disable_cleanup(std::thread::panicking());
     }
 }
 
 pub fn tmpdir(name: &str) -> TmpDir {
-    let d = std::env::temp_dir().join(format!("panodecomp-it-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).expect("tmp dir");
-    TmpDir(d)
+    TmpDir(
+        tempfile::Builder::new()
+            .prefix(&format!("panodecomp-it-{name}-"))
+            .tempdir()
+            .expect("tmp dir"),
+    )
 }
 
 pub fn bin() -> PathBuf {

@@ -7,7 +7,7 @@ use crate::error::{LearnError, Result};
 use candle_core::{Device, Tensor, Var};
 use pano_nn::optim::Adam;
 use std::collections::HashMap;
-use std::io::Write;
+use std::io::{BufRead, Write};
 use std::path::Path;
 
 /// The variables of `vm` sorted by name.
@@ -84,9 +84,11 @@ pub fn load_adams(path: &Path, opts: &mut [(&str, &mut Adam)], steps: &[u64]) ->
 pub fn open_loss_log(csv: &Path, header: &str, resumed: bool) -> Result<std::fs::File> {
     let mut first_line = String::new();
     if resumed && csv.is_file() {
-        let old = std::fs::read_to_string(csv).map_err(|e| LearnError::io(csv, e))?;
-        first_line = old.lines().next().unwrap_or_default().to_string();
-        let first = first_line.as_str();
+        let f = std::fs::File::open(csv).map_err(|e| LearnError::io(csv, e))?;
+        std::io::BufReader::new(f)
+            .read_line(&mut first_line)
+            .map_err(|e| LearnError::io(csv, e))?;
+        let first = first_line.trim_end();
         if !first.is_empty() && first != header {
             return Err(LearnError::BadFile {
                 path: csv.into(),
@@ -104,7 +106,7 @@ pub fn open_loss_log(csv: &Path, header: &str, resumed: bool) -> Result<std::fs:
         .truncate(!resumed)
         .open(csv)
         .map_err(|e| LearnError::io(csv, e))?;
-    if !resumed || first_line.is_empty() {
+    if !resumed || first_line.trim_end().is_empty() {
         writeln!(log, "{header}").map_err(|e| LearnError::io(csv, e))?;
     }
     Ok(log)
