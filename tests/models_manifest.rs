@@ -1,6 +1,7 @@
 //! `models/manifest.json` is the record of every committed network: each entry names a
 //! weights file that is in `models/` with the sha256 it records, and every committed
-//! `models/*.safetensors` has an entry. A manifest that outlives its weights (or weights
+//! `models/*.safetensors` (and `models/*.ensemble.json`, an ensemble of them) has an
+//! entry. A manifest that outlives its weights (or weights
 //! retrained without their entry) would give a figure or a command for a file that is not
 //! the one shipped.
 
@@ -43,7 +44,7 @@ fn every_entry_matches_a_committed_file_and_every_file_has_an_entry() {
             .file_name()
             .to_string_lossy()
             .to_string();
-        if f.ends_with(".safetensors") && !named.contains(&f) {
+        if (f.ends_with(".safetensors") || f.ends_with(".ensemble.json")) && !named.contains(&f) {
             problems.push(format!("{f} has no entry in models/manifest.json"));
         }
     }

@@ -18,11 +18,11 @@ use pano_learn::effects::{Effects, EffectsNet, InputMode};
 use pano_learn::effects_data::{
     default_cache, real_sample, synthetic_samples, EffectsSample, MaskPredictor,
 };
+use pano_learn::effects_model::{shipped_in, EffectsModel};
 use pano_learn::eval_effects::{
     floor_stats, iou_curve, per_scene, FloorCase, FloorStats, IouCurve, THRESHOLDS,
 };
 use pano_learn::manifest;
-use pano_learn::net::Net;
 use pano_learn::reflection::floor_reflection;
 use pano_learn::train_effects::{
     train_effects, EffectsTrainParams, EffectsTrainer, StepLosses, Variant,
@@ -329,7 +329,7 @@ const fn row(label: &'static str, stem: Option<&'static str>, paper: Option<(f64
 
 /// The rows of Table 1: label, model file stem, the paper's figures.
 #[rustfmt::skip]
-const ROWS: [Row; 14] = [
+const ROWS: [Row; 15] = [
     row("coarse masks", None, Some((6.7, 3.0))),
     row("no GAN (masks as labels)", Some("effects_no_gan"), Some((8.7, 19.9))),
     row("GAN, no overlap D", Some("effects_no_overlap"), Some((34.6, 30.0))),
@@ -343,13 +343,24 @@ const ROWS: [Row; 14] = [
     row("... 640 rooms, area balance", Some("effects_supervised_c2b"), None),
     row("... + specular mask weight 1", Some("effects_supervised_c2s"), None),
     row("reflecting, specular weight 3", Some("effects_supervised_r2"), None),
-    row("shipped (effects)", Some("effects"), None),
+    row("shipped network (effects)", Some("effects"), None),
+    row("shipped ensemble (effects.ensemble)", Some("effects.ensemble"), None),
 ];
+
+/// The model file of a row's stem: `STEM.json` for an ensemble (`*.ensemble`), else
+/// `STEM.safetensors`.
+fn row_model(dir: &Path, stem: &str) -> PathBuf {
+    if stem.ends_with(".ensemble") {
+        dir.join(format!("{stem}.json"))
+    } else {
+        dir.join(format!("{stem}.safetensors"))
+    }
+}
 
 /// Score maps (spec, sunlight) of one scene under one method.
 fn scores(
     s: &EffectsSample,
-    net: Option<&EffectsNet>,
+    net: Option<&EffectsModel>,
     h: Option<usize>,
 ) -> anyhow::Result<(Grid<f32>, Grid<f32>)> {
     Ok(match net {
@@ -375,7 +386,7 @@ struct Curves {
 
 fn curves(
     samples: &[EffectsSample],
-    net: Option<&EffectsNet>,
+    net: Option<&EffectsModel>,
     h: Option<usize>,
 ) -> anyhow::Result<Curves> {
     let maps: Vec<(Grid<f32>, Grid<f32>)> = samples
@@ -432,12 +443,15 @@ pub fn eval(a: EvalEffectsArgs) -> anyhow::Result<ExitCode> {
         let net = match stem {
             None => None,
             Some(st) => {
-                let p = a.models.join(format!("{st}.safetensors"));
+                let p = row_model(&a.models, st);
                 if !p.is_file() {
                     eprintln!("{} not found: row skipped", p.display());
                     continue;
                 }
-                Some(EffectsNet::new(Net::load(&p)?)?)
+                Some(
+                    EffectsModel::load(&p, Default::default())
+                        .with_context(|| format!("loading {}", p.display()))?,
+                )
             }
         };
         let Curves {
@@ -517,9 +531,9 @@ pub fn eval(a: EvalEffectsArgs) -> anyhow::Result<ExitCode> {
             .with_context(|| format!("writing {}", j.display()))?;
     }
     if let Some(sheet) = &a.sheet {
-        let p = a.models.join("effects.safetensors");
-        let net =
-            EffectsNet::new(Net::load(&p).with_context(|| format!("loading {}", p.display()))?)?;
+        let p = shipped_in(&a.models);
+        let net = EffectsModel::load(&p, Default::default())
+            .with_context(|| format!("loading {}", p.display()))?;
         let cache = default_cache(&a.data);
         let mut real = Vec::new();
         if a.real.is_dir() {
@@ -542,7 +556,7 @@ const SHEET_GAIN: f32 = 2.0;
 /// scene, and for a reflecting network the floor's mirror image it read; the real
 /// panoramas have no ground truth (black panels).
 pub fn effects_sheet(
-    net: &EffectsNet,
+    net: &EffectsModel,
     synthetic: &[EffectsSample],
     real: &[EffectsSample],
     h: Option<usize>,

@@ -537,14 +537,12 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
     let mut e2e_gt_windows = Accumulator::default();
     let mut e2e_pred_windows = Accumulator::default();
     let e2e_models = if args.end_to_end {
-        let p = args.models.join("effects.safetensors");
+        let p = pano_learn::effects_model::shipped_in(&args.models);
         Some((
             pano_learn::effects_data::MaskPredictor::load(&args.models)
                 .with_context(|| format!("loading the models of {}", args.models.display()))?,
-            pano_learn::effects::EffectsNet::new(
-                pano_learn::net::Net::load(&p)
-                    .with_context(|| format!("loading {}", p.display()))?,
-            )?,
+            pano_learn::effects_model::EffectsModel::load(&p, Default::default())
+                .with_context(|| format!("loading {}", p.display()))?,
         ))
     } else {
         None

@@ -26,6 +26,11 @@ const KEYS: [&str; 8] = [
 /// The lighting-effects network of `pano_nn::bench::project_networks` and its report key.
 const EFFECTS_NET: &str = "learn-effects-10to6";
 const EFFECTS_KEY: &str = "effects_forward_ms_256x512_b1";
+/// The shipped effects ensemble (`models/effects.ensemble.json`): its members' networks
+/// (the first and third share the architecture),
+/// whose forward passes it runs one after the other, and the key of their sum.
+const ENSEMBLE_NETS: [&str; 3] = [EFFECTS_NET, "learn-effects-deep-10to6", EFFECTS_NET];
+const ENSEMBLE_KEY: &str = "effects_ensemble_forward_ms_256x512_b1";
 
 /// Freed tensors are large; without this mimalloc returns their pages to the OS within
 /// 10 ms and every training step page-faults and zeroes ~0.6 GB anew (10% of its time).
@@ -135,6 +140,16 @@ pub fn bench(args: NetsBenchArgs) -> anyhow::Result<ExitCode> {
         .iter()
         .find(|n| n.name == EFFECTS_NET)
         .map_or(Value::Null, |n| json!(n.forward_ms_256x512_b1));
+    let members: Option<Vec<f64>> = ENSEMBLE_NETS
+        .iter()
+        .map(|m| {
+            last.networks
+                .iter()
+                .find(|n| n.name == *m)
+                .map(|n| n.forward_ms_256x512_b1)
+        })
+        .collect();
+    report[ENSEMBLE_KEY] = members.map_or(Value::Null, |v| json!(v.iter().sum::<f64>()));
     report["rounds"] = json!(args.rounds);
     report["allocator"] = json!(format!("mimalloc, {PURGE_ENV}=-1"));
     if args.torch {

@@ -11,7 +11,7 @@ use pano_core::resize::resize_area;
 use pano_core::{Grid, Image};
 use pano_learn::components::{load_gt_components, Components};
 use pano_learn::data::{read_srgb, resize_labels, scene_dirs};
-use pano_learn::effects::EffectsNet;
+use pano_learn::effects_model::EffectsModel;
 use pano_learn::net::{sha256_file, Net};
 use pano_learn::postprocess::{postprocess, PostParams};
 use pano_learn::segment::Segmenter;
@@ -21,7 +21,7 @@ use std::path::{Path, PathBuf};
 /// Where the specular and sunlight inputs come from.
 pub enum EffectsSource {
     /// The effects network and its weights' sha256.
-    Net(Box<EffectsNet>, String),
+    Net(Box<EffectsModel>, String),
     /// TRAINING / EVALUATION ONLY, until the effects network exists: the ground-truth
     /// components blurred (sigma 1 px) and re-gained per scene (0.6..1.2 for specular,
     /// 0.7..1.1 for sunlight), so that the removal networks see imperfect inputs. No stage
@@ -52,7 +52,13 @@ impl Predictors {
     pub fn load(effects: Option<&Path>, semantic: &Path) -> anyhow::Result<Predictors> {
         let net = |p: &Path| Net::load(p).with_context(|| format!("loading {}", p.display()));
         let effects = match effects {
-            Some(p) => EffectsSource::Net(Box::new(EffectsNet::new(net(p)?)?), sha256_file(p)?),
+            Some(p) => EffectsSource::Net(
+                Box::new(
+                    EffectsModel::load(p, Default::default())
+                        .with_context(|| format!("loading {}", p.display()))?,
+                ),
+                EffectsModel::sha256(p)?,
+            ),
             None => EffectsSource::DegradedGroundTruth,
         };
         Ok(Predictors {

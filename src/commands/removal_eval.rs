@@ -104,7 +104,7 @@ pub fn eval(w: RemovalEvalWhat) -> anyhow::Result<ExitCode> {
 }
 
 fn predictors(a: &RemovalEvalCommon) -> anyhow::Result<Predictors> {
-    let effects = a.models.join("effects.safetensors");
+    let effects = pano_learn::effects_model::shipped_in(&a.models);
     let effects = if a.standin {
         None
     } else {

@@ -45,9 +45,10 @@ pub struct RemovalCommon {
     /// The inputs are predicted at the scenes' size, then resized to `--height`.
     #[command(flatten)]
     net: SmallNetArgs,
-    /// The effects network whose specular / sunlight the removal networks learn from;
-    /// `standin` uses degraded ground truth (training only, until the network exists).
-    #[arg(long, default_value = "models/effects.safetensors")]
+    /// The effects network (or `.ensemble.json`) whose specular / sunlight the removal
+    /// networks learn from; `standin` uses degraded ground truth (training only, until the
+    /// network exists).
+    #[arg(long, default_value = "models/effects.ensemble.json")]
     effects: PathBuf,
     /// The semantic network whose (post-processed) labels the ambient network reads.
     #[arg(long, default_value = "models/semantic_student.safetensors")]
@@ -142,7 +143,7 @@ fn record(
         },
     );
     let effects = match effects_path(&c.effects) {
-        Some(p) => json!(sha256_file(p)?),
+        Some(p) => json!(pano_learn::effects_model::EffectsModel::sha256(p)?),
         None => json!("stand-in: degraded ground truth"),
     };
     extra.insert(

@@ -8,6 +8,8 @@
 //! - [`effects`]: lighting-effects detection (specular and direct sunlight), trained by
 //!   [`train_effects`] with the paper's local [`discriminator`]s on the predicted coarse
 //!   masks of [`effects_data`].
+//!   [`effects_model`] is what inference loads: one effects network or a weighted
+//!   ensemble of several.
 //! - [`hdr`]: HDR estimation, a U-Net predicting the log-space HDR-LDR residue.
 //! - [`diffuse`], [`ambient`]: specular removal and sunlight removal (semantic-aware
 //!   inpainting) from the predicted lighting effects ([`train_removal`] trains them,
@@ -32,6 +34,7 @@ pub mod diffuse;
 pub mod discriminator;
 pub mod effects;
 pub mod effects_data;
+pub mod effects_model;
 pub mod error;
 pub mod eval;
 pub mod eval_effects;

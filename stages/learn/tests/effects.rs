@@ -1,9 +1,10 @@
 //! The lighting-effects network and its GAN training, on synthetic rooms rendered here
 //! with masks from the committed HDR and semantic models (as in training, never ground
 //! truth):
-//! - the shipped model `models/effects.safetensors` beats the coarse specular and sunlight
-//!   masks on held-out rooms (seed 9001) by the margins stated below, on the floor, each at
-//!   its best threshold (the paper's Table 1 protocol);
+//! - the shipped model (the ensemble `models/effects.ensemble.json`) beats the coarse
+//!   specular and sunlight masks on held-out rooms (seed 9001) by the margins stated below,
+//!   on the floor, each at its best threshold (the paper's Table 1 protocol), and its
+//!   specular beats its first member's (`models/effects.safetensors`) alone;
 //! - on a short run of the paper's formulation, each discriminator learns to find its
 //!   mask in the residual (its BCE falls below chance, ln 2) and the generator's
 //!   adversarial loss inside the masks rises above chance as it does;
@@ -12,6 +13,7 @@
 
 use pano_learn::effects::{Effects, EffectsNet, InputMode};
 use pano_learn::effects_data::{with_predictions, EffectsSample, MaskPredictor};
+use pano_learn::effects_model::{shipped_in, EffectsModel};
 use pano_learn::eval_effects::{iou_curve, FloorCase, THRESHOLDS};
 use pano_learn::net::Net;
 use pano_learn::train_effects::{
@@ -54,7 +56,7 @@ fn samples(seed: u64, n: u64) -> Vec<EffectsSample> {
 }
 
 /// Best-threshold floor mIoU (spec, sunlight) of the coarse masks and of a network.
-fn table1(s: &[EffectsSample], net: Option<&EffectsNet>) -> (f64, f64) {
+fn table1(s: &[EffectsSample], net: Option<&EffectsModel>) -> (f64, f64) {
     let maps: Vec<_> = s
         .iter()
         .map(|x| match net {
@@ -93,20 +95,33 @@ fn table1(s: &[EffectsSample], net: Option<&EffectsNet>) -> (f64, f64) {
 #[test]
 fn shipped_effects_model_beats_the_coarse_masks_on_held_out_rooms() {
     let s = samples(9001, 6);
-    let net = EffectsNet::new(
-        Net::load(&models().join("effects.safetensors")).expect("committed effects model"),
-    )
-    .expect("effects network");
+    let load =
+        |p: &Path| EffectsModel::load(p, Default::default()).expect("committed effects model");
+    let shipped = load(&shipped_in(&models()));
+    assert!(
+        matches!(shipped, EffectsModel::Ensemble(_)),
+        "the shipped model is the ensemble"
+    );
+    let first = load(&models().join("effects.safetensors"));
     let (cs, cl) = table1(&s, None);
-    let (ns, nl) = table1(&s, Some(&net));
-    eprintln!("floor mIoU: coarse {cs:.1} / {cl:.1}, shipped {ns:.1} / {nl:.1}");
-    // Margins set from the measured numbers (session 16, the reflecting network):
+    let (ns, nl) = table1(&s, Some(&shipped));
+    let (fs, fl) = table1(&s, Some(&first));
+    eprintln!(
+        "floor mIoU: coarse {cs:.1} / {cl:.1}, shipped {ns:.1} / {nl:.1}, its first member {fs:.1} / {fl:.1}"
+    );
+    // Margins set from the measured numbers. Session 16 (the reflecting network alone):
     // held-out Table 1 (24 rooms at 256x512) spec 46.9 against 32.7 and sunlight 61.4
-    // against 21.9; here (6 rooms) 60.1 against 31.4 and 69.9 against 24.9.
+    // against 21.9; here (6 rooms) 60.1 against 31.4 and 69.9 against 24.9. Session 18
+    // (the ensemble): here 63.1 / 69.9 (its sunlight is the first member's), against its
+    // first member's 60.1 / 69.9.
     assert!(ns > cs + 24.0, "spec: shipped {ns:.1} vs coarse {cs:.1}");
     assert!(
         nl > cl + 40.0,
         "sunlight: shipped {nl:.1} vs coarse {cl:.1}"
+    );
+    assert!(
+        ns > fs,
+        "spec: the ensemble {ns:.1} vs its first member {fs:.1}"
     );
 }
 

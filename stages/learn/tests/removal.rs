@@ -14,7 +14,7 @@ use pano_core::{color, Image};
 use pano_learn::ambient::AmbientNet;
 use pano_learn::components::{additive_8bit, component_mask, subtract, Components};
 use pano_learn::diffuse::DiffuseNet;
-use pano_learn::effects::EffectsNet;
+use pano_learn::effects_model::{shipped_in, EffectsModel};
 use pano_learn::hires::{bicubic, upsample_components, HiresParams};
 use pano_learn::image_metrics::psnr;
 use pano_learn::net::Net;
@@ -56,7 +56,7 @@ fn model(name: &str) -> Net {
 }
 
 struct Models {
-    effects: EffectsNet,
+    effects: EffectsModel,
     student: Segmenter,
     diffuse: DiffuseNet,
     ambient: AmbientNet,
@@ -64,7 +64,16 @@ struct Models {
 
 fn models() -> Models {
     Models {
-        effects: EffectsNet::new(model("effects.safetensors")).expect("effects"),
+        // The shipped effects model, as the pipelines' `effects` stage loads it.
+        effects: EffectsModel::load(
+            &shipped_in(
+                Path::new(env!("CARGO_MANIFEST_DIR"))
+                    .join("../../models")
+                    .as_path(),
+            ),
+            Default::default(),
+        )
+        .expect("effects"),
         student: Segmenter::new(model("semantic_student.safetensors")).expect("student"),
         diffuse: DiffuseNet::new(model("diffuse.safetensors")).expect("diffuse"),
         ambient: AmbientNet::new(model("ambient.safetensors")).expect("ambient"),

@@ -42,7 +42,8 @@ impl Default for BenchOptions {
 /// The networks the project uses, the reference U-Net first, then the
 /// segmentation and HDR networks of pano-learn (16-32-64-96 with a 96 bottleneck, group
 /// norm with 4 groups, LeakyReLU; `pano_learn::net::NetSpec`) and the lighting-effects
-/// network (16-32-64, bottleneck 64, `pano_learn::effects`).
+/// networks (16-32-64, bottleneck 64, `pano_learn::effects`, and the ensemble's deeper
+/// member, 16-32-64-128, bottleneck 128).
 pub fn project_networks() -> Vec<(String, UNetConfig)> {
     let learn = |in_c, out_c| UNetConfig {
         channels: vec![16, 32, 64, 96],
@@ -65,6 +66,17 @@ pub fn project_networks() -> Vec<(String, UNetConfig)> {
             UNetConfig {
                 channels: vec![16, 32, 64],
                 bottleneck: 64,
+                out_act: crate::ops::Activation::Sigmoid,
+                ..learn(10, 6)
+            },
+        ),
+        (
+            // The deeper member of the shipped effects ensemble (session 18): the same
+            // inputs and outputs, 16-32-64-128 with a 128 bottleneck.
+            "learn-effects-deep-10to6".to_string(),
+            UNetConfig {
+                channels: vec![16, 32, 64, 128],
+                bottleneck: 128,
                 out_act: crate::ops::Activation::Sigmoid,
                 ..learn(10, 6)
             },

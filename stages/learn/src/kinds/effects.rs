@@ -1,13 +1,14 @@
-//! `effects`: lighting-effects detection by the effects network ([`crate::effects`]). Reads
-//! port `image` (sRGB) and, for a network that reads the floor's mirror image
+//! `effects`: lighting-effects detection by the effects network ([`crate::effects`]), or
+//! by a weighted ensemble of such networks ([`crate::effects_model`]). Reads port `image`
+//! (sRGB) and, for a network that reads the floor's mirror image
 //! ([`crate::effects::InputMode::Reflected`]), port `layout` (the `layout` stage's room);
 //! provides the specular and direct-sunlight components as ports `spec`
 //! and `sunlight` (float images, for `sun_direction` and the removal stages) and writes them
 //! as `spec.png` and `sunlight.png` (8-bit sRGB-encoded, additive, CONVENTIONS). It reads no
 //! ground truth.
 
-use crate::effects::{EffectsNet, InputMode};
-use crate::net::{sha256_file, Net};
+use crate::effects::InputMode;
+use crate::effects_model::EffectsModel;
 use pano_contract::artifacts::{decode_image, encode_image};
 use pano_contract::{failed, ArtifactType, Artifacts, Kind, Port, Stage, StageError, StageInput};
 use pano_core::layout::Layout;
@@ -18,7 +19,8 @@ use std::path::PathBuf;
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct EffectsParams {
-    /// Weights (with their `.json` spec beside them), relative to the working directory.
+    /// Weights (with their `.json` spec beside them), or an ensemble description
+    /// (`.ensemble.json`, [`crate::effects_model`]), relative to the working directory.
     pub model: PathBuf,
     /// Working height of the network (the image is area-resized to it and the components
     /// back); absent: the image's own height.
@@ -30,7 +32,7 @@ pub struct EffectsParams {
 impl Default for EffectsParams {
     fn default() -> Self {
         EffectsParams {
-            model: "models/effects.safetensors".into(),
+            model: "models/effects.ensemble.json".into(),
             height: None,
             precision: Precision::default(),
         }
@@ -73,21 +75,18 @@ impl Kind for EffectsKind {
         &["model"]
     }
     fn model_hash(&self, p: &EffectsParams) -> Result<Option<String>, StageError> {
-        sha256_file(&p.model).map(Some).map_err(failed)
+        EffectsModel::sha256(&p.model).map(Some).map_err(failed)
     }
     fn instantiate(&self, p: &EffectsParams) -> Result<Box<dyn Stage>, StageError> {
-        let net = Net::load(&p.model)
-            .map_err(failed)?
-            .with_precision(p.precision);
         Ok(Box::new(EffectsStage {
-            net: EffectsNet::new(net).map_err(failed)?,
+            net: EffectsModel::load(&p.model, p.precision).map_err(failed)?,
             height: p.height,
         }))
     }
 }
 
 struct EffectsStage {
-    net: EffectsNet,
+    net: EffectsModel,
     height: Option<usize>,
 }
 
@@ -102,7 +101,6 @@ impl Stage for EffectsStage {
         }
         let h = self.height.unwrap_or(img.height);
         self.net
-            .net
             .check_size(h, 2 * h)
             .map_err(|e| StageError::BadInput(format!("effects network: {e}")))?;
         let layout: Option<Layout> = match (self.net.mode(), input.get("layout")) {

@@ -1,0 +1,373 @@
+//! The lighting-effects model that inference loads: one effects network
+//! ([`crate::effects::EffectsNet`], a `.safetensors` file) or an ensemble of several
+//! (a `.ensemble.json` file), whose components are averaged with a weight per member and
+//! per component.
+//!
+//! Independently trained networks make partly independent mistakes on where a faint
+//! specular lies, so their mean ranks the floor's pixels better than either alone (models/
+//! README.md, "Lighting effects", session 18). The sunlight may come from other members, or
+//! other weights, than the specular: a member with weight 0 for a component is not run
+//! for it, and one with weight 0 for both is refused.
+//!
+//! The ensemble file lists its members, paths relative to the file's own folder:
+//!
+//! ```json
+//! { "members": [
+//!     { "model": "effects.safetensors", "spec": 0.5, "sunlight": 1.0 },
+//!     { "model": "effects_deep.safetensors", "spec": 0.5, "sunlight": 0.0 } ] }
+//! ```
+//!
+//! Each member's components are made consistent ([`crate::effects::consistent`]) and
+//! area-resized back to the input's size as a single network's are; the weighted means are
+//! made consistent again, so `0 <= spec <= I` and `0 <= sunlight <= I - spec` hold for the
+//! ensemble too.
+
+use crate::effects::{consistent, Effects, EffectsNet, InputMode};
+use crate::error::{LearnError, Result};
+use crate::net::{sha256_file, Net};
+use crate::reflection::predicted_layout;
+use pano_core::layout::Layout;
+use pano_core::{Grid, Image};
+use pano_nn::precision::Precision;
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+use std::path::{Path, PathBuf};
+
+/// File-name ending of an ensemble description.
+pub const ENSEMBLE_SUFFIX: &str = ".ensemble.json";
+
+/// One member as written in the ensemble file.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MemberFile {
+    /// Weights of the member (its `.json` spec beside them), relative to the ensemble file.
+    pub model: PathBuf,
+    /// Weight of its specular in the mean (normalised over the members).
+    pub spec: f32,
+    /// Weight of its sunlight in the mean (normalised over the members).
+    pub sunlight: f32,
+}
+
+/// An ensemble file.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EnsembleFile {
+    pub members: Vec<MemberFile>,
+}
+
+/// A loaded member: the network and its normalised weights.
+pub struct Member {
+    pub net: EffectsNet,
+    pub spec: f32,
+    pub sunlight: f32,
+}
+
+/// The effects model of inference: one network or a weighted ensemble.
+pub enum EffectsModel {
+    Single(EffectsNet),
+    Ensemble(Vec<Member>),
+}
+
+/// Whether `path` names an ensemble description (by its ending).
+pub fn is_ensemble(path: &Path) -> bool {
+    path.to_str().is_some_and(|s| s.ends_with(ENSEMBLE_SUFFIX))
+}
+
+/// The shipped effects model in a models folder: `effects.ensemble.json` where it exists,
+/// else `effects.safetensors`. Every tool that takes `--models DIR` loads this, as the
+/// pipelines' `effects` stage does.
+pub fn shipped_in(dir: &Path) -> PathBuf {
+    let e = dir.join(format!("effects{ENSEMBLE_SUFFIX}"));
+    if e.is_file() {
+        e
+    } else {
+        dir.join("effects.safetensors")
+    }
+}
+
+fn bad(path: &Path, reason: impl Into<String>) -> LearnError {
+    LearnError::BadFile {
+        path: path.to_path_buf(),
+        reason: reason.into(),
+    }
+}
+
+fn read_ensemble(path: &Path) -> Result<EnsembleFile> {
+    let bytes = std::fs::read(path).map_err(|e| LearnError::io(path, e))?;
+    let f: EnsembleFile =
+        serde_json::from_slice(&bytes).map_err(|e| bad(path, format!("ensemble: {e}")))?;
+    if f.members.is_empty() {
+        return Err(bad(path, "an ensemble needs at least one member"));
+    }
+    for m in &f.members {
+        let ok = |w: f32| w.is_finite() && w >= 0.0;
+        if !ok(m.spec) || !ok(m.sunlight) {
+            return Err(bad(
+                path,
+                format!("{}: weights must be finite and >= 0", m.model.display()),
+            ));
+        }
+        if m.spec == 0.0 && m.sunlight == 0.0 {
+            return Err(bad(
+                path,
+                format!("{}: a member with both weights 0", m.model.display()),
+            ));
+        }
+    }
+    for (name, total) in [
+        ("spec", f.members.iter().map(|m| m.spec).sum::<f32>()),
+        (
+            "sunlight",
+            f.members.iter().map(|m| m.sunlight).sum::<f32>(),
+        ),
+    ] {
+        if total <= 0.0 {
+            return Err(bad(path, format!("no member has a {name} weight")));
+        }
+    }
+    Ok(f)
+}
+
+fn member_path(ensemble: &Path, m: &MemberFile) -> PathBuf {
+    ensemble
+        .parent()
+        .unwrap_or_else(|| Path::new("."))
+        .join(&m.model)
+}
+
+impl EffectsModel {
+    /// Loads a network (`.safetensors`) or an ensemble (`.ensemble.json`), every network at
+    /// precision `p`.
+    pub fn load(path: &Path, p: Precision) -> Result<EffectsModel> {
+        if !is_ensemble(path) {
+            return Ok(EffectsModel::Single(EffectsNet::new(
+                Net::load(path)?.with_precision(p),
+            )?));
+        }
+        let f = read_ensemble(path)?;
+        let (ts, tl) = f
+            .members
+            .iter()
+            .fold((0.0, 0.0), |(s, l), m| (s + m.spec, l + m.sunlight));
+        let mut members = Vec::with_capacity(f.members.len());
+        for m in &f.members {
+            let mp = member_path(path, m);
+            if is_ensemble(&mp) {
+                return Err(bad(
+                    path,
+                    "an ensemble's members are networks, not ensembles",
+                ));
+            }
+            members.push(Member {
+                net: EffectsNet::new(Net::load(&mp)?.with_precision(p))?,
+                spec: m.spec / ts,
+                sunlight: m.sunlight / tl,
+            });
+        }
+        Ok(EffectsModel::Ensemble(members))
+    }
+
+    /// Hex sha256 identifying the model (the stages' `model_hash`): the file's for a
+    /// network; for an ensemble, that of its description and every member's sha.
+    pub fn sha256(path: &Path) -> Result<String> {
+        if !is_ensemble(path) {
+            return sha256_file(path);
+        }
+        let f = read_ensemble(path)?;
+        let mut h = Sha256::new();
+        h.update(std::fs::read(path).map_err(|e| LearnError::io(path, e))?);
+        for m in &f.members {
+            h.update(sha256_file(&member_path(path, m))?.as_bytes());
+        }
+        Ok(h.finalize().iter().map(|b| format!("{b:02x}")).collect())
+    }
+
+    fn nets(&self) -> Vec<&EffectsNet> {
+        match self {
+            EffectsModel::Single(n) => vec![n],
+            EffectsModel::Ensemble(m) => m.iter().map(|m| &m.net).collect(),
+        }
+    }
+
+    /// The most any member reads besides RGB and elevation (a reflecting member needs the
+    /// layout).
+    pub fn mode(&self) -> InputMode {
+        self.nets()
+            .iter()
+            .map(|n| n.mode())
+            .max()
+            .unwrap_or(InputMode::Plain)
+    }
+
+    /// Refuses a working size that some member cannot run at.
+    pub fn check_size(&self, h: usize, w: usize) -> Result<()> {
+        self.nets()
+            .iter()
+            .try_for_each(|n| n.net.check_size(h, w).map_err(Into::into))
+    }
+
+    /// The layout the model reads, from predicted semantics (see
+    /// [`EffectsNet::layout_for`]).
+    pub fn layout_for(&self, sem: &Grid<u8>) -> Option<Layout> {
+        (self.mode() == InputMode::Reflected)
+            .then(|| predicted_layout(sem))
+            .flatten()
+    }
+
+    /// The components of an sRGB panorama at working height `height` (see
+    /// [`EffectsNet::predict_at`]): one network's, or the ensemble's weighted means.
+    pub fn predict_at(
+        &self,
+        rgb: &Image,
+        layout: Option<&Layout>,
+        height: Option<usize>,
+    ) -> Result<Effects> {
+        let members = match self {
+            EffectsModel::Single(n) => return n.predict_at(rgb, layout, height),
+            EffectsModel::Ensemble(m) => m,
+        };
+        let zero = || Image::from_vec(rgb.height, rgb.width, 3, vec![0.0; rgb.data.len()]);
+        let (mut spec, mut sunlight) = (zero(), zero());
+        for m in members {
+            let e = m.net.predict_at(rgb, layout, height)?;
+            for (acc, (c, w)) in [
+                (&mut spec, (&e.spec, m.spec)),
+                (&mut sunlight, (&e.sunlight, m.sunlight)),
+            ] {
+                if w > 0.0 {
+                    acc.data
+                        .iter_mut()
+                        .zip(&c.data)
+                        .for_each(|(a, v)| *a += w * v);
+                }
+            }
+        }
+        Ok(consistent(rgb, spec, sunlight))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::net::NetSpec;
+
+    /// A small random effects network saved in `dir` as `name.safetensors`.
+    fn save_net(dir: &Path, name: &str, seed: u64) -> PathBuf {
+        let mut spec: NetSpec = serde_json::from_str(include_str!("../../../models/effects.json"))
+            .expect("the committed effects spec");
+        spec.unet.channels = vec![4, 8];
+        spec.unet.bottleneck = 8;
+        let net = Net::new(spec, seed).expect("net");
+        let p = dir.join(format!("{name}.safetensors"));
+        net.save(&p).expect("save");
+        p
+    }
+
+    fn write(dir: &Path, body: &str) -> PathBuf {
+        let p = dir.join("e.ensemble.json");
+        std::fs::write(&p, body).expect("write");
+        p
+    }
+
+    fn panorama() -> Image {
+        let (h, w) = (16, 32);
+        let data = (0..h * w * 3)
+            .map(|k| 0.2 + 0.6 * ((k * 37 % 101) as f32 / 101.0))
+            .collect();
+        Image::from_vec(h, w, 3, data)
+    }
+
+    #[test]
+    fn an_ensemble_is_the_weighted_mean_of_its_members_per_component() {
+        let t = tempfile::tempdir().expect("tmp");
+        let a = save_net(t.path(), "a", 1);
+        let b = save_net(t.path(), "b", 2);
+        let e = write(
+            t.path(),
+            r#"{"members": [{"model": "a.safetensors", "spec": 3, "sunlight": 1},
+                            {"model": "b.safetensors", "spec": 1, "sunlight": 0}]}"#,
+        );
+        let rgb = panorama();
+        let p = Precision::Fp32;
+        let ea = EffectsModel::load(&a, p)
+            .expect("a")
+            .predict_at(&rgb, None, None)
+            .expect("a");
+        let eb = EffectsModel::load(&b, p)
+            .expect("b")
+            .predict_at(&rgb, None, None)
+            .expect("b");
+        let ens = EffectsModel::load(&e, p).expect("ensemble");
+        let got = ens.predict_at(&rgb, None, None).expect("ensemble");
+        let want_spec: Vec<f32> = ea
+            .spec
+            .data
+            .iter()
+            .zip(&eb.spec.data)
+            .map(|(x, y)| 0.75 * x + 0.25 * y)
+            .collect();
+        let close = |g: &[f32], w: &[f32]| g.iter().zip(w).all(|(a, b)| (a - b).abs() < 1e-5);
+        assert!(close(&got.spec.data, &want_spec), "spec is 3:1 of a and b");
+        // The sunlight is a's alone, made consistent again under the mean specular.
+        let want_sun: Vec<f32> = ea
+            .sunlight
+            .data
+            .iter()
+            .zip(rgb.data.iter().zip(&want_spec))
+            .map(|(l, (i, s))| l.min((i - s).max(0.0)))
+            .collect();
+        assert!(
+            close(&got.sunlight.data, &want_sun),
+            "sunlight is a's alone"
+        );
+        assert!(ea
+            .spec
+            .data
+            .iter()
+            .zip(&eb.spec.data)
+            .any(|(x, y)| (x - y).abs() > 1e-3));
+        // The hash names the description and its members: another member changes it.
+        let h1 = EffectsModel::sha256(&e).expect("sha");
+        save_net(t.path(), "b", 3);
+        assert_ne!(h1, EffectsModel::sha256(&e).expect("sha"));
+        assert_eq!(
+            EffectsModel::sha256(&a).expect("sha"),
+            sha256_file(&a).expect("sha")
+        );
+    }
+
+    #[test]
+    fn a_bad_ensemble_is_refused_with_its_reason() {
+        let t = tempfile::tempdir().expect("tmp");
+        save_net(t.path(), "a", 1);
+        let p = Precision::Fp32;
+        for (body, reason) in [
+            (r#"{"members": []}"#, "at least one member"),
+            (
+                r#"{"members": [{"model": "a.safetensors", "spec": 0, "sunlight": 0}]}"#,
+                "both weights 0",
+            ),
+            (
+                r#"{"members": [{"model": "a.safetensors", "spec": 1, "sunlight": -1}]}"#,
+                ">= 0",
+            ),
+            (
+                r#"{"members": [{"model": "a.safetensors", "spec": 1, "sunlight": 0}]}"#,
+                "no member has a sunlight weight",
+            ),
+            (r#"{"members": [{"model": "a.safetensors"}]}"#, "ensemble:"),
+        ] {
+            let e = write(t.path(), body);
+            let err = match EffectsModel::load(&e, p) {
+                Ok(_) => panic!("{body} was accepted"),
+                Err(err) => err.to_string(),
+            };
+            assert!(err.contains(reason), "{body}: {err}");
+        }
+        let e = write(
+            t.path(),
+            r#"{"members": [{"model": "missing.safetensors", "spec": 1, "sunlight": 1}]}"#,
+        );
+        assert!(EffectsModel::load(&e, p).is_err());
+    }
+}
