@@ -436,7 +436,7 @@ pub fn eval(a: EvalEffectsArgs) -> anyhow::Result<ExitCode> {
         test.len()
     );
     println!(
-        "{:<26} {:>7} {:>6} {:>7} {:>6} | {:>9} {:>9} | {:>11}",
+        "{:<36} {:>7} {:>6} {:>7} {:>6} | {:>9} {:>9} | {:>11}",
         "method", "spec", "t", "sun", "t", "spec@dev", "sun@dev", "paper s/l"
     );
     for Row { label, stem, paper } in ROWS.iter() {
@@ -469,7 +469,7 @@ pub fn eval(a: EvalEffectsArgs) -> anyhow::Result<ExitCode> {
         };
         let fmt = |v: Option<f64>| v.map(|x| format!("{x:.1}")).unwrap_or_else(|| "-".into());
         println!(
-            "{:<26} {:>7.1} {:>6} {:>7.1} {:>6} | {:>9} {:>9} | {:>11}",
+            "{:<36} {:>7.1} {:>6} {:>7.1} {:>6} | {:>9} {:>9} | {:>11}",
             label,
             bs,
             if stem.is_some() {

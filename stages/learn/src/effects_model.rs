@@ -9,12 +9,13 @@
 //! other weights, than the specular: a member with weight 0 for a component is not run
 //! for it, and one with weight 0 for both is refused.
 //!
-//! The ensemble file lists its members, paths relative to the file's own folder:
+//! The ensemble file lists its members, paths relative to the file's own folder (and
+//! inside it: no absolute path, no `..`):
 //!
 //! ```json
 //! { "members": [
-//!     { "model": "effects.safetensors", "spec": 0.5, "sunlight": 1.0 },
-//!     { "model": "effects_deep.safetensors", "spec": 0.5, "sunlight": 0.0 } ] }
+//!     { "model": "effects.safetensors", "spec": 1.0, "sunlight": 1.0 },
+//!     { "model": "effects_deep.safetensors", "spec": 1.0, "sunlight": 0.0 } ] }
 //! ```
 //!
 //! Each member's components are made consistent ([`crate::effects::consistent`]) and
@@ -62,10 +63,10 @@ pub struct Member {
     pub sunlight: f32,
 }
 
-/// The effects model of inference: one network or a weighted ensemble.
-pub enum EffectsModel {
-    Single(EffectsNet),
-    Ensemble(Vec<Member>),
+/// The effects model of inference: its members (one network, weights 1, for a
+/// `.safetensors` file).
+pub struct EffectsModel {
+    members: Vec<Member>,
 }
 
 /// Whether `path` names an ensemble description (by its ending).
@@ -100,6 +101,21 @@ fn read_ensemble(path: &Path) -> Result<EnsembleFile> {
         return Err(bad(path, "an ensemble needs at least one member"));
     }
     for m in &f.members {
+        // Members lie in the ensemble's folder or below it, so that a pipeline confined to
+        // data roots (`pool::confine` checks the `model` parameter) cannot reach further.
+        let outside = m.model.is_absolute()
+            || m.model
+                .components()
+                .any(|c| matches!(c, std::path::Component::ParentDir));
+        if outside {
+            return Err(bad(
+                path,
+                format!(
+                    "{}: a member must be a relative path inside the ensemble's folder",
+                    m.model.display()
+                ),
+            ));
+        }
         let ok = |w: f32| w.is_finite() && w >= 0.0;
         if !ok(m.spec) || !ok(m.sunlight) {
             return Err(bad(
@@ -140,9 +156,13 @@ impl EffectsModel {
     /// precision `p`.
     pub fn load(path: &Path, p: Precision) -> Result<EffectsModel> {
         if !is_ensemble(path) {
-            return Ok(EffectsModel::Single(EffectsNet::new(
-                Net::load(path)?.with_precision(p),
-            )?));
+            return Ok(EffectsModel {
+                members: vec![Member {
+                    net: EffectsNet::new(Net::load(path)?.with_precision(p))?,
+                    spec: 1.0,
+                    sunlight: 1.0,
+                }],
+            });
         }
         let f = read_ensemble(path)?;
         let (ts, tl) = f
@@ -164,7 +184,7 @@ impl EffectsModel {
                 sunlight: m.sunlight / tl,
             });
         }
-        Ok(EffectsModel::Ensemble(members))
+        Ok(EffectsModel { members })
     }
 
     /// Hex sha256 identifying the model (the stages' `model_hash`): the file's for a
@@ -182,28 +202,26 @@ impl EffectsModel {
         Ok(h.finalize().iter().map(|b| format!("{b:02x}")).collect())
     }
 
-    fn nets(&self) -> Vec<&EffectsNet> {
-        match self {
-            EffectsModel::Single(n) => vec![n],
-            EffectsModel::Ensemble(m) => m.iter().map(|m| &m.net).collect(),
-        }
+    /// The members, with their normalised weights.
+    pub fn members(&self) -> &[Member] {
+        &self.members
     }
 
     /// The most any member reads besides RGB and elevation (a reflecting member needs the
     /// layout).
     pub fn mode(&self) -> InputMode {
-        self.nets()
+        self.members
             .iter()
-            .map(|n| n.mode())
+            .map(|m| m.net.mode())
             .max()
             .unwrap_or(InputMode::Plain)
     }
 
     /// Refuses a working size that some member cannot run at.
     pub fn check_size(&self, h: usize, w: usize) -> Result<()> {
-        self.nets()
+        self.members
             .iter()
-            .try_for_each(|n| n.net.check_size(h, w).map_err(Into::into))
+            .try_for_each(|m| m.net.net.check_size(h, w))
     }
 
     /// The layout the model reads, from predicted semantics (see
@@ -222,13 +240,12 @@ impl EffectsModel {
         layout: Option<&Layout>,
         height: Option<usize>,
     ) -> Result<Effects> {
-        let members = match self {
-            EffectsModel::Single(n) => return n.predict_at(rgb, layout, height),
-            EffectsModel::Ensemble(m) => m,
-        };
+        if let [one] = self.members.as_slice() {
+            return one.net.predict_at(rgb, layout, height);
+        }
         let zero = || Image::from_vec(rgb.height, rgb.width, 3, vec![0.0; rgb.data.len()]);
         let (mut spec, mut sunlight) = (zero(), zero());
-        for m in members {
+        for m in &self.members {
             let e = m.net.predict_at(rgb, layout, height)?;
             for (acc, (c, w)) in [
                 (&mut spec, (&e.spec, m.spec)),
@@ -356,6 +373,14 @@ mod tests {
                 "no member has a sunlight weight",
             ),
             (r#"{"members": [{"model": "a.safetensors"}]}"#, "ensemble:"),
+            (
+                r#"{"members": [{"model": "../a.safetensors", "spec": 1, "sunlight": 1}]}"#,
+                "inside the ensemble's folder",
+            ),
+            (
+                r#"{"members": [{"model": "/a.safetensors", "spec": 1, "sunlight": 1}]}"#,
+                "inside the ensemble's folder",
+            ),
         ] {
             let e = write(t.path(), body);
             let err = match EffectsModel::load(&e, p) {

@@ -15,7 +15,6 @@ use pano_learn::effects::{Effects, EffectsNet, InputMode};
 use pano_learn::effects_data::{with_predictions, EffectsSample, MaskPredictor};
 use pano_learn::effects_model::{shipped_in, EffectsModel};
 use pano_learn::eval_effects::{iou_curve, FloorCase, THRESHOLDS};
-use pano_learn::net::Net;
 use pano_learn::train_effects::{
     train_effects, EffectsTrainParams, EffectsTrainer, StepLosses, Variant,
 };
@@ -98,9 +97,10 @@ fn shipped_effects_model_beats_the_coarse_masks_on_held_out_rooms() {
     let load =
         |p: &Path| EffectsModel::load(p, Default::default()).expect("committed effects model");
     let shipped = load(&shipped_in(&models()));
-    assert!(
-        matches!(shipped, EffectsModel::Ensemble(_)),
-        "the shipped model is the ensemble"
+    assert_eq!(
+        shipped.members().len(),
+        3,
+        "the shipped model is the ensemble of three"
     );
     let first = load(&models().join("effects.safetensors"));
     let (cs, cl) = table1(&s, None);
