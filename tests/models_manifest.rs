@@ -37,6 +37,20 @@ fn every_entry_matches_a_committed_file_and_every_file_has_an_entry() {
             ));
         }
         named.insert(file.to_string());
+        // An ensemble's entry records its members' shas: they must be those committed.
+        if let Some(members) = entry.get("members").and_then(|m| m.as_object()) {
+            for (member, sha) in members {
+                let recorded = m
+                    .get(member)
+                    .and_then(|e| e.get("sha256"))
+                    .and_then(|s| s.as_str());
+                if recorded != sha.as_str() {
+                    problems.push(format!(
+                        "{name}: member {member} has sha {sha}, its own entry {recorded:?}"
+                    ));
+                }
+            }
+        }
     }
     for e in std::fs::read_dir(&models).expect("models/") {
         let f = e

@@ -293,8 +293,8 @@ pub struct EvalEffectsArgs {
     dev: Option<PathBuf>,
     #[arg(long, default_value_t = 10_000)]
     limit: usize,
-    /// Folder of the models (effects_*.safetensors, effects.safetensors, and the HDR and
-    /// semantic models for the coarse masks).
+    /// Folder of the models (effects_*.safetensors, effects.safetensors, the shipped
+    /// ensemble effects.ensemble.json, and the HDR and semantic models for the coarse masks).
     #[arg(long, default_value = "models")]
     models: PathBuf,
     /// Working height of the effects network (default: the input's height).
@@ -449,7 +449,7 @@ pub fn eval(a: EvalEffectsArgs) -> anyhow::Result<ExitCode> {
                     continue;
                 }
                 Some(
-                    EffectsModel::load(&p, Default::default())
+                    EffectsModel::load(&p, pano_nn::precision::default_precision())
                         .with_context(|| format!("loading {}", p.display()))?,
                 )
             }
@@ -532,7 +532,7 @@ pub fn eval(a: EvalEffectsArgs) -> anyhow::Result<ExitCode> {
     }
     if let Some(sheet) = &a.sheet {
         let p = shipped_in(&a.models);
-        let net = EffectsModel::load(&p, Default::default())
+        let net = EffectsModel::load(&p, pano_nn::precision::default_precision())
             .with_context(|| format!("loading {}", p.display()))?;
         let cache = default_cache(&a.data);
         let mut real = Vec::new();

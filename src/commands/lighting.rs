@@ -541,8 +541,11 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
         Some((
             pano_learn::effects_data::MaskPredictor::load(&args.models)
                 .with_context(|| format!("loading the models of {}", args.models.display()))?,
-            pano_learn::effects_model::EffectsModel::load(&p, Default::default())
-                .with_context(|| format!("loading {}", p.display()))?,
+            pano_learn::effects_model::EffectsModel::load(
+                &p,
+                pano_nn::precision::default_precision(),
+            )
+            .with_context(|| format!("loading {}", p.display()))?,
         ))
     } else {
         None

@@ -27,8 +27,8 @@ const KEYS: [&str; 8] = [
 const EFFECTS_NET: &str = "learn-effects-10to6";
 const EFFECTS_KEY: &str = "effects_forward_ms_256x512_b1";
 /// The shipped effects ensemble (`models/effects.ensemble.json`): its members' networks
-/// (the first and third share the architecture),
-/// whose forward passes it runs one after the other, and the key of their sum.
+/// (the first and third share the architecture; a unit test below ties this list to the
+/// file), and the key of the sum of their separately timed forward passes.
 const ENSEMBLE_NETS: [&str; 3] = [EFFECTS_NET, "learn-effects-deep-10to6", EFFECTS_NET];
 const ENSEMBLE_KEY: &str = "effects_ensemble_forward_ms_256x512_b1";
 
@@ -247,5 +247,44 @@ fn print_comparison(report: &Value, torch: bool) {
             if torch { fmt(theirs) } else { String::new() },
             ratio
         );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pano_learn::effects_model::EnsembleFile;
+    use pano_learn::net::NetSpec;
+    use std::path::Path;
+
+    /// `ENSEMBLE_NETS` names, in order, a benchmark network of each member of the shipped
+    /// ensemble with that member's architecture.
+    #[test]
+    fn the_ensemble_bench_follows_the_shipped_ensemble() {
+        let models = Path::new(env!("CARGO_MANIFEST_DIR")).join("models");
+        let read = |p: &Path| std::fs::read_to_string(p).expect("committed model file");
+        let f: EnsembleFile =
+            serde_json::from_str(&read(&models.join("effects.ensemble.json"))).expect("ensemble");
+        assert_eq!(f.members.len(), ENSEMBLE_NETS.len());
+        let nets = pano_nn::bench::project_networks();
+        for (m, name) in f.members.iter().zip(ENSEMBLE_NETS) {
+            let spec: NetSpec =
+                serde_json::from_str(&read(&models.join(&m.model).with_extension("json")))
+                    .expect("member spec");
+            let (_, bench) = nets
+                .iter()
+                .find(|(n, _)| n == name)
+                .expect("benchmark network");
+            assert_eq!(
+                (
+                    &spec.unet.channels,
+                    spec.unet.bottleneck,
+                    spec.unet.in_channels
+                ),
+                (&bench.channels, bench.bottleneck, bench.in_channels),
+                "{} against {name}",
+                m.model.display()
+            );
+        }
     }
 }

@@ -54,10 +54,10 @@ impl Predictors {
         let effects = match effects {
             Some(p) => EffectsSource::Net(
                 Box::new(
-                    EffectsModel::load(p, Default::default())
+                    EffectsModel::load(p, pano_nn::precision::default_precision())
                         .with_context(|| format!("loading {}", p.display()))?,
                 ),
-                EffectsModel::sha256(p)?,
+                EffectsModel::sha256(p).with_context(|| format!("hashing {}", p.display()))?,
             ),
             None => EffectsSource::DegradedGroundTruth,
         };

@@ -7,7 +7,7 @@ use super::net_args::SmallNetArgs;
 use super::provenance::{data_seeds, load_init, record_trained, refuse_held_out, Trained};
 use super::removal_data::{real_samples, synthetic_samples, Predictors};
 use super::train::printer;
-use anyhow::bail;
+use anyhow::{bail, Context};
 use pano_learn::checkpoint::open_loss_log;
 use pano_learn::diffuse::INPUTS as DIFFUSE_INPUTS;
 use pano_learn::error::LearnError;
@@ -143,7 +143,8 @@ fn record(
         },
     );
     let effects = match effects_path(&c.effects) {
-        Some(p) => json!(pano_learn::effects_model::EffectsModel::sha256(p)?),
+        Some(p) => json!(pano_learn::effects_model::EffectsModel::sha256(p)
+            .with_context(|| format!("hashing {}", p.display()))?),
         None => json!("stand-in: degraded ground truth"),
     };
     extra.insert(

@@ -6,8 +6,9 @@
 //! Independently trained networks make partly independent mistakes on where a faint
 //! specular lies, so their mean ranks the floor's pixels better than either alone (models/
 //! README.md, "Lighting effects", session 18). The sunlight may come from other members, or
-//! other weights, than the specular: a member with weight 0 for a component is not run
-//! for it, and one with weight 0 for both is refused.
+//! other weights, than the specular: a member with weight 0 for a component is not
+//! averaged into it (every member still runs once), and one with weight 0 for both is
+//! refused.
 //!
 //! The ensemble file lists its members, paths relative to the file's own folder (and
 //! inside it: no absolute path, no `..`):
@@ -137,18 +138,34 @@ fn read_ensemble(path: &Path) -> Result<EnsembleFile> {
             f.members.iter().map(|m| m.sunlight).sum::<f32>(),
         ),
     ] {
-        if total <= 0.0 {
-            return Err(bad(path, format!("no member has a {name} weight")));
+        if !(total > 0.0 && total.is_finite()) {
+            return Err(bad(
+                path,
+                format!("no member has a {name} weight, or their sum is not finite"),
+            ));
         }
     }
     Ok(f)
 }
 
-fn member_path(ensemble: &Path, m: &MemberFile) -> PathBuf {
-    ensemble
-        .parent()
-        .unwrap_or_else(|| Path::new("."))
-        .join(&m.model)
+/// A member's weights file, resolved: it must lie inside the ensemble's folder once links
+/// are followed too.
+fn member_path(ensemble: &Path, m: &MemberFile) -> Result<PathBuf> {
+    let dir = ensemble.parent().unwrap_or_else(|| Path::new("."));
+    let canon = |p: &Path| std::fs::canonicalize(p).map_err(|e| LearnError::io(p, e));
+    let (dir, member) = (canon(dir)?, canon(&dir.join(&m.model))?);
+    if !member.starts_with(&dir) {
+        return Err(bad(
+            ensemble,
+            format!(
+                "{}: a member must be a relative path inside the ensemble's folder (it \
+                 resolves to {})",
+                m.model.display(),
+                member.display()
+            ),
+        ));
+    }
+    Ok(member)
 }
 
 impl EffectsModel {
@@ -171,7 +188,7 @@ impl EffectsModel {
             .fold((0.0, 0.0), |(s, l), m| (s + m.spec, l + m.sunlight));
         let mut members = Vec::with_capacity(f.members.len());
         for m in &f.members {
-            let mp = member_path(path, m);
+            let mp = member_path(path, m)?;
             if is_ensemble(&mp) {
                 return Err(bad(
                     path,
@@ -197,7 +214,7 @@ impl EffectsModel {
         let mut h = Sha256::new();
         h.update(std::fs::read(path).map_err(|e| LearnError::io(path, e))?);
         for m in &f.members {
-            h.update(sha256_file(&member_path(path, m))?.as_bytes());
+            h.update(sha256_file(&member_path(path, m)?)?.as_bytes());
         }
         Ok(h.finalize().iter().map(|b| format!("{b:02x}")).collect())
     }
@@ -242,6 +259,12 @@ impl EffectsModel {
     ) -> Result<Effects> {
         if let [one] = self.members.as_slice() {
             return one.net.predict_at(rgb, layout, height);
+        }
+        if rgb.channels != 3 {
+            return Err(LearnError::Data(format!(
+                "image with {} channels: the effects networks need RGB",
+                rgb.channels
+            )));
         }
         let zero = || Image::from_vec(rgb.height, rgb.width, 3, vec![0.0; rgb.data.len()]);
         let (mut spec, mut sunlight) = (zero(), zero());
@@ -394,5 +417,22 @@ mod tests {
             r#"{"members": [{"model": "missing.safetensors", "spec": 1, "sunlight": 1}]}"#,
         );
         assert!(EffectsModel::load(&e, p).is_err());
+        // A member inside the folder by name that links outside it.
+        let inner = t.path().join("inner");
+        std::fs::create_dir(&inner).expect("mkdir");
+        std::os::unix::fs::symlink(t.path().join("a.safetensors"), inner.join("a.safetensors"))
+            .expect("link");
+        std::os::unix::fs::symlink(t.path().join("a.json"), inner.join("a.json")).expect("link");
+        let e = inner.join("e.ensemble.json");
+        std::fs::write(
+            &e,
+            r#"{"members": [{"model": "a.safetensors", "spec": 1, "sunlight": 1}]}"#,
+        )
+        .expect("write");
+        let err = match EffectsModel::load(&e, p) {
+            Ok(_) => panic!("a member linking outside was accepted"),
+            Err(err) => err.to_string(),
+        };
+        assert!(err.contains("resolves to"), "{err}");
     }
 }

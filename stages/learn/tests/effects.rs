@@ -120,7 +120,7 @@ fn shipped_effects_model_beats_the_coarse_masks_on_held_out_rooms() {
         "sunlight: shipped {nl:.1} vs coarse {cl:.1}"
     );
     assert!(
-        ns > fs,
+        ns > fs + 1.5,
         "spec: the ensemble {ns:.1} vs its first member {fs:.1}"
     );
 }
