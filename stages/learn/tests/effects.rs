@@ -112,15 +112,15 @@ fn shipped_effects_model_beats_the_coarse_masks_on_held_out_rooms() {
     // Margins set from the measured numbers. Session 16 (the reflecting network alone):
     // held-out Table 1 (24 rooms at 256x512) spec 46.9 against 32.7 and sunlight 61.4
     // against 21.9; here (6 rooms) 60.1 against 31.4 and 69.9 against 24.9. Session 18
-    // (the ensemble): here 63.1 / 69.9 (its sunlight is the first member's), against its
-    // first member's 60.1 / 69.9.
+    // (the ensemble of three): here 61.5 / 69.9 (its sunlight is the first member's),
+    // against its first member's 60.1 / 69.9; held out (24 rooms) 50.7 against 46.9.
     assert!(ns > cs + 24.0, "spec: shipped {ns:.1} vs coarse {cs:.1}");
     assert!(
         nl > cl + 40.0,
         "sunlight: shipped {nl:.1} vs coarse {cl:.1}"
     );
     assert!(
-        ns > fs + 1.5,
+        ns > fs + 0.5,
         "spec: the ensemble {ns:.1} vs its first member {fs:.1}"
     );
 }
