@@ -18,7 +18,7 @@ use pano_learn::effects::{Effects, EffectsNet, InputMode};
 use pano_learn::effects_data::{
     default_cache, real_sample, synthetic_samples, EffectsSample, MaskPredictor,
 };
-use pano_learn::effects_model::{shipped_in, EffectsModel};
+use pano_learn::effects_model::{is_ensemble, shipped_in, EffectsModel};
 use pano_learn::eval_effects::{
     floor_stats, iou_curve, per_scene, FloorCase, FloorStats, IouCurve, THRESHOLDS,
 };
@@ -347,11 +347,12 @@ const ROWS: [Row; 15] = [
     row("shipped ensemble (effects.ensemble)", Some("effects.ensemble"), None),
 ];
 
-/// The model file of a row's stem: `STEM.json` for an ensemble (`*.ensemble`), else
-/// `STEM.safetensors`.
+/// The model file of a row's stem: `STEM.json` where that names an ensemble
+/// ([`is_ensemble`]: the stem ends in `.ensemble`), else `STEM.safetensors`.
 fn row_model(dir: &Path, stem: &str) -> PathBuf {
-    if stem.ends_with(".ensemble") {
-        dir.join(format!("{stem}.json"))
+    let ensemble = dir.join(format!("{stem}.json"));
+    if is_ensemble(&ensemble) {
+        ensemble
     } else {
         dir.join(format!("{stem}.safetensors"))
     }

@@ -134,21 +134,16 @@ pub fn bench(args: NetsBenchArgs) -> anyhow::Result<ExitCode> {
     for key in KEYS {
         report[key] = median_of(&ours_json, key);
     }
-    // The lighting-effects network's forward pass (target: 250 ms at 256x512, 2 threads).
-    report[EFFECTS_KEY] = last
-        .networks
-        .iter()
-        .find(|n| n.name == EFFECTS_NET)
-        .map_or(Value::Null, |n| json!(n.forward_ms_256x512_b1));
-    let members: Option<Vec<f64>> = ENSEMBLE_NETS
-        .iter()
-        .map(|m| {
-            last.networks
-                .iter()
-                .find(|n| n.name == *m)
-                .map(|n| n.forward_ms_256x512_b1)
-        })
-        .collect();
+    // The lighting-effects network's forward pass (target: 250 ms at 256x512, 2 threads),
+    // and the shipped ensemble's, the sum of its members'.
+    let forward_ms = |name: &str| {
+        last.networks
+            .iter()
+            .find(|n| n.name == name)
+            .map(|n| n.forward_ms_256x512_b1)
+    };
+    report[EFFECTS_KEY] = forward_ms(EFFECTS_NET).map_or(Value::Null, |ms| json!(ms));
+    let members: Option<Vec<f64>> = ENSEMBLE_NETS.iter().map(|m| forward_ms(m)).collect();
     report[ENSEMBLE_KEY] = members.map_or(Value::Null, |v| json!(v.iter().sum::<f64>()));
     report["rounds"] = json!(args.rounds);
     report["allocator"] = json!(format!("mimalloc, {PURGE_ENV}=-1"));

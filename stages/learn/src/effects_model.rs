@@ -10,8 +10,8 @@
 //! averaged into it (every member still runs once), and one with weight 0 for both is
 //! refused.
 //!
-//! The ensemble file lists its members, paths relative to the file's own folder (and
-//! inside it: no absolute path, no `..`):
+//! The ensemble file lists its members, paths relative to the file's own folder; each
+//! must resolve inside that folder, links followed:
 //!
 //! ```json
 //! { "members": [
@@ -27,7 +27,6 @@
 use crate::effects::{consistent, Effects, EffectsNet, InputMode};
 use crate::error::{LearnError, Result};
 use crate::net::{sha256_file, Net};
-use crate::reflection::predicted_layout;
 use pano_core::layout::Layout;
 use pano_core::{Grid, Image};
 use pano_nn::precision::Precision;
@@ -94,29 +93,15 @@ fn bad(path: &Path, reason: impl Into<String>) -> LearnError {
     }
 }
 
+/// The ensemble file at `path`, checked, with its weights normalised per component.
 fn read_ensemble(path: &Path) -> Result<EnsembleFile> {
     let bytes = std::fs::read(path).map_err(|e| LearnError::io(path, e))?;
-    let f: EnsembleFile =
+    let mut f: EnsembleFile =
         serde_json::from_slice(&bytes).map_err(|e| bad(path, format!("ensemble: {e}")))?;
     if f.members.is_empty() {
         return Err(bad(path, "an ensemble needs at least one member"));
     }
     for m in &f.members {
-        // Members lie in the ensemble's folder or below it, so that a pipeline confined to
-        // data roots (`pool::confine` checks the `model` parameter) cannot reach further.
-        let outside = m.model.is_absolute()
-            || m.model
-                .components()
-                .any(|c| matches!(c, std::path::Component::ParentDir));
-        if outside {
-            return Err(bad(
-                path,
-                format!(
-                    "{}: a member must be a relative path inside the ensemble's folder",
-                    m.model.display()
-                ),
-            ));
-        }
         let ok = |w: f32| w.is_finite() && w >= 0.0;
         if !ok(m.spec) || !ok(m.sunlight) {
             return Err(bad(
@@ -131,25 +116,26 @@ fn read_ensemble(path: &Path) -> Result<EnsembleFile> {
             ));
         }
     }
-    for (name, total) in [
-        ("spec", f.members.iter().map(|m| m.spec).sum::<f32>()),
-        (
-            "sunlight",
-            f.members.iter().map(|m| m.sunlight).sum::<f32>(),
-        ),
-    ] {
-        if !(total > 0.0 && total.is_finite()) {
+    let total = |w: fn(&MemberFile) -> f32| f.members.iter().map(w).sum::<f32>();
+    let (ts, tl) = (total(|m| m.spec), total(|m| m.sunlight));
+    for (name, t) in [("spec", ts), ("sunlight", tl)] {
+        if !(t > 0.0 && t.is_finite()) {
             return Err(bad(
                 path,
                 format!("no member has a {name} weight, or their sum is not finite"),
             ));
         }
     }
+    for m in &mut f.members {
+        m.spec /= ts;
+        m.sunlight /= tl;
+    }
     Ok(f)
 }
 
-/// A member's weights file, resolved: it must lie inside the ensemble's folder once links
-/// are followed too.
+/// A member's weights file, resolved: it must lie inside the ensemble's folder, links
+/// followed, so that a pipeline confined to data roots (`pool::confine` checks the `model`
+/// parameter) cannot reach further through an ensemble.
 fn member_path(ensemble: &Path, m: &MemberFile) -> Result<PathBuf> {
     let dir = ensemble.parent().unwrap_or_else(|| Path::new("."));
     let canon = |p: &Path| std::fs::canonicalize(p).map_err(|e| LearnError::io(p, e));
@@ -182,10 +168,6 @@ impl EffectsModel {
             });
         }
         let f = read_ensemble(path)?;
-        let (ts, tl) = f
-            .members
-            .iter()
-            .fold((0.0, 0.0), |(s, l), m| (s + m.spec, l + m.sunlight));
         let mut members = Vec::with_capacity(f.members.len());
         for m in &f.members {
             let mp = member_path(path, m)?;
@@ -197,8 +179,8 @@ impl EffectsModel {
             }
             members.push(Member {
                 net: EffectsNet::new(Net::load(&mp)?.with_precision(p))?,
-                spec: m.spec / ts,
-                sunlight: m.sunlight / tl,
+                spec: m.spec,
+                sunlight: m.sunlight,
             });
         }
         Ok(EffectsModel { members })
@@ -244,9 +226,7 @@ impl EffectsModel {
     /// The layout the model reads, from predicted semantics (see
     /// [`EffectsNet::layout_for`]).
     pub fn layout_for(&self, sem: &Grid<u8>) -> Option<Layout> {
-        (self.mode() == InputMode::Reflected)
-            .then(|| predicted_layout(sem))
-            .flatten()
+        self.members.iter().find_map(|m| m.net.layout_for(sem))
     }
 
     /// The components of an sRGB panorama at working height `height` (see
@@ -260,13 +240,9 @@ impl EffectsModel {
         if let [one] = self.members.as_slice() {
             return one.net.predict_at(rgb, layout, height);
         }
-        if rgb.channels != 3 {
-            return Err(LearnError::Data(format!(
-                "image with {} channels: the effects networks need RGB",
-                rgb.channels
-            )));
-        }
-        let zero = || Image::from_vec(rgb.height, rgb.width, 3, vec![0.0; rgb.data.len()]);
+        // Sized for RGB: a member refuses any other input before anything is added.
+        let n = rgb.height * rgb.width * 3;
+        let zero = || Image::from_vec(rgb.height, rgb.width, 3, vec![0.0; n]);
         let (mut spec, mut sunlight) = (zero(), zero());
         for m in &self.members {
             let e = m.net.predict_at(rgb, layout, height)?;
@@ -396,14 +372,6 @@ mod tests {
                 "no member has a sunlight weight",
             ),
             (r#"{"members": [{"model": "a.safetensors"}]}"#, "ensemble:"),
-            (
-                r#"{"members": [{"model": "../a.safetensors", "spec": 1, "sunlight": 1}]}"#,
-                "inside the ensemble's folder",
-            ),
-            (
-                r#"{"members": [{"model": "/a.safetensors", "spec": 1, "sunlight": 1}]}"#,
-                "inside the ensemble's folder",
-            ),
         ] {
             let e = write(t.path(), body);
             let err = match EffectsModel::load(&e, p) {
@@ -434,5 +402,19 @@ mod tests {
             Err(err) => err.to_string(),
         };
         assert!(err.contains("resolves to"), "{err}");
+        // A path that leaves the folder by `..`, or an absolute one, is refused the same way.
+        let absolute = t.path().join("a.safetensors");
+        for model in ["../a.safetensors", absolute.to_str().expect("utf-8 path")] {
+            let body = serde_json::json!({"members": [{"model": model, "spec": 1, "sunlight": 1}]});
+            std::fs::write(&e, body.to_string()).expect("write");
+            let err = match EffectsModel::load(&e, p) {
+                Ok(_) => panic!("{model} was accepted"),
+                Err(err) => err.to_string(),
+            };
+            assert!(
+                err.contains("inside the ensemble's folder"),
+                "{model}: {err}"
+            );
+        }
     }
 }

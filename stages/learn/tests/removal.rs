@@ -50,10 +50,12 @@ const AMBIENT_SUNLIT_MARGIN_DB: f64 = 0.2;
 /// stays, since 0.06 dB is too thin a margin to assert.
 const AMBIENT_IMAGE_TOLERANCE_DB: f64 = 0.2;
 
+fn models_dir() -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models")
+}
+
 fn model(name: &str) -> Net {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../models")
-        .join(name);
+    let p = models_dir().join(name);
     Net::load(&p).unwrap_or_else(|e| panic!("committed model {}: {e}", p.display()))
 }
 
@@ -67,15 +69,8 @@ struct Models {
 fn models() -> Models {
     Models {
         // The shipped effects model, as the pipelines' `effects` stage loads it.
-        effects: EffectsModel::load(
-            &shipped_in(
-                Path::new(env!("CARGO_MANIFEST_DIR"))
-                    .join("../../models")
-                    .as_path(),
-            ),
-            Default::default(),
-        )
-        .expect("effects"),
+        effects: EffectsModel::load(&shipped_in(&models_dir()), Default::default())
+            .expect("effects"),
         student: Segmenter::new(model("semantic_student.safetensors")).expect("student"),
         diffuse: DiffuseNet::new(model("diffuse.safetensors")).expect("diffuse"),
         ambient: AmbientNet::new(model("ambient.safetensors")).expect("ambient"),
