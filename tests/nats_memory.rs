@@ -182,12 +182,30 @@ fn a_million_item_manifest_keeps_every_process_flat() {
         procs.len() >= 4,
         "nats-server, pool and two workers: {procs:?}"
     );
-    for p in procs {
+    for (k, p) in procs.iter().enumerate() {
         let growth = p["growth_after_warmup_mib"].as_f64().expect("growth");
+        // On failure, the process's samples (seconds, items settled, MiB) tell a trend
+        // from a transient peak.
+        let curve: Vec<String> = m["samples"]
+            .as_array()
+            .map(|s| {
+                s.iter()
+                    .map(|s| {
+                        format!(
+                            "{:.0}s {} {:.1}",
+                            s["seconds"].as_f64().unwrap_or(0.0),
+                            s["settled"],
+                            s["rss_mib"][k].as_f64().unwrap_or(0.0)
+                        )
+                    })
+                    .collect()
+            })
+            .unwrap_or_default();
         assert!(
             growth <= FLAT_MIB,
-            "{} grew {growth:.1} MiB after warm-up (limit 50 MB)",
-            p["process"]
+            "{} grew {growth:.1} MiB after warm-up (limit 50 MB); samples: {}",
+            p["process"],
+            curve.join(", ")
         );
     }
 }

@@ -47,6 +47,35 @@ pub async fn get_json<T: DeserializeOwned>(
     }
 }
 
+/// The keys of a bucket that match `filter` (a key pattern: `>`, or `job.>`), each once,
+/// sorted, from one stream-info request that lists the subjects the bucket's stream holds
+/// (a deleted key is listed until purged; reading it gives `None`).
+///
+/// Not `kv::Store::keys`: that reads an ordered consumer until it has caught up, and while
+/// a key keeps changing (a running job's record is rewritten many times a second) it yields
+/// that key again for each new revision. The pool's job listing once got thousands of
+/// repeats in a few seconds and read the record for each: its memory rose by up to 61 MiB
+/// for those seconds (`tests/nats_memory.rs`, perf's page faults in `jobs`).
+async fn bucket_keys(store: &kv::Store, filter: &str) -> Result<Vec<String>, NatsError> {
+    use futures::TryStreamExt;
+    let subjects = format!("{}{filter}", store.prefix);
+    let listed: Vec<(String, usize)> = store
+        .stream
+        .info_with_subjects(&subjects)
+        .await
+        .map_err(op("listing a bucket's keys"))?
+        .try_collect()
+        .await
+        .map_err(op("listing a bucket's keys"))?;
+    let mut keys: Vec<String> = listed
+        .into_iter()
+        .filter_map(|(s, _)| s.strip_prefix(store.prefix.as_str()).map(str::to_string))
+        .collect();
+    keys.sort_unstable();
+    keys.dedup();
+    Ok(keys)
+}
+
 /// Updates a JSON value with compare-and-set: `f` gets the current value (or `None`) and
 /// returns the new one, or `None` to leave it; retried on conflicts. Returns the value
 /// stored (or left).
@@ -99,13 +128,8 @@ impl PoolHandles {
 
     /// Every job record of this pool.
     pub async fn jobs(&self) -> Result<Vec<DistJob>, NatsError> {
-        use futures::TryStreamExt;
-        let keys: Vec<String> = match self.jobs.keys().await {
-            Ok(k) => k.try_collect().await.map_err(op("listing jobs"))?,
-            Err(e) => return Err(op("listing jobs")(e)),
-        };
         let mut out = Vec::new();
-        for k in keys {
+        for k in bucket_keys(&self.jobs, ">").await? {
             if let Some(j) = self.job(&k).await? {
                 out.push(j);
             }
@@ -299,14 +323,8 @@ impl PoolHandles {
 
     /// The dead-letter list of a job.
     pub async fn dead_letters(&self, job: &str) -> Result<Vec<DeadLetter>, NatsError> {
-        use futures::TryStreamExt;
-        let prefix = format!("{job}.");
-        let keys: Vec<String> = match self.dead.keys().await {
-            Ok(k) => k.try_collect().await.map_err(op("listing dead letters"))?,
-            Err(e) => return Err(op("listing dead letters")(e)),
-        };
         let mut out = Vec::new();
-        for k in keys.into_iter().filter(|k| k.starts_with(&prefix)) {
+        for k in bucket_keys(&self.dead, &format!("{job}.>")).await? {
             if let Some((d, _)) = get_json::<DeadLetter>(&self.dead, &k).await? {
                 out.push(d);
             }
