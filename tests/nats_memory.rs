@@ -123,6 +123,75 @@ fn ledger_records_are_bounded_by_the_items_in_flight() {
     assert_eq!(rt.block_on(messages(&pool, ledger)), 0);
 }
 
+/// The pool lists its jobs every 250 ms while a running job's record is rewritten many
+/// times a second: each job must come back once. (Listed with `kv::Store::keys`, a key
+/// came back again for each revision written while the listing read, and the pool read the
+/// record for each: thousands of times in a few seconds, seen as a 61 MiB peak in the
+/// 1,000,000-item test below.)
+#[test]
+fn a_job_is_listed_once_while_its_record_keeps_changing() {
+    if !available() {
+        return;
+    }
+    let dir = tmpdir("nats-jobs-once");
+    let c = Cluster::start(&dir);
+    let manifest = dir.join("items.txt");
+    panodecomp::bench::write_manifest(&manifest, 10).expect("manifest");
+    let pipeline = panodecomp::bench::trivial_fanout_pipeline(&manifest, &dir.join("out"));
+    let rt = tokio::runtime::Runtime::new().expect("rt");
+    let creds = Credentials::from_file(&c.server.creds).expect("creds");
+    rt.block_on(async {
+        let client = connect(&c.server.url(), Some(&creds), "test")
+            .await
+            .expect("connect");
+        let pool = PoolHandles::open(
+            client,
+            Layout::new("once").expect("layout"),
+            Delivery::default(),
+        )
+        .await
+        .expect("pool handles");
+        // No pool process: the job stays queued, and this test rewrites its record.
+        let (id, _) = submit_job(&pool, pipeline, String::new(), dir.join("artifacts"))
+            .await
+            .expect("submit");
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let writer = {
+            let (pool, id, stop) = (pool.clone(), id.clone(), stop.clone());
+            tokio::spawn(async move {
+                let mut writes = 0u64;
+                while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                    pool.update_job(&id, |j| {
+                        let mut j = j?;
+                        j.fed += 1;
+                        Some(j)
+                    })
+                    .await
+                    .expect("update");
+                    writes += 1;
+                }
+                writes
+            })
+        };
+        let mut listings = 0;
+        let t0 = Instant::now();
+        while t0.elapsed() < Duration::from_secs(3) {
+            let jobs = pool.jobs().await.expect("jobs");
+            let theirs = jobs.iter().filter(|j| j.record.id == id).count();
+            assert!(
+                jobs.len() == 1 && theirs == 1,
+                "listing {listings}: {} records, {theirs} of them the job's",
+                jobs.len()
+            );
+            listings += 1;
+        }
+        stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        let writes = writer.await.expect("writer");
+        eprintln!("{listings} listings during {writes} rewrites of the job record");
+        assert!(writes > 100, "the record changed only {writes} times");
+    });
+}
+
 /// 50 MB, in MiB.
 const FLAT_MIB: f64 = 50.0e6 / (1024.0 * 1024.0);
 
