@@ -99,9 +99,9 @@ fn committed_models_on_the_real_development_set() {
 
 // Bars: the figures measured by these tests for the committed models, minus a margin of
 // 3 points (see models/README.md for the full evaluation).
-const STUDENT_SYNTH_BAR: f64 = 0.78; // measured 0.815 (session 15's student, lamp rule 1.5)
+const STUDENT_SYNTH_BAR: f64 = 0.81; // measured 0.844 (session 19's student, lamp rule 1.5; session 15's: 0.815)
 const VOTING_SYNTH_BAR: f64 = 0.72; // measured 0.750 (session 14's teacher)
-const STUDENT_OVER_VOTING_SYNTH: f64 = 0.03; // measured 0.065
-const STUDENT_REAL_BAR: f64 = 0.36; // measured 0.391 (session 15's student)
+const STUDENT_OVER_VOTING_SYNTH: f64 = 0.06; // measured 0.094
+const STUDENT_REAL_BAR: f64 = 0.38; // measured 0.415 (session 19's student; session 15's: 0.391)
 const VOTING_REAL_BAR: f64 = 0.33; // measured 0.361 (session 14's teacher)
-const STUDENT_OVER_VOTING_REAL: f64 = 0.01; // measured 0.030
+const STUDENT_OVER_VOTING_REAL: f64 = 0.02; // measured 0.054
