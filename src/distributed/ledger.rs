@@ -48,8 +48,10 @@ pub async fn get_json<T: DeserializeOwned>(
 }
 
 /// The keys of a bucket that match `filter` (a key pattern: `>`, or `job.>`), each once,
-/// sorted, from one stream-info request that lists the subjects the bucket's stream holds
-/// (a deleted key is listed until purged; reading it gives `None`).
+/// sorted, from the stream-info request that lists the subjects the bucket's stream holds:
+/// one request per 100,000 subjects (nats-server pages the list, and a key added or purged
+/// between two pages can shift the second one; with fewer keys there is one page). A
+/// deleted key is listed until purged; reading it gives `None`.
 ///
 /// Not `kv::Store::keys`: that reads an ordered consumer until it has caught up, and while
 /// a key keeps changing (a running job's record is rewritten many times a second) it yields
@@ -59,14 +61,15 @@ pub async fn get_json<T: DeserializeOwned>(
 async fn bucket_keys(store: &kv::Store, filter: &str) -> Result<Vec<String>, NatsError> {
     use futures::TryStreamExt;
     let subjects = format!("{}{filter}", store.prefix);
+    let what = format!("listing the keys of bucket {}", store.name);
     let listed: Vec<(String, usize)> = store
         .stream
         .info_with_subjects(&subjects)
         .await
-        .map_err(op("listing a bucket's keys"))?
+        .map_err(op(&what))?
         .try_collect()
         .await
-        .map_err(op("listing a bucket's keys"))?;
+        .map_err(op(&what))?;
     let mut keys: Vec<String> = listed
         .into_iter()
         .filter_map(|(s, _)| s.strip_prefix(store.prefix.as_str()).map(str::to_string))

@@ -113,6 +113,8 @@ fn shipped_effects_model_beats_the_coarse_masks_on_held_out_rooms() {
     // against 21.9; here (6 rooms) 60.1 against 31.4 and 69.9 against 24.9. Session 18
     // (the ensemble of three): here 61.5 / 69.9 (its sunlight is the first member's),
     // against its first member's 60.1 / 69.9; held out (24 rooms) 50.7 against 46.9.
+    // Session 19 (the new semantic student): here coarse 31.1 / 26.3, the ensemble 61.4 /
+    // 70.3, its first member 60.0 / 70.3; held out 50.4 against 46.8.
     assert!(ns > cs + 24.0, "spec: shipped {ns:.1} vs coarse {cs:.1}");
     assert!(
         nl > cl + 40.0,

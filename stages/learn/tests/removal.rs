@@ -32,12 +32,15 @@ mod common;
 /// 34.17). Session 16 (the reflecting effects network): 36.44 against 35.65 (24 rooms: 35.00
 /// against 34.43). Session 18 (the effects ensemble's specular): 36.03 against 35.61 here,
 /// though the 24 rooms gain (35.15 against 34.66) and the dev splits hold (dev 35.07, dev2
-/// 34.99 against 35.07 and 34.93 with the single network), so the margin is 0.3.
+/// 34.99 against 35.07 and 34.93 with the single network), so the margin is 0.3. Session 19
+/// (the new semantic student): 36.09 against 35.60 here (24 rooms: 35.13 against 34.66).
 const DIFFUSE_MARGIN_DB: f64 = 0.3;
 /// Margin (dB, mean over the sunny rooms) inside the truly sunlit region. Session 12, the 5
 /// sunny rooms of the 6 here: 14.65 against 14.30 dB (24 held-out rooms of `panodecomp eval
 /// ambient`: 16.93 against 16.41). Session 15: 15.83 against 15.54 (24 rooms: 17.54
 /// against 16.68). Session 16: 15.51 against 14.89 (24 rooms: 16.73 against 15.72).
+/// Session 19 (the new semantic student): 15.52 against 15.02 (24 rooms: 16.70 against
+/// 15.82).
 const AMBIENT_SUNLIT_MARGIN_DB: f64 = 0.2;
 /// How much the ambient stage may lose to naive subtraction over the whole image (dB, mean
 /// over the 6 rooms): it changes only the sunlit region, where it must gain the margin
