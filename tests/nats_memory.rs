@@ -16,7 +16,7 @@ use common::nats::{available, Cluster};
 use common::tmpdir;
 use panodecomp::distributed::coordinator::submit_job;
 use panodecomp::distributed::settled::CHUNK;
-use panodecomp::distributed::{connect, Credentials, Delivery, Layout, PoolHandles};
+use panodecomp::distributed::PoolHandles;
 use std::time::{Duration, Instant};
 
 const ITEMS: u64 = 20_000;
@@ -44,19 +44,7 @@ fn ledger_records_are_bounded_by_the_items_in_flight() {
     let pipeline = panodecomp::bench::trivial_fanout_pipeline(&manifest, &dir.join("out"));
 
     let rt = tokio::runtime::Runtime::new().expect("rt");
-    let creds = Credentials::from_file(&c.server.creds).expect("creds");
-    let pool = rt.block_on(async {
-        let client = connect(&c.server.url(), Some(&creds), "test")
-            .await
-            .expect("connect");
-        PoolHandles::open(
-            client,
-            Layout::new("pm").expect("layout"),
-            Delivery::default(),
-        )
-        .await
-        .expect("pool handles")
-    });
+    let pool = rt.block_on(c.handles("pm"));
     let ledger = format!("KV_{}", pool.layout.ledger_bucket());
     let settled = format!("KV_{}", pool.layout.settled_bucket());
     let run = |expect_skipped: u64| {
@@ -140,18 +128,8 @@ fn a_job_is_listed_once_while_its_record_keeps_changing() {
     panodecomp::bench::write_manifest(&manifest, 10).expect("manifest");
     let pipeline = panodecomp::bench::trivial_fanout_pipeline(&manifest, &dir.join("out"));
     let rt = tokio::runtime::Runtime::new().expect("rt");
-    let creds = Credentials::from_file(&c.server.creds).expect("creds");
     rt.block_on(async {
-        let client = connect(&c.server.url(), Some(&creds), "test")
-            .await
-            .expect("connect");
-        let pool = PoolHandles::open(
-            client,
-            Layout::new("once").expect("layout"),
-            Delivery::default(),
-        )
-        .await
-        .expect("pool handles");
+        let pool = c.handles("once").await;
         // No pool process: the job stays queued, and this test rewrites its record.
         let (id, _) = submit_job(&pool, pipeline, String::new(), dir.join("artifacts"))
             .await

@@ -3,6 +3,7 @@
 //! (`serve --nats`) and worker processes of the built binary.
 
 use panodecomp::distributed::server::{server_binary, LocalServer};
+use panodecomp::distributed::{connect, Credentials, Delivery, Layout, PoolHandles};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -40,6 +41,21 @@ impl Cluster {
             dir: dir.to_path_buf(),
             children: Vec::new(),
         }
+    }
+
+    /// A test client's handles on pool `pool` of this server (the server's credentials).
+    pub async fn handles(&self, pool: &str) -> PoolHandles {
+        let creds = Credentials::from_file(&self.server.creds).expect("creds");
+        let client = connect(&self.server.url(), Some(&creds), "test")
+            .await
+            .expect("connect");
+        PoolHandles::open(
+            client,
+            Layout::new(pool).expect("layout"),
+            Delivery::default(),
+        )
+        .await
+        .expect("pool handles")
     }
 
     /// The connection flags of every command, for pool `pool`.

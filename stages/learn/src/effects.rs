@@ -247,13 +247,23 @@ impl EffectsNet {
     /// layout, is read by a reflecting network only (`None`: no floor to reflect in).
     pub fn predict(&self, rgb: &Image, layout: Option<&Layout>) -> Result<Effects> {
         self.net.check_size(rgb.height, rgb.width)?;
+        self.predict_input(rgb, &self.input(rgb, layout)?)
+    }
+
+    /// The network input of an sRGB panorama at its own size: RGB, elevation and, for a
+    /// reflecting network given a layout, the floor's mirror image. It depends on the
+    /// network only through [`EffectsNet::mode`], so networks of one mode can share it.
+    pub fn input(&self, rgb: &Image, layout: Option<&Layout>) -> Result<Tensor> {
         let reflection = match (self.mode(), layout) {
             (InputMode::Reflected, Some(l)) => Some(floor_reflection(rgb, l)),
             _ => None,
         };
-        let y = self
-            .net
-            .infer(&effects_input(rgb, self.mode(), reflection.as_ref())?)?;
+        effects_input(rgb, self.mode(), reflection.as_ref())
+    }
+
+    /// The components of `rgb` from its network input `x` ([`EffectsNet::input`]).
+    pub fn predict_input(&self, rgb: &Image, x: &Tensor) -> Result<Effects> {
+        let y = self.net.infer(x)?;
         let y = y.flatten_all()?.to_vec1::<f32>()?;
         let n = rgb.height * rgb.width;
         let (mut spec, mut sun) = (Vec::with_capacity(3 * n), Vec::with_capacity(3 * n));
@@ -275,16 +285,30 @@ impl EffectsNet {
         layout: Option<&Layout>,
         height: Option<usize>,
     ) -> Result<Effects> {
-        match height {
-            Some(h) if h != rgb.height => {
-                let small = resize::resize_area(rgb, h, 2 * h);
-                let e = self.predict(&small, layout)?;
-                let up = |c: &Image| resize::resize_area(c, rgb.height, rgb.width);
-                Ok(consistent(rgb, up(&e.spec), up(&e.sunlight)))
-            }
-            _ => self.predict(rgb, layout),
-        }
+        let small = working_image(rgb, height);
+        let e = self.predict(small.as_ref().unwrap_or(rgb), layout)?;
+        Ok(at_input_size(rgb, small.is_some(), e))
     }
+}
+
+/// The panorama area-resized to working height `height` (`height x 2 height`), or `None`
+/// where it already has that height (or no height is asked for).
+pub fn working_image(rgb: &Image, height: Option<usize>) -> Option<Image> {
+    match height {
+        Some(h) if h != rgb.height => Some(resize::resize_area(rgb, h, 2 * h)),
+        _ => None,
+    }
+}
+
+/// Components computed on [`working_image`] brought back to the input's size (area-resized
+/// and made consistent with the input again); `resized`: whether they were computed on a
+/// resized image at all.
+pub fn at_input_size(rgb: &Image, resized: bool, e: Effects) -> Effects {
+    if !resized {
+        return e;
+    }
+    let up = |c: &Image| resize::resize_area(c, rgb.height, rgb.width);
+    consistent(rgb, up(&e.spec), up(&e.sunlight))
 }
 
 /// Clamps the components so that `0 <= spec <= I` and `0 <= sunlight <= I - spec`.

@@ -24,9 +24,10 @@
 //! made consistent again, so `0 <= spec <= I` and `0 <= sunlight <= I - spec` hold for the
 //! ensemble too.
 
-use crate::effects::{consistent, Effects, EffectsNet, InputMode};
+use crate::effects::{at_input_size, consistent, working_image, Effects, EffectsNet, InputMode};
 use crate::error::{LearnError, Result};
 use crate::net::{sha256_file, Net};
+use candle_core::Tensor;
 use pano_core::layout::Layout;
 use pano_core::{Grid, Image};
 use pano_nn::precision::Precision;
@@ -244,8 +245,27 @@ impl EffectsModel {
         let n = rgb.height * rgb.width * 3;
         let zero = || Image::from_vec(rgb.height, rgb.width, 3, vec![0.0; n]);
         let (mut spec, mut sunlight) = (zero(), zero());
+        // The working-size image, and the network input of each input mode, are made once
+        // and shared by the members; each member's components are brought back to the
+        // input's size as a single network's are.
+        let small = working_image(rgb, height);
+        let work = small.as_ref().unwrap_or(rgb);
+        let mut inputs: Vec<(InputMode, Tensor)> = Vec::new();
         for m in &self.members {
-            let e = m.net.predict_at(rgb, layout, height)?;
+            m.net.net.check_size(work.height, work.width)?;
+            let mode = m.net.mode();
+            let k = match inputs.iter().position(|(md, _)| *md == mode) {
+                Some(k) => k,
+                None => {
+                    inputs.push((mode, m.net.input(work, layout)?));
+                    inputs.len() - 1
+                }
+            };
+            let e = at_input_size(
+                rgb,
+                small.is_some(),
+                m.net.predict_input(work, &inputs[k].1)?,
+            );
             for (acc, (c, w)) in [
                 (&mut spec, (&e.spec, m.spec)),
                 (&mut sunlight, (&e.sunlight, m.sunlight)),
@@ -315,6 +335,26 @@ mod tests {
             .expect("b");
         let ens = EffectsModel::load(&e, p).expect("ensemble");
         let got = ens.predict_at(&rgb, None, None).expect("ensemble");
+        // At a working height too: the members share the resized input, and each is brought
+        // back to the input's size as it would be alone.
+        let small = |path: &Path| {
+            EffectsModel::load(path, p)
+                .expect("member")
+                .predict_at(&rgb, None, Some(8))
+                .expect("member at height 8")
+        };
+        let (sa, sb) = (small(&a), small(&b));
+        let sg = ens
+            .predict_at(&rgb, None, Some(8))
+            .expect("ensemble at height 8");
+        assert_eq!(sg.spec.height, rgb.height);
+        let want_small: Vec<f32> = sa
+            .spec
+            .data
+            .iter()
+            .zip(&sb.spec.data)
+            .map(|(x, y)| 0.75 * x + 0.25 * y)
+            .collect();
         let want_spec: Vec<f32> = ea
             .spec
             .data
@@ -324,6 +364,10 @@ mod tests {
             .collect();
         let close = |g: &[f32], w: &[f32]| g.iter().zip(w).all(|(a, b)| (a - b).abs() < 1e-5);
         assert!(close(&got.spec.data, &want_spec), "spec is 3:1 of a and b");
+        assert!(
+            close(&sg.spec.data, &want_small),
+            "at height 8 too, spec is 3:1 of a and b"
+        );
         // The sunlight is a's alone, made consistent again under the mean specular.
         let want_sun: Vec<f32> = ea
             .sunlight
