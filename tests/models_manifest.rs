@@ -5,6 +5,7 @@
 //! retrained without their entry) would give a figure or a command for a file that is not
 //! the one shipped.
 
+use pano_learn::effects_model::ENSEMBLE_SUFFIX;
 use pano_learn::manifest;
 use pano_learn::net::sha256_file;
 use std::collections::BTreeSet;
@@ -58,7 +59,7 @@ fn every_entry_matches_a_committed_file_and_every_file_has_an_entry() {
             .file_name()
             .to_string_lossy()
             .to_string();
-        if (f.ends_with(".safetensors") || f.ends_with(".ensemble.json")) && !named.contains(&f) {
+        if (f.ends_with(".safetensors") || f.ends_with(ENSEMBLE_SUFFIX)) && !named.contains(&f) {
             problems.push(format!("{f} has no entry in models/manifest.json"));
         }
     }
