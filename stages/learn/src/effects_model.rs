@@ -325,43 +325,34 @@ mod tests {
         );
         let rgb = panorama();
         let p = Precision::Fp32;
-        let ea = EffectsModel::load(&a, p)
-            .expect("a")
-            .predict_at(&rgb, None, None)
-            .expect("a");
-        let eb = EffectsModel::load(&b, p)
-            .expect("b")
-            .predict_at(&rgb, None, None)
-            .expect("b");
-        let ens = EffectsModel::load(&e, p).expect("ensemble");
-        let got = ens.predict_at(&rgb, None, None).expect("ensemble");
-        // At a working height too: the members share the resized input, and each is brought
-        // back to the input's size as it would be alone.
-        let small = |path: &Path| {
+        // Each member alone, at the input's height and at working height 8.
+        let alone = |path: &Path, height| {
             EffectsModel::load(path, p)
                 .expect("member")
-                .predict_at(&rgb, None, Some(8))
-                .expect("member at height 8")
+                .predict_at(&rgb, None, height)
+                .expect("member")
         };
-        let (sa, sb) = (small(&a), small(&b));
+        let (ea, eb) = (alone(&a, None), alone(&b, None));
+        let (sa, sb) = (alone(&a, Some(8)), alone(&b, Some(8)));
+        let ens = EffectsModel::load(&e, p).expect("ensemble");
+        let got = ens.predict_at(&rgb, None, None).expect("ensemble");
+        // At a working height the members share the resized input, and each is brought
+        // back to the input's size as it would be alone.
         let sg = ens
             .predict_at(&rgb, None, Some(8))
             .expect("ensemble at height 8");
         assert_eq!(sg.spec.height, rgb.height);
-        let want_small: Vec<f32> = sa
-            .spec
-            .data
-            .iter()
-            .zip(&sb.spec.data)
-            .map(|(x, y)| 0.75 * x + 0.25 * y)
-            .collect();
-        let want_spec: Vec<f32> = ea
-            .spec
-            .data
-            .iter()
-            .zip(&eb.spec.data)
-            .map(|(x, y)| 0.75 * x + 0.25 * y)
-            .collect();
+        let three_to_one = |x: &Image, y: &Image| -> Vec<f32> {
+            x.data
+                .iter()
+                .zip(&y.data)
+                .map(|(x, y)| 0.75 * x + 0.25 * y)
+                .collect()
+        };
+        let (want_spec, want_small) = (
+            three_to_one(&ea.spec, &eb.spec),
+            three_to_one(&sa.spec, &sb.spec),
+        );
         let close = |g: &[f32], w: &[f32]| g.iter().zip(w).all(|(a, b)| (a - b).abs() < 1e-5);
         assert!(close(&got.spec.data, &want_spec), "spec is 3:1 of a and b");
         assert!(
