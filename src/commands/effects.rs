@@ -90,6 +90,10 @@ pub struct TrainEffectsArgs {
     /// margin everywhere in the images that have none (carpet, matte concrete; 0 = off).
     #[arg(long, default_value_t = 0.0)]
     spec_absent_weight: f32,
+    /// Supervised variants: the same term for the sunlight, in the images without
+    /// sunlight (0 = off).
+    #[arg(long, default_value_t = 0.0)]
+    sun_absent_weight: f32,
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Continue from the checkpoint in --out.
@@ -185,6 +189,7 @@ pub fn train(a: TrainEffectsArgs) -> anyhow::Result<ExitCode> {
         sun_mask_weight: a.sun_mask_weight,
         area_balance: a.area_balance,
         spec_absent_weight: a.spec_absent_weight,
+        sun_absent_weight: a.sun_absent_weight,
         ..EffectsTrainParams::paper(variant)
     };
     let mode = if a.reflect {

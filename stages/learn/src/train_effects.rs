@@ -144,12 +144,28 @@ pub struct EffectsTrainParams {
     /// (models/README.md, session 17).
     #[serde(default)]
     pub spec_absent_weight: f32,
+    /// Supervised variants: the same absence term for the sunlight, over the images whose
+    /// ground truth has no sunlight at all, with margin [`SUN_ABSENT_MARGIN`] (0 = off).
+    /// Table 1 scores a sunless room 0 as soon as one floor pixel passes the threshold,
+    /// and the networks put faint sunlight on floor reflections of windows and lamps and
+    /// on the bright floor beside a window (models/README.md, session 20).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub sun_absent_weight: f32,
+}
+
+fn is_zero(v: &f32) -> bool {
+    *v == 0.0
 }
 
 /// The level under which [`EffectsTrainParams::spec_absent_weight`] pushes the specular of
 /// an image without ground-truth specular (largest channel; Table 1's lowest useful
 /// thresholds are 0.005-0.01 in luminance).
 pub const ABSENT_MARGIN: f64 = 0.004;
+
+/// The level under which [`EffectsTrainParams::sun_absent_weight`] pushes the sunlight of
+/// an image without ground-truth sunlight (largest channel; the sun search counts a pixel
+/// sunlit above 0.03 in luminance, Table 1's sunlight thresholds are 0.03-0.15).
+pub const SUN_ABSENT_MARGIN: f64 = 0.01;
 
 /// The largest up-weighting [`EffectsTrainParams::area_balance`] gives a small component.
 pub const AREA_BOOST_MAX: f64 = 10.0;
@@ -179,16 +195,17 @@ pub fn effect_pixel_weights(gt: &Tensor, ew: f32, share_ref: f64) -> Result<Tens
     Ok((visible.broadcast_mul(&boost)? * ew as f64)?.affine(1.0, 1.0)?)
 }
 
-/// The absence term of [`EffectsTrainParams::spec_absent_weight`] (NHWC tensors): over the
-/// images whose `gt` has no pixel at or above [`SPEC_LABEL`], the mean of each image's mean
-/// excess of `pred`'s largest channel over `margin`, taken over its pixels above `margin`
-/// (0 when no image of the batch is without specular).
-pub fn absent_excess(pred: &Tensor, gt: &Tensor, margin: f64) -> Result<Tensor> {
+/// The absence term of [`EffectsTrainParams::spec_absent_weight`] and
+/// [`EffectsTrainParams::sun_absent_weight`] (NHWC tensors): over the images whose `gt`
+/// has no pixel at or above `label` ([`SPEC_LABEL`], [`SUN_LABEL`]), the mean of each
+/// image's mean excess of `pred`'s largest channel over `margin`, taken over its pixels
+/// above `margin` (0 when no image of the batch is without the component).
+pub fn absent_excess(pred: &Tensor, gt: &Tensor, label: f64, margin: f64) -> Result<Tensor> {
     let absent = gt
         .max_keepdim(3)?
         .max_keepdim(2)?
         .max_keepdim(1)?
-        .lt(SPEC_LABEL)?
+        .lt(label)?
         .to_dtype(DType::F32)?;
     let excess = pred.max_keepdim(3)?.affine(1.0, -margin)?.relu()?;
     let over = excess.gt(0.0)?.to_dtype(DType::F32)?;
@@ -228,6 +245,7 @@ impl EffectsTrainParams {
             sun_mask_weight: None,
             area_balance: 0.0,
             spec_absent_weight: 0.0,
+            sun_absent_weight: 0.0,
         }
     }
 }
@@ -244,6 +262,7 @@ pub struct StepLosses {
     pub supervised: f64,
     pub mask_label: f64,
     pub spec_absent: f64,
+    pub sun_absent: f64,
     pub d_spec: f64,
     pub d_sun: f64,
     pub d_overlap: f64,
@@ -251,7 +270,7 @@ pub struct StepLosses {
 
 impl StepLosses {
     /// Every term in the loss CSV's column order (after `step`).
-    pub fn terms(&self) -> [f64; 12] {
+    pub fn terms(&self) -> [f64; 13] {
         [
             self.generator,
             self.adv_spec,
@@ -262,6 +281,7 @@ impl StepLosses {
             self.supervised,
             self.mask_label,
             self.spec_absent,
+            self.sun_absent,
             self.d_spec,
             self.d_sun,
             self.d_overlap,
@@ -272,15 +292,15 @@ impl StepLosses {
 impl std::fmt::Display for StepLosses {
     /// One progress line: the generator total, its terms, then the discriminators.
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let [g, a1, a2, a3, s1, s2, sup, mask, abs, d1, d2, d3] = self.terms();
+        let [g, a1, a2, a3, s1, s2, sup, mask, abs, sabs, d1, d2, d3] = self.terms();
         write!(
             f,
-            "G {g:.4} (adv {a1:.3}/{a2:.3}/{a3:.3} sparse {s1:.4}/{s2:.4} sup {sup:.4} mask {mask:.4} absent {abs:.4}) D {d1:.3}/{d2:.3}/{d3:.3}"
+            "G {g:.4} (adv {a1:.3}/{a2:.3}/{a3:.3} sparse {s1:.4}/{s2:.4} sup {sup:.4} mask {mask:.4} absent {abs:.4}/{sabs:.4}) D {d1:.3}/{d2:.3}/{d3:.3}"
         )
     }
 }
 
-const CSV_HEADER: &str = "step,loss,adv_spec,adv_sun,adv_overlap,sparse_spec,sparse_sun,supervised,mask_label,spec_absent,d_spec,d_sun,d_overlap,lr,elapsed_s";
+const CSV_HEADER: &str = "step,loss,adv_spec,adv_sun,adv_overlap,sparse_spec,sparse_sun,supervised,mask_label,spec_absent,sun_absent,d_spec,d_sun,d_overlap,lr,elapsed_s";
 
 /// One batch as tensors.
 struct Batch {
@@ -624,7 +644,7 @@ impl EffectsTrainer {
                 .sun_mask_weight
                 .unwrap_or(self.params.mask_weight) as f64,
         );
-        let loss = if ws > 0.0 || wl > 0.0 {
+        let mut loss = if ws > 0.0 || wl > 0.0 {
             let (bs, bl) = (mask_bce(&s, gs, SPEC_LABEL)?, mask_bce(&u, gl, SUN_LABEL)?);
             l.mask_label += scalar(&(&bs + &bl)?)?;
             ((loss + (bs * ws)?)? + (bl * wl)?)?
@@ -633,9 +653,15 @@ impl EffectsTrainer {
         };
         let wa = self.params.spec_absent_weight as f64;
         if wa > 0.0 {
-            let a = absent_excess(&s, gs, ABSENT_MARGIN)?;
+            let a = absent_excess(&s, gs, SPEC_LABEL, ABSENT_MARGIN)?;
             l.spec_absent += scalar(&a)?;
-            return Ok((loss + (a * wa)?)?);
+            loss = (loss + (a * wa)?)?;
+        }
+        let wu = self.params.sun_absent_weight as f64;
+        if wu > 0.0 {
+            let a = absent_excess(&u, gl, SUN_LABEL, SUN_ABSENT_MARGIN)?;
+            l.sun_absent += scalar(&a)?;
+            loss = (loss + (a * wu)?)?;
         }
         Ok(loss)
     }
@@ -857,7 +883,7 @@ mod tests {
         let term = |v: [f32; 4]| {
             let pred: Vec<f32> = v.iter().flat_map(|&x| [x, x * 0.5, 0.0]).collect();
             let p = Tensor::from_vec(pred, (2, 1, 2, 3), &Device::Cpu).expect("pred");
-            absent_excess(&p, &gt, 0.004)
+            absent_excess(&p, &gt, SPEC_LABEL, 0.004)
                 .and_then(|l| Ok(l.to_scalar::<f32>()? as f64))
                 .expect("absent")
         };
@@ -869,6 +895,22 @@ mod tests {
         // Two stray pixels: their mean excess.
         let two = term([0.0, 0.0, 0.054, 0.024]);
         assert!((two - 0.035).abs() < 1e-6, "{two}");
+    }
+
+    /// The sunlight's label (4/255) is lower than the specular's (8/255): a ground truth
+    /// of 6/255 is a component for the sunlight term and none for the specular one.
+    #[test]
+    fn the_absence_term_reads_each_components_own_label() {
+        let faint = 6.0 / 255.0;
+        let gt = px([faint; 3], [0.0; 3]);
+        let pred = px([0.2; 3], [0.0; 3]);
+        let term = |label| {
+            absent_excess(&pred, &gt, label, SUN_ABSENT_MARGIN)
+                .and_then(|l| Ok(l.to_scalar::<f32>()? as f64))
+                .expect("absent")
+        };
+        assert!((term(SPEC_LABEL) - (0.2 - SUN_ABSENT_MARGIN)).abs() < 1e-6);
+        assert!(term(SUN_LABEL).abs() < 1e-9);
     }
 
     #[test]
