@@ -148,7 +148,9 @@ pub struct EffectsTrainParams {
     /// ground truth has no sunlight at all, with margin [`SUN_ABSENT_MARGIN`] (0 = off).
     /// Table 1 scores a sunless room 0 as soon as one floor pixel passes the threshold,
     /// and the networks put faint sunlight on floor reflections of windows and lamps and
-    /// on the bright floor beside a window (models/README.md, session 20).
+    /// on the bright floor beside a window. Tried at weight 3 it removes that false
+    /// sunlight by lowering the sunlight everywhere, and Table 1 and the end-to-end sun
+    /// search lose (models/README.md, "Lighting effects", session 20); off by default.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub sun_absent_weight: f32,
 }
