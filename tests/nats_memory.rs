@@ -113,10 +113,10 @@ fn ledger_records_are_bounded_by_the_items_in_flight() {
 
 /// The pool lists its jobs every 250 ms while a running job's record is rewritten many
 /// times a second: each job must come back once. Here the jobs are listed in a tight loop
-/// while a queued job's record is rewritten as fast as the server takes it. (Listed with `kv::Store::keys`, a key
-/// came back again for each revision written while the listing read, and the pool read the
-/// record for each: thousands of times in a few seconds, seen as a 61 MiB peak in the
-/// 1,000,000-item test below.)
+/// while a queued job's record is rewritten as fast as the server takes it. (Listed with
+/// `kv::Store::keys`, a key came back again for each revision written while the listing
+/// read, and the pool read the record for each: thousands of times in a few seconds, seen
+/// as a 61 MiB peak in the 1,000,000-item test below.)
 #[test]
 fn a_job_is_listed_once_while_its_record_keeps_changing() {
     if !available() {

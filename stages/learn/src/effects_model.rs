@@ -250,9 +250,9 @@ impl EffectsModel {
         // input's size as a single network's are.
         let small = working_image(rgb, height);
         let work = small.as_ref().unwrap_or(rgb);
+        self.check_size(work.height, work.width)?;
         let mut inputs: Vec<(InputMode, Tensor)> = Vec::new();
         for m in &self.members {
-            m.net.net.check_size(work.height, work.width)?;
             let mode = m.net.mode();
             let k = match inputs.iter().position(|(md, _)| *md == mode) {
                 Some(k) => k,

@@ -151,12 +151,8 @@ pub struct EffectsTrainParams {
     /// on the bright floor beside a window. Tried at weight 3 it removes that false
     /// sunlight by lowering the sunlight everywhere, and Table 1 and the end-to-end sun
     /// search lose (models/README.md, "Lighting effects", session 20); off by default.
-    #[serde(default, skip_serializing_if = "is_zero")]
+    #[serde(default)]
     pub sun_absent_weight: f32,
-}
-
-fn is_zero(v: &f32) -> bool {
-    *v == 0.0
 }
 
 /// The level under which [`EffectsTrainParams::spec_absent_weight`] pushes the specular of
