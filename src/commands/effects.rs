@@ -326,15 +326,23 @@ struct Row {
     stem: Option<&'static str>,
     /// The paper's figures on real ZInD (spec, sunlight), where it has the row.
     paper: Option<(f64, f64)>,
+    /// The model without the sunlight filter its ensemble file names (the networks' mean
+    /// as it is), to show what the filter does.
+    unfiltered: bool,
 }
 
 const fn row(label: &'static str, stem: Option<&'static str>, paper: Option<(f64, f64)>) -> Row {
-    Row { label, stem, paper }
+    Row {
+        label,
+        stem,
+        paper,
+        unfiltered: false,
+    }
 }
 
 /// The rows of Table 1: label, model file stem, the paper's figures.
 #[rustfmt::skip]
-const ROWS: [Row; 15] = [
+const ROWS: [Row; 16] = [
     row("coarse masks", None, Some((6.7, 3.0))),
     row("no GAN (masks as labels)", Some("effects_no_gan"), Some((8.7, 19.9))),
     row("GAN, no overlap D", Some("effects_no_overlap"), Some((34.6, 30.0))),
@@ -349,6 +357,7 @@ const ROWS: [Row; 15] = [
     row("... + specular mask weight 1", Some("effects_supervised_c2s"), None),
     row("reflecting, specular weight 3", Some("effects_supervised_r2"), None),
     row("shipped network (effects)", Some("effects"), None),
+    Row { unfiltered: true, ..row("... its sunlight unfiltered", Some("effects.ensemble"), None) },
     row("shipped ensemble (effects.ensemble)", Some("effects.ensemble"), None),
 ];
 
@@ -445,7 +454,13 @@ pub fn eval(a: EvalEffectsArgs) -> anyhow::Result<ExitCode> {
         "{:<36} {:>7} {:>6} {:>7} {:>6} | {:>9} {:>9} | {:>11}",
         "method", "spec", "t", "sun", "t", "spec@dev", "sun@dev", "paper s/l"
     );
-    for Row { label, stem, paper } in ROWS.iter() {
+    for Row {
+        label,
+        stem,
+        paper,
+        unfiltered,
+    } in ROWS.iter()
+    {
         let net = match stem {
             None => None,
             Some(st) => {
@@ -454,10 +469,16 @@ pub fn eval(a: EvalEffectsArgs) -> anyhow::Result<ExitCode> {
                     eprintln!("{} not found: row skipped", p.display());
                     continue;
                 }
-                Some(
-                    EffectsModel::load(&p, pano_nn::precision::default_precision())
-                        .with_context(|| format!("loading {}", p.display()))?,
-                )
+                let m = EffectsModel::load(&p, pano_nn::precision::default_precision())
+                    .with_context(|| format!("loading {}", p.display()))?;
+                if *unfiltered {
+                    if m.sunlight_filter().is_none() {
+                        continue;
+                    }
+                    Some(m.with_sunlight_filter(None))
+                } else {
+                    Some(m)
+                }
             }
         };
         let Curves {
@@ -510,7 +531,7 @@ pub fn eval(a: EvalEffectsArgs) -> anyhow::Result<ExitCode> {
                 })
                 .collect::<Vec<_>>(),
         });
-        if a.update_manifest {
+        if a.update_manifest && !unfiltered {
             if let Some(st) = stem {
                 let mut f = Map::new();
                 f.insert(

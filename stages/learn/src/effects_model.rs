@@ -19,6 +19,12 @@
 //!     { "model": "effects_deep.safetensors", "spec": 1.0, "sunlight": 0.0 } ] }
 //! ```
 //!
+//! The file may also name a [`SunlightFilter`] (`"sunlight_filter": {"low": 0.01, "peak":
+//! 0.3}`): the ensemble's sunlight then loses every faint region without a bright core
+//! ([`crate::sunlight_filter`]), after the mean. It is part of the model, so every tool
+//! that loads the model (the `effects` stage, `eval effects`, `eval-lighting`, the removal
+//! data) sees the same sunlight, and the model's sha covers it.
+//!
 //! Each member's components are made consistent ([`crate::effects::consistent`]) and
 //! area-resized back to the input's size as a single network's are; the weighted means are
 //! made consistent again, so `0 <= spec <= I` and `0 <= sunlight <= I - spec` hold for the
@@ -27,6 +33,7 @@
 use crate::effects::{at_input_size, consistent, working_image, Effects, EffectsNet, InputMode};
 use crate::error::{LearnError, Result};
 use crate::net::{sha256_file, Net};
+use crate::sunlight_filter::SunlightFilter;
 use candle_core::Tensor;
 use pano_core::layout::Layout;
 use pano_core::{Grid, Image};
@@ -55,6 +62,9 @@ pub struct MemberFile {
 #[serde(deny_unknown_fields)]
 pub struct EnsembleFile {
     pub members: Vec<MemberFile>,
+    /// Faint sunlight regions removed after the mean (none when absent).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sunlight_filter: Option<SunlightFilter>,
 }
 
 /// A loaded member: the network and its normalised weights.
@@ -68,6 +78,7 @@ pub struct Member {
 /// `.safetensors` file).
 pub struct EffectsModel {
     members: Vec<Member>,
+    sunlight_filter: Option<SunlightFilter>,
 }
 
 /// Whether `path` names an ensemble description (by its ending).
@@ -101,6 +112,9 @@ fn read_ensemble(path: &Path) -> Result<EnsembleFile> {
         serde_json::from_slice(&bytes).map_err(|e| bad(path, format!("ensemble: {e}")))?;
     if f.members.is_empty() {
         return Err(bad(path, "an ensemble needs at least one member"));
+    }
+    if let Some(filter) = &f.sunlight_filter {
+        filter.check().map_err(|e| bad(path, e))?;
     }
     for m in &f.members {
         let ok = |w: f32| w.is_finite() && w >= 0.0;
@@ -166,6 +180,7 @@ impl EffectsModel {
                     spec: 1.0,
                     sunlight: 1.0,
                 }],
+                sunlight_filter: None,
             });
         }
         let f = read_ensemble(path)?;
@@ -184,7 +199,22 @@ impl EffectsModel {
                 sunlight: m.sunlight,
             });
         }
-        Ok(EffectsModel { members })
+        Ok(EffectsModel {
+            members,
+            sunlight_filter: f.sunlight_filter,
+        })
+    }
+
+    /// The sunlight filter applied after the mean, if any.
+    pub fn sunlight_filter(&self) -> Option<SunlightFilter> {
+        self.sunlight_filter
+    }
+
+    /// The same model with another sunlight filter (`None`: the networks' mean as it is;
+    /// `eval effects` reports the shipped ensemble both ways).
+    pub fn with_sunlight_filter(mut self, filter: Option<SunlightFilter>) -> EffectsModel {
+        self.sunlight_filter = filter;
+        self
     }
 
     /// Hex sha256 identifying the model (the stages' `model_hash`): the file's for a
@@ -231,8 +261,23 @@ impl EffectsModel {
     }
 
     /// The components of an sRGB panorama at working height `height` (see
-    /// [`EffectsNet::predict_at`]): one network's, or the ensemble's weighted means.
+    /// [`EffectsNet::predict_at`]): one network's, or the ensemble's weighted means, with
+    /// the ensemble's sunlight filter applied to the sunlight.
     pub fn predict_at(
+        &self,
+        rgb: &Image,
+        layout: Option<&Layout>,
+        height: Option<usize>,
+    ) -> Result<Effects> {
+        let mut e = self.mean_at(rgb, layout, height)?;
+        if let Some(f) = &self.sunlight_filter {
+            f.apply(&mut e.sunlight);
+        }
+        Ok(e)
+    }
+
+    /// The members' weighted means, before the sunlight filter.
+    fn mean_at(
         &self,
         rgb: &Image,
         layout: Option<&Layout>,
@@ -388,6 +433,55 @@ mod tests {
     }
 
     #[test]
+    fn an_ensembles_sunlight_filter_applies_after_the_mean_and_names_the_model() {
+        let t = tempfile::tempdir().expect("tmp");
+        save_net(t.path(), "a", 1);
+        let p = Precision::Fp32;
+        let rgb = panorama();
+        let plain = write(
+            t.path(),
+            r#"{"members": [{"model": "a.safetensors", "spec": 1, "sunlight": 1}]}"#,
+        );
+        let mean = EffectsModel::load(&plain, p).expect("ensemble");
+        assert!(mean.sunlight_filter().is_none());
+        let before = mean.predict_at(&rgb, None, None).expect("mean");
+        let h_plain = EffectsModel::sha256(&plain).expect("sha");
+        // A peak level between the smallest and the largest sunlight, so that the
+        // filter has something to do whichever the random network's output.
+        let lum = before.sunlight.luminance();
+        let max = lum.data.iter().copied().fold(0.0f32, f32::max);
+        assert!(max > 0.0, "the random network predicts some sunlight");
+        let filter = SunlightFilter {
+            low: 0.0,
+            peak: 2.0 * max,
+        };
+        let body = format!(
+            r#"{{"members": [{{"model": "a.safetensors", "spec": 1, "sunlight": 1}}],
+                "sunlight_filter": {{"low": 0.0, "peak": {}}}}}"#,
+            filter.peak
+        );
+        let filtered = write(t.path(), &body);
+        let m = EffectsModel::load(&filtered, p).expect("filtered ensemble");
+        assert_eq!(m.sunlight_filter(), Some(filter));
+        assert_ne!(EffectsModel::sha256(&filtered).expect("sha"), h_plain);
+        let got = m.predict_at(&rgb, None, None).expect("filtered");
+        let mut want = before.sunlight.clone();
+        filter.apply(&mut want);
+        assert_eq!(got.sunlight.data, want.data);
+        assert!(
+            got.sunlight.data.iter().all(|&v| v == 0.0),
+            "no region reaches the peak"
+        );
+        assert_eq!(got.spec.data, before.spec.data, "the specular is untouched");
+        // Without the filter the model is the plain mean again.
+        let raw = m
+            .with_sunlight_filter(None)
+            .predict_at(&rgb, None, None)
+            .expect("raw");
+        assert_eq!(raw.sunlight.data, before.sunlight.data);
+    }
+
+    #[test]
     fn a_bad_ensemble_is_refused_with_its_reason() {
         let t = tempfile::tempdir().expect("tmp");
         save_net(t.path(), "a", 1);
@@ -407,6 +501,11 @@ mod tests {
                 "no member has a sunlight weight",
             ),
             (r#"{"members": [{"model": "a.safetensors"}]}"#, "ensemble:"),
+            (
+                r#"{"members": [{"model": "a.safetensors", "spec": 1, "sunlight": 1}],
+                    "sunlight_filter": {"low": 0.5, "peak": 0.1}}"#,
+                "is above peak",
+            ),
         ] {
             let e = write(t.path(), body);
             let err = match EffectsModel::load(&e, p) {

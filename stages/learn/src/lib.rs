@@ -9,7 +9,7 @@
 //!   [`train_effects`] with the paper's local [`discriminator`]s on the predicted coarse
 //!   masks of [`effects_data`].
 //!   [`effects_model`] is what inference loads: one effects network or a weighted
-//!   ensemble of several.
+//!   ensemble of several, whose sunlight may pass a [`sunlight_filter`].
 //! - [`hdr`]: HDR estimation, a U-Net predicting the log-space HDR-LDR residue.
 //! - [`diffuse`], [`ambient`]: specular removal and sunlight removal (semantic-aware
 //!   inpainting) from the predicted lighting effects ([`train_removal`] trains them,
@@ -55,6 +55,7 @@ pub mod reflection;
 pub mod retexture;
 pub mod segment;
 pub mod shading_ratio;
+pub mod sunlight_filter;
 pub mod train_effects;
 pub mod train_removal;
 pub mod train_semantic;

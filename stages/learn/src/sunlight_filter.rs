@@ -1,0 +1,175 @@
+//! Faint sunlight regions removed from a predicted sunlight image.
+//!
+//! Direct sunlight is the strongest light in a room: where it falls, the patch is several
+//! times brighter than the same surface in the shade, and the effects network's sunlight
+//! reaches well above 0.3 (luminance) inside every sunlit patch it finds on the dev splits.
+//! Its false sunlight is faint: the reflection of a window on a glossy floor, the glow of
+//! the floor beside a window (models/README.md, "Lighting effects", sessions 20 and 21).
+//! So each connected region of the sunlight above a low level is kept only if its
+//! brightest pixel reaches a peak level, as a hysteresis threshold does; the others are
+//! set to zero (their light goes back to the diffuse image, `I - spec - sunlight`).
+//!
+//! Regions are 8-connected and wrap around the panorama's left and right edges (the same
+//! direction of the room), which is why the labelling is written here rather than taken
+//! from an image crate: the crates' connected-component labelling does not wrap.
+
+use pano_core::Image;
+use serde::{Deserialize, Serialize};
+
+/// The hysteresis levels, in sunlight luminance (Rec. 709 weights of the sunlight image).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SunlightFilter {
+    /// Pixels above this level form the regions.
+    pub low: f32,
+    /// A region is kept when its brightest pixel reaches this level.
+    pub peak: f32,
+}
+
+impl SunlightFilter {
+    /// Whether the levels are usable: finite, `0 <= low <= peak`.
+    pub fn check(&self) -> Result<(), String> {
+        if !(self.low.is_finite() && self.peak.is_finite() && 0.0 <= self.low) {
+            return Err(format!(
+                "sunlight_filter levels must be finite and >= 0 (low {}, peak {})",
+                self.low, self.peak
+            ));
+        }
+        if self.low > self.peak {
+            return Err(format!(
+                "sunlight_filter: low {} is above peak {}",
+                self.low, self.peak
+            ));
+        }
+        Ok(())
+    }
+
+    /// Zeroes every region of `sunlight` (an RGB image) whose peak luminance is below
+    /// [`SunlightFilter::peak`]. Returns the number of pixels zeroed.
+    pub fn apply(&self, sunlight: &mut Image) -> usize {
+        let (h, w) = (sunlight.height, sunlight.width);
+        if sunlight.channels != 3 || h == 0 || w == 0 {
+            return 0;
+        }
+        let lum = sunlight.luminance();
+        let above: Vec<bool> = lum.data.iter().map(|&v| v > self.low).collect();
+        let mut label = vec![usize::MAX; h * w];
+        let mut stack = Vec::new();
+        let mut region = Vec::new();
+        let mut zeroed = 0;
+        for start in 0..h * w {
+            if !above[start] || label[start] != usize::MAX {
+                continue;
+            }
+            // Flood fill of one region, tracking its peak.
+            region.clear();
+            label[start] = start;
+            stack.push(start);
+            let mut peak = f32::MIN;
+            while let Some(k) = stack.pop() {
+                region.push(k);
+                peak = peak.max(lum.data[k]);
+                let (i, j) = (k / w, k % w);
+                for di in [-1i64, 0, 1] {
+                    let ni = i as i64 + di;
+                    if ni < 0 || ni >= h as i64 {
+                        continue;
+                    }
+                    for dj in [-1i64, 0, 1] {
+                        if di == 0 && dj == 0 {
+                            continue;
+                        }
+                        let nj = (j as i64 + dj).rem_euclid(w as i64) as usize;
+                        let n = ni as usize * w + nj;
+                        if above[n] && label[n] == usize::MAX {
+                            label[n] = start;
+                            stack.push(n);
+                        }
+                    }
+                }
+            }
+            if peak < self.peak {
+                for &k in &region {
+                    sunlight.data[3 * k..3 * k + 3].fill(0.0);
+                }
+                zeroed += region.len();
+            }
+        }
+        zeroed
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// An `h x w` sunlight image with the given grey pixels set.
+    fn image(h: usize, w: usize, px: &[(usize, usize, f32)]) -> Image {
+        let mut img = Image::new(h, w, 3);
+        for &(i, j, v) in px {
+            img.data[3 * (i * w + j)..3 * (i * w + j) + 3].fill(v);
+        }
+        img
+    }
+
+    fn lum_at(img: &Image, i: usize, j: usize) -> f32 {
+        img.data[3 * (i * img.width + j) + 1]
+    }
+
+    const F: SunlightFilter = SunlightFilter {
+        low: 0.01,
+        peak: 0.3,
+    };
+
+    #[test]
+    fn a_faint_region_goes_and_a_region_with_a_bright_core_stays_whole() {
+        // A faint blob (0.1) on the left; a patch with a faint rim (0.05) and a bright
+        // core (0.5) on the right; a faint pixel touching nothing.
+        let mut img = image(
+            8,
+            16,
+            &[
+                (2, 2, 0.1),
+                (2, 3, 0.1),
+                (3, 3, 0.12),
+                (4, 9, 0.05),
+                (4, 10, 0.5),
+                (5, 11, 0.05),
+                (7, 14, 0.2),
+            ],
+        );
+        let zeroed = F.apply(&mut img);
+        assert_eq!(zeroed, 4);
+        for (i, j) in [(2, 2), (2, 3), (3, 3), (7, 14)] {
+            assert_eq!(lum_at(&img, i, j), 0.0, "faint pixel {i},{j} kept");
+        }
+        // The rim is kept with its core (8-connected: (5, 11) touches (4, 10) diagonally).
+        assert_eq!(lum_at(&img, 4, 9), 0.05);
+        assert_eq!(lum_at(&img, 4, 10), 0.5);
+        assert_eq!(lum_at(&img, 5, 11), 0.05);
+    }
+
+    #[test]
+    fn regions_wrap_around_the_panoramas_seam() {
+        // A faint pixel in the last column joined to a bright one in the first.
+        let mut img = image(4, 8, &[(1, 7, 0.05), (1, 0, 0.6), (3, 4, 0.05)]);
+        assert_eq!(F.apply(&mut img), 1);
+        assert_eq!(lum_at(&img, 1, 7), 0.05);
+        assert_eq!(lum_at(&img, 3, 4), 0.0);
+    }
+
+    #[test]
+    fn levels_are_checked() {
+        assert!(F.check().is_ok());
+        let bad = SunlightFilter {
+            low: 0.5,
+            peak: 0.3,
+        };
+        assert!(bad.check().is_err());
+        let nan = SunlightFilter {
+            low: f32::NAN,
+            peak: 0.3,
+        };
+        assert!(nan.check().is_err());
+    }
+}
