@@ -3,8 +3,9 @@
 //! truth):
 //! - the shipped model (the ensemble `models/effects.ensemble.json`) beats the coarse
 //!   specular and sunlight masks on held-out rooms (seed 9001) by the margins stated below,
-//!   on the floor, each at its best threshold (the paper's Table 1 protocol), and its
-//!   specular beats its first member's (`models/effects.safetensors`) alone;
+//!   on the floor, each at its best threshold (the paper's Table 1 protocol), its
+//!   specular beats its first member's (`models/effects.safetensors`) alone, and so does
+//!   its sunlight, which is that member's through the ensemble's sunlight filter;
 //! - on a short run of the paper's formulation, each discriminator learns to find its
 //!   mask in the residual (its BCE falls below chance, ln 2) and the generator's
 //!   adversarial loss inside the masks rises above chance as it does;
@@ -114,7 +115,8 @@ fn shipped_effects_model_beats_the_coarse_masks_on_held_out_rooms() {
     // (the ensemble of three): here 61.5 / 69.9 (its sunlight is the first member's),
     // against its first member's 60.1 / 69.9; held out (24 rooms) 50.7 against 46.9.
     // Session 19 (the new semantic student): here coarse 31.1 / 26.3, the ensemble 61.4 /
-    // 70.3, its first member 60.0 / 70.3; held out 50.4 against 46.8.
+    // 70.3, its first member 60.0 / 70.3; held out 50.4 against 46.8. Session 21 (the
+    // sunlight filter): here the ensemble's sunlight 84.4 against its first member's 70.3.
     assert!(ns > cs + 24.0, "spec: shipped {ns:.1} vs coarse {cs:.1}");
     assert!(
         nl > cl + 40.0,
@@ -123,6 +125,10 @@ fn shipped_effects_model_beats_the_coarse_masks_on_held_out_rooms() {
     assert!(
         ns > fs + 0.5,
         "spec: the ensemble {ns:.1} vs its first member {fs:.1}"
+    );
+    assert!(
+        nl > fl + 7.0,
+        "sunlight: the filtered ensemble {nl:.1} vs its first member {fl:.1} unfiltered"
     );
 }
 
