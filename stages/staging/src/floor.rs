@@ -4,7 +4,7 @@
 //!   ([`crate::irradiance`]) and `kd = 1 - F(cos)` the light the specular layer leaves;
 //! - direct sun: the same albedo times the sun irradiance `E * S / A` recovered from the
 //!   input (the old albedo cancels in the sun-to-ambient ratio: this is the per-pixel sun
-//!   scale);
+//!   scale), times [`SUN_GAIN`];
 //! - specular (wood, tile): the GGX lobe integrated over the HDR map seen from the floor
 //!   point (room hits of the lobe's directions looked up in the panorama); none on carpet.
 //!
@@ -45,6 +45,15 @@ use std::f32::consts::PI;
 /// source scale restores. Chosen on the dev split (seed 7100, 40 scenes, `docs/staging.md`):
 /// 1.0 / 1.1 / 1.15 / 1.2 / 1.3 gave 27.06 / 27.87 / 28.03 / 28.03 / 27.23 dB.
 pub const IRRADIANCE_GAIN: f32 = 1.15;
+
+/// The factor on the new floor's direct sun, `E * S / A` times the albedo. The sun comes
+/// out too bright without it (staged / re-rendered floor sun 1.1-1.7 on the dev seeds):
+/// the irradiance `E` it scales carries [`IRRADIANCE_GAIN`], the light the map lacks for
+/// the ambient, which the sun-to-ambient ratio measured on the input does not need; and a
+/// camera's highlight shoulder compresses a sunlit patch, the brightest part of the new
+/// floor, most. Chosen on 120 dev rooms (seeds 7100, 7200 and 500, `docs/staging.md`,
+/// session 21): 0.65 / 0.75 / 0.8 / 0.9 / 1 gave 28.38 / 28.75 / 28.83 / 28.75 / 28.45 dB.
+pub const SUN_GAIN: f32 = 0.8;
 
 /// Bounds of the source scale [`source_scale`]. A tone curve's highlight shoulder caps what
 /// the camera records of a lamp (`(1 + s) / s` times the pivot for a shoulder `s`: 2.7 at
@@ -343,7 +352,7 @@ pub fn floor_material(
             let (am, s) = (sc.a[k], unclipped_sun(sc, k));
             let r = |s: f32, a: f32| if a > 1e-4 { (s / a).max(0.0) } else { 0.0 };
             let ratio = Vec3A::new(r(s.x, am.x), r(s.y, am.y), r(s.z, am.z));
-            let e_sun = e * ratio;
+            let e_sun = e * ratio * SUN_GAIN;
             let kd = if edit.glossy() {
                 1.0 - schlick(f0, v.z.max(0.0))
             } else {
