@@ -473,6 +473,10 @@ pub fn eval(a: EvalEffectsArgs) -> anyhow::Result<ExitCode> {
                     .with_context(|| format!("loading {}", p.display()))?;
                 if *unfiltered {
                     if m.sunlight_filter().is_none() {
+                        eprintln!(
+                            "{} names no sunlight filter: row \"{label}\" skipped",
+                            p.display()
+                        );
                         continue;
                     }
                     Some(m.with_sunlight_filter(None))
@@ -519,6 +523,7 @@ pub fn eval(a: EvalEffectsArgs) -> anyhow::Result<ExitCode> {
         let row = json!({
             "method": label,
             "model": stem,
+            "sunlight_filter": net.as_ref().and_then(|n| n.sunlight_filter()),
             "spec_miou": bs, "spec_threshold": ts,
             "sun_miou": bl, "sun_threshold": tl,
             "spec_miou_at_dev_threshold": at_dev.map(|x| x.0),

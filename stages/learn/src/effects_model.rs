@@ -23,7 +23,9 @@
 //! 0.3}`): the ensemble's sunlight then loses every faint region without a bright core
 //! ([`crate::sunlight_filter`]), after the mean. It is part of the model, so every tool
 //! that loads the model (the `effects` stage, `eval effects`, `eval-lighting`, the removal
-//! data) sees the same sunlight, and the model's sha covers it.
+//! data) sees the same sunlight, and the model's sha covers it. Only an ensemble file
+//! names a filter: a single `.safetensors` network is loaded unfiltered, and `eval
+//! effects` also shows the shipped ensemble without it ([`EffectsModel::with_sunlight_filter`]).
 //!
 //! Each member's components are made consistent ([`crate::effects::consistent`]) and
 //! area-resized back to the input's size as a single network's are; the weighted means are
@@ -436,42 +438,50 @@ mod tests {
     fn an_ensembles_sunlight_filter_applies_after_the_mean_and_names_the_model() {
         let t = tempfile::tempdir().expect("tmp");
         save_net(t.path(), "a", 1);
+        save_net(t.path(), "b", 2);
         let p = Precision::Fp32;
         let rgb = panorama();
-        let plain = write(
-            t.path(),
-            r#"{"members": [{"model": "a.safetensors", "spec": 1, "sunlight": 1}]}"#,
-        );
+        let members = r#""members": [{"model": "a.safetensors", "spec": 1, "sunlight": 1},
+                                     {"model": "b.safetensors", "spec": 1, "sunlight": 1}]"#;
+        let plain = write(t.path(), &format!("{{{members}}}"));
         let mean = EffectsModel::load(&plain, p).expect("ensemble");
         assert!(mean.sunlight_filter().is_none());
         let before = mean.predict_at(&rgb, None, None).expect("mean");
         let h_plain = EffectsModel::sha256(&plain).expect("sha");
-        // A peak level between the smallest and the largest sunlight, so that the
-        // filter has something to do whichever the random network's output.
+        // Levels inside the range of the two members' mean sunlight, so that the filter
+        // both keeps and removes pixels whichever the random networks' output.
         let lum = before.sunlight.luminance();
         let max = lum.data.iter().copied().fold(0.0f32, f32::max);
-        assert!(max > 0.0, "the random network predicts some sunlight");
+        let min = lum.data.iter().copied().fold(f32::MAX, f32::min);
+        assert!(max > min, "the random networks predict varying sunlight");
         let filter = SunlightFilter {
-            low: 0.0,
-            peak: 2.0 * max,
+            low: min + 0.6 * (max - min),
+            peak: min + 0.9 * (max - min),
         };
-        let body = format!(
-            r#"{{"members": [{{"model": "a.safetensors", "spec": 1, "sunlight": 1}}],
-                "sunlight_filter": {{"low": 0.0, "peak": {}}}}}"#,
-            filter.peak
+        let filtered = write(
+            t.path(),
+            &format!(
+                r#"{{{members}, "sunlight_filter": {{"low": {}, "peak": {}}}}}"#,
+                filter.low, filter.peak
+            ),
         );
-        let filtered = write(t.path(), &body);
         let m = EffectsModel::load(&filtered, p).expect("filtered ensemble");
         assert_eq!(m.sunlight_filter(), Some(filter));
         assert_ne!(EffectsModel::sha256(&filtered).expect("sha"), h_plain);
         let got = m.predict_at(&rgb, None, None).expect("filtered");
         let mut want = before.sunlight.clone();
-        filter.apply(&mut want);
-        assert_eq!(got.sunlight.data, want.data);
-        assert!(
-            got.sunlight.data.iter().all(|&v| v == 0.0),
-            "no region reaches the peak"
-        );
+        let zeroed = filter.apply(&mut want);
+        assert_eq!(got.sunlight.data, want.data, "the filter of the mean");
+        assert!(zeroed > 0, "some pixels are zeroed");
+        // Regions above `low` with a pixel above `peak` stay as the mean made them.
+        let kept = got
+            .sunlight
+            .data
+            .iter()
+            .zip(&before.sunlight.data)
+            .filter(|(g, b)| **g > 0.0 && g == b)
+            .count();
+        assert!(kept > 0, "the region with the brightest pixel stays");
         assert_eq!(got.spec.data, before.spec.data, "the specular is untouched");
         // Without the filter the model is the plain mean again.
         let raw = m

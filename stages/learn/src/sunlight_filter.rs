@@ -1,13 +1,15 @@
 //! Faint sunlight regions removed from a predicted sunlight image.
 //!
 //! Direct sunlight is the strongest light in a room: where it falls, the patch is several
-//! times brighter than the same surface in the shade, and the effects network's sunlight
-//! reaches well above 0.3 (luminance) inside every sunlit patch it finds on the dev splits.
-//! Its false sunlight is faint: the reflection of a window on a glossy floor, the glow of
-//! the floor beside a window (models/README.md, "Lighting effects", sessions 20 and 21).
-//! So each connected region of the sunlight above a low level is kept only if its
-//! brightest pixel reaches a peak level, as a hysteresis threshold does; the others are
-//! set to zero (their light goes back to the diffuse image, `I - spec - sunlight`).
+//! times brighter than the same surface in the shade. The effects network's floor sunlight
+//! passes 0.3 (luminance) in 63 of the 77 dev rooms with sunlight on the floor, while its
+//! false sunlight is mostly faint: in 24 of the 34 dev rooms with false floor sunlight it
+//! stays below 0.3 (the reflection of a window on a glossy floor, the glow of the floor
+//! beside a window; models/README.md, "Lighting effects", sessions 20 and 21). So each
+//! connected region of the sunlight above a low level is kept only if its brightest pixel
+//! reaches a peak level, as a hysteresis threshold does; the others are set to zero (their
+//! light stays in the ambient image, `I - spec - sunlight`). A faint true patch goes too:
+//! that is the price.
 //!
 //! Regions are 8-connected and wrap around the panorama's left and right edges (the same
 //! direction of the room), which is why the labelling is written here rather than taken
@@ -44,26 +46,27 @@ impl SunlightFilter {
         Ok(())
     }
 
-    /// Zeroes every region of `sunlight` (an RGB image) whose peak luminance is below
+    /// Zeroes every region of `sunlight` whose peak luminance ([`Image::luminance`]: Rec.
+    /// 709 weights for RGB, the channels' mean otherwise) is below
     /// [`SunlightFilter::peak`]. Returns the number of pixels zeroed.
     pub fn apply(&self, sunlight: &mut Image) -> usize {
-        let (h, w) = (sunlight.height, sunlight.width);
-        if sunlight.channels != 3 || h == 0 || w == 0 {
+        let (h, w, c) = (sunlight.height, sunlight.width, sunlight.channels);
+        if c == 0 || h == 0 || w == 0 {
             return 0;
         }
         let lum = sunlight.luminance();
         let above: Vec<bool> = lum.data.iter().map(|&v| v > self.low).collect();
-        let mut label = vec![usize::MAX; h * w];
+        let mut seen = vec![false; h * w];
         let mut stack = Vec::new();
         let mut region = Vec::new();
         let mut zeroed = 0;
         for start in 0..h * w {
-            if !above[start] || label[start] != usize::MAX {
+            if !above[start] || seen[start] {
                 continue;
             }
             // Flood fill of one region, tracking its peak.
             region.clear();
-            label[start] = start;
+            seen[start] = true;
             stack.push(start);
             let mut peak = f32::MIN;
             while let Some(k) = stack.pop() {
@@ -81,8 +84,8 @@ impl SunlightFilter {
                         }
                         let nj = (j as i64 + dj).rem_euclid(w as i64) as usize;
                         let n = ni as usize * w + nj;
-                        if above[n] && label[n] == usize::MAX {
-                            label[n] = start;
+                        if above[n] && !seen[n] {
+                            seen[n] = true;
                             stack.push(n);
                         }
                     }
@@ -90,7 +93,7 @@ impl SunlightFilter {
             }
             if peak < self.peak {
                 for &k in &region {
-                    sunlight.data[3 * k..3 * k + 3].fill(0.0);
+                    sunlight.data[c * k..c * k + c].fill(0.0);
                 }
                 zeroed += region.len();
             }
@@ -156,6 +159,20 @@ mod tests {
         assert_eq!(F.apply(&mut img), 1);
         assert_eq!(lum_at(&img, 1, 7), 0.05);
         assert_eq!(lum_at(&img, 3, 4), 0.0);
+    }
+
+    #[test]
+    fn any_channel_count_is_filtered_and_an_empty_image_is_left_alone() {
+        // One channel: the luminance is the value itself.
+        let mut px = vec![0.0; 12];
+        px[0] = 0.05;
+        px[3] = 0.5;
+        let mut grey = Image::from_vec(2, 6, 1, px.clone());
+        assert_eq!(F.apply(&mut grey), 1);
+        px[0] = 0.0;
+        assert_eq!(grey.data, px);
+        let mut empty = Image::new(0, 0, 3);
+        assert_eq!(F.apply(&mut empty), 0);
     }
 
     #[test]
