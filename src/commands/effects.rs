@@ -24,6 +24,7 @@ use pano_learn::eval_effects::{
 };
 use pano_learn::manifest;
 use pano_learn::reflection::floor_reflection;
+use pano_learn::sunlight_filter::SunlightFilter;
 use pano_learn::train_effects::{
     train_effects, EffectsTrainParams, EffectsTrainer, StepLosses, Variant,
 };
@@ -326,23 +327,16 @@ struct Row {
     stem: Option<&'static str>,
     /// The paper's figures on real ZInD (spec, sunlight), where it has the row.
     paper: Option<(f64, f64)>,
-    /// The model without the sunlight filter its ensemble file names (the networks' mean
-    /// as it is), to show what the filter does.
-    unfiltered: bool,
 }
 
 const fn row(label: &'static str, stem: Option<&'static str>, paper: Option<(f64, f64)>) -> Row {
-    Row {
-        label,
-        stem,
-        paper,
-        unfiltered: false,
-    }
+    Row { label, stem, paper }
 }
 
-/// The rows of Table 1: label, model file stem, the paper's figures.
+/// The rows of Table 1: label, model file stem, the paper's figures. A model whose ensemble
+/// file names a sunlight filter also gets a row without it, just before its own.
 #[rustfmt::skip]
-const ROWS: [Row; 16] = [
+const ROWS: [Row; 15] = [
     row("coarse masks", None, Some((6.7, 3.0))),
     row("no GAN (masks as labels)", Some("effects_no_gan"), Some((8.7, 19.9))),
     row("GAN, no overlap D", Some("effects_no_overlap"), Some((34.6, 30.0))),
@@ -357,7 +351,6 @@ const ROWS: [Row; 16] = [
     row("... + specular mask weight 1", Some("effects_supervised_c2s"), None),
     row("reflecting, specular weight 3", Some("effects_supervised_r2"), None),
     row("shipped network (effects)", Some("effects"), None),
-    Row { unfiltered: true, ..row("... its sunlight unfiltered", Some("effects.ensemble"), None) },
     row("shipped ensemble (effects.ensemble)", Some("effects.ensemble"), None),
 ];
 
@@ -399,18 +392,21 @@ struct Curves {
     scenes: Vec<(String, Option<f64>, Option<f64>, FloorStats)>,
 }
 
-fn curves(
+/// Score maps `(spec, sunlight)` of each scene.
+type Maps = Vec<(Grid<f32>, Grid<f32>)>;
+
+fn score_maps(
     samples: &[EffectsSample],
     net: Option<&EffectsModel>,
     h: Option<usize>,
-) -> anyhow::Result<Curves> {
-    let maps: Vec<(Grid<f32>, Grid<f32>)> = samples
-        .iter()
-        .map(|s| scores(s, net, h))
-        .collect::<anyhow::Result<_>>()?;
+) -> anyhow::Result<Maps> {
+    samples.iter().map(|s| scores(s, net, h)).collect()
+}
+
+fn curves(samples: &[EffectsSample], maps: &Maps) -> anyhow::Result<Curves> {
     let mut cs = Vec::new();
     let mut cl = Vec::new();
-    for (s, (ms, ml)) in samples.iter().zip(&maps) {
+    for (s, (ms, ml)) in samples.iter().zip(maps) {
         let (Some((gs, gl)), Some(sem)) = (s.gt_masks.as_ref(), s.gt_semantic.as_ref()) else {
             bail!("scene {} has no ground truth", s.id);
         };
@@ -437,6 +433,95 @@ fn curves(
     Ok(Curves { spec, sun, scenes })
 }
 
+/// One row of Table 1: what it is, and its score maps on the test and dev splits.
+struct Scored<'a> {
+    label: &'a str,
+    stem: Option<&'a str>,
+    paper: Option<(f64, f64)>,
+    filter: Option<SunlightFilter>,
+    test: Maps,
+    dev: Option<Maps>,
+}
+
+/// Prints a row, records it in the manifest if asked (a row with a model stem), and
+/// returns it as JSON.
+fn report(
+    a: &EvalEffectsArgs,
+    test: &[EffectsSample],
+    dev: Option<&[EffectsSample]>,
+    r: &Scored<'_>,
+    update_manifest: bool,
+) -> anyhow::Result<Value> {
+    let Curves {
+        spec: cs,
+        sun: cl,
+        scenes,
+    } = curves(test, &r.test)?;
+    let ((ts, bs), (tl, bl)) = (cs.best(), cl.best());
+    let at_dev = match (dev, &r.dev) {
+        (Some(d), Some(m)) => {
+            let c = curves(d, m)?;
+            Some((cs.at(c.spec.best().0), cl.at(c.sun.best().0)))
+        }
+        _ => None,
+    };
+    let fmt = |v: Option<f64>| v.map(|x| format!("{x:.1}")).unwrap_or_else(|| "-".into());
+    let threshold = |t: f32| {
+        if r.stem.is_some() {
+            format!("{t}")
+        } else {
+            "-".into()
+        }
+    };
+    println!(
+        "{:<36} {:>7.1} {:>6} {:>7.1} {:>6} | {:>9} {:>9} | {:>11}",
+        r.label,
+        bs,
+        threshold(ts),
+        bl,
+        threshold(tl),
+        fmt(at_dev.map(|x| x.0)),
+        fmt(at_dev.map(|x| x.1)),
+        r.paper
+            .map(|(s, l)| format!("{s} / {l}"))
+            .unwrap_or_else(|| "-".into())
+    );
+    if let (true, Some(st)) = (update_manifest, r.stem) {
+        let mut f = Map::new();
+        f.insert(
+            "heldout_table1".into(),
+            json!({
+                "data": a.data.display().to_string(),
+                "scenes": test.len(),
+                "spec_floor_miou": (bs * 10.0).round() / 10.0,
+                "spec_threshold": ts,
+                "sun_floor_miou": (bl * 10.0).round() / 10.0,
+                "sun_threshold": tl,
+                "spec_at_dev_threshold": at_dev.map(|x| (x.0 * 10.0).round() / 10.0),
+                "sun_at_dev_threshold": at_dev.map(|x| (x.1 * 10.0).round() / 10.0),
+                "command": command_line(),
+            }),
+        );
+        manifest::update(&a.models.join("manifest.json"), st, f)?;
+    }
+    Ok(json!({
+        "method": r.label,
+        "model": r.stem,
+        "sunlight_filter": r.filter,
+        "spec_miou": bs, "spec_threshold": ts,
+        "sun_miou": bl, "sun_threshold": tl,
+        "spec_miou_at_dev_threshold": at_dev.map(|x| x.0),
+        "sun_miou_at_dev_threshold": at_dev.map(|x| x.1),
+        "spec_curve": cs, "sun_curve": cl,
+        "per_scene": scenes
+            .iter()
+            .map(|(id, a, b, st)| {
+                json!({"scene": id, "spec_iou": a, "sun_iou": b, "spec_floor": st})
+            })
+            .collect::<Vec<_>>(),
+    }))
+}
+
 pub fn eval(a: EvalEffectsArgs) -> anyhow::Result<ExitCode> {
     let pred = MaskPredictor::load(&a.models)?;
     let test = load_split(&a.data, a.limit, &pred, None)?;
@@ -454,13 +539,7 @@ pub fn eval(a: EvalEffectsArgs) -> anyhow::Result<ExitCode> {
         "{:<36} {:>7} {:>6} {:>7} {:>6} | {:>9} {:>9} | {:>11}",
         "method", "spec", "t", "sun", "t", "spec@dev", "sun@dev", "paper s/l"
     );
-    for Row {
-        label,
-        stem,
-        paper,
-        unfiltered,
-    } in ROWS.iter()
-    {
+    for Row { label, stem, paper } in ROWS.iter() {
         let net = match stem {
             None => None,
             Some(st) => {
@@ -469,94 +548,44 @@ pub fn eval(a: EvalEffectsArgs) -> anyhow::Result<ExitCode> {
                     eprintln!("{} not found: row skipped", p.display());
                     continue;
                 }
-                let m = EffectsModel::load(&p, pano_nn::precision::default_precision())
-                    .with_context(|| format!("loading {}", p.display()))?;
-                if *unfiltered {
-                    if m.sunlight_filter().is_none() {
-                        eprintln!(
-                            "{} names no sunlight filter: row \"{label}\" skipped",
-                            p.display()
-                        );
-                        continue;
-                    }
-                    Some(m.with_sunlight_filter(None))
-                } else {
-                    Some(m)
-                }
+                Some(
+                    EffectsModel::load(&p, pano_nn::precision::default_precision())
+                        .with_context(|| format!("loading {}", p.display()))?,
+                )
             }
         };
-        let Curves {
-            spec: cs,
-            sun: cl,
-            scenes,
-        } = curves(&test, net.as_ref(), a.height)?;
-        let ((ts, bs), (tl, bl)) = (cs.best(), cl.best());
-        let at_dev = match &dev {
-            Some(d) => {
-                let c = curves(d, net.as_ref(), a.height)?;
-                Some((cs.at(c.spec.best().0), cl.at(c.sun.best().0)))
-            }
+        // An ensemble's sunlight filter is applied to the networks' maps here, so that its
+        // row and the row without it share one forward pass.
+        let filter = net.as_ref().and_then(EffectsModel::sunlight_filter);
+        let raw = net.map(|n| n.with_sunlight_filter(None));
+        let test_maps = score_maps(&test, raw.as_ref(), a.height)?;
+        let dev_maps = match &dev {
+            Some(d) => Some(score_maps(d, raw.as_ref(), a.height)?),
             None => None,
         };
-        let fmt = |v: Option<f64>| v.map(|x| format!("{x:.1}")).unwrap_or_else(|| "-".into());
-        println!(
-            "{:<36} {:>7.1} {:>6} {:>7.1} {:>6} | {:>9} {:>9} | {:>11}",
-            label,
-            bs,
-            if stem.is_some() {
-                format!("{ts}")
-            } else {
-                "-".into()
-            },
-            bl,
-            if stem.is_some() {
-                format!("{tl}")
-            } else {
-                "-".into()
-            },
-            fmt(at_dev.map(|x| x.0)),
-            fmt(at_dev.map(|x| x.1)),
-            paper
-                .map(|(s, l)| format!("{s} / {l}"))
-                .unwrap_or_else(|| "-".into())
-        );
-        let row = json!({
-            "method": label,
-            "model": stem,
-            "sunlight_filter": net.as_ref().and_then(|n| n.sunlight_filter()),
-            "spec_miou": bs, "spec_threshold": ts,
-            "sun_miou": bl, "sun_threshold": tl,
-            "spec_miou_at_dev_threshold": at_dev.map(|x| x.0),
-            "sun_miou_at_dev_threshold": at_dev.map(|x| x.1),
-            "spec_curve": cs, "sun_curve": cl,
-            "per_scene": scenes
-                .iter()
-                .map(|(id, a, b, st)| {
-                    json!({"scene": id, "spec_iou": a, "sun_iou": b, "spec_floor": st})
-                })
-                .collect::<Vec<_>>(),
-        });
-        if a.update_manifest && !unfiltered {
-            if let Some(st) = stem {
-                let mut f = Map::new();
-                f.insert(
-                    "heldout_table1".into(),
-                    json!({
-                        "data": a.data.display().to_string(),
-                        "scenes": test.len(),
-                        "spec_floor_miou": (bs * 10.0).round() / 10.0,
-                        "spec_threshold": ts,
-                        "sun_floor_miou": (bl * 10.0).round() / 10.0,
-                        "sun_threshold": tl,
-                        "spec_at_dev_threshold": at_dev.map(|x| (x.0 * 10.0).round() / 10.0),
-                        "sun_at_dev_threshold": at_dev.map(|x| (x.1 * 10.0).round() / 10.0),
-                        "command": command_line(),
-                    }),
-                );
-                manifest::update(&a.models.join("manifest.json"), st, f)?;
+        let scored = |label, filter: Option<SunlightFilter>| {
+            let apply = |maps: &Maps| -> Maps {
+                let mut m = maps.clone();
+                if let Some(f) = &filter {
+                    m.iter_mut().for_each(|(_, sun)| f.apply_to_luminance(sun));
+                }
+                m
+            };
+            Scored {
+                label,
+                stem: *stem,
+                paper: *paper,
+                filter,
+                test: apply(&test_maps),
+                dev: dev_maps.as_ref().map(apply),
             }
+        };
+        if filter.is_some() {
+            let r = scored("... its sunlight unfiltered", None);
+            rows.push(report(&a, &test, dev.as_deref(), &r, false)?);
         }
-        rows.push(row);
+        let r = scored(label, filter);
+        rows.push(report(&a, &test, dev.as_deref(), &r, a.update_manifest)?);
     }
     if let Some(j) = &a.json {
         std::fs::write(j, serde_json::to_string_pretty(&Value::Array(rows))?)

@@ -12,10 +12,10 @@
 //! that is the price.
 //!
 //! Regions are 8-connected and wrap around the panorama's left and right edges (the same
-//! direction of the room), which is why the labelling is written here rather than taken
-//! from an image crate: the crates' connected-component labelling does not wrap.
+//! direction of the room): [`pano_core::filters::connected_components`].
 
-use pano_core::Image;
+use pano_core::filters::{connected_components, Connectivity};
+use pano_core::{Grid, Image};
 use serde::{Deserialize, Serialize};
 
 /// The hysteresis levels, in sunlight luminance (Rec. 709 weights of the sunlight image).
@@ -46,59 +46,48 @@ impl SunlightFilter {
         Ok(())
     }
 
-    /// Zeroes every region of `sunlight` whose peak luminance ([`Image::luminance`]: Rec.
-    /// 709 weights for RGB, the channels' mean otherwise) is below
-    /// [`SunlightFilter::peak`]. Returns the number of pixels zeroed.
+    /// The pixels of a sunlight luminance map that the filter zeroes: those of every region
+    /// above [`SunlightFilter::low`] whose brightest pixel is below [`SunlightFilter::peak`].
+    pub fn faint(&self, lum: &Grid<f32>) -> Grid<bool> {
+        let (labels, sizes) =
+            connected_components(&lum.map(|&v| v > self.low), Connectivity::Eight);
+        let mut peak = vec![f32::MIN; sizes.len()];
+        for (&l, &v) in labels.data.iter().zip(&lum.data) {
+            let p = &mut peak[l as usize];
+            *p = p.max(v);
+        }
+        labels.map(|&l| l > 0 && peak[l as usize] < self.peak)
+    }
+
+    /// Zeroes the faint regions ([`SunlightFilter::faint`]) of `sunlight`, whose luminance
+    /// is [`Image::luminance`] (Rec. 709 weights for RGB, the channels' mean otherwise).
+    /// Returns the number of pixels zeroed.
     pub fn apply(&self, sunlight: &mut Image) -> usize {
-        let (h, w, c) = (sunlight.height, sunlight.width, sunlight.channels);
-        if c == 0 || h == 0 || w == 0 {
+        let c = sunlight.channels;
+        if c == 0 {
             return 0;
         }
-        let lum = sunlight.luminance();
-        let above: Vec<bool> = lum.data.iter().map(|&v| v > self.low).collect();
-        let mut seen = vec![false; h * w];
-        let mut stack = Vec::new();
-        let mut region = Vec::new();
+        let faint = self.faint(&sunlight.luminance());
         let mut zeroed = 0;
-        for start in 0..h * w {
-            if !above[start] || seen[start] {
-                continue;
-            }
-            // Flood fill of one region, tracking its peak.
-            region.clear();
-            seen[start] = true;
-            stack.push(start);
-            let mut peak = f32::MIN;
-            while let Some(k) = stack.pop() {
-                region.push(k);
-                peak = peak.max(lum.data[k]);
-                let (i, j) = (k / w, k % w);
-                for di in [-1i64, 0, 1] {
-                    let ni = i as i64 + di;
-                    if ni < 0 || ni >= h as i64 {
-                        continue;
-                    }
-                    for dj in [-1i64, 0, 1] {
-                        if di == 0 && dj == 0 {
-                            continue;
-                        }
-                        let nj = (j as i64 + dj).rem_euclid(w as i64) as usize;
-                        let n = ni as usize * w + nj;
-                        if above[n] && !seen[n] {
-                            seen[n] = true;
-                            stack.push(n);
-                        }
-                    }
-                }
-            }
-            if peak < self.peak {
-                for &k in &region {
-                    sunlight.data[c * k..c * k + c].fill(0.0);
-                }
-                zeroed += region.len();
-            }
+        for (px, _) in sunlight
+            .data
+            .chunks_exact_mut(c)
+            .zip(&faint.data)
+            .filter(|(_, &f)| f)
+        {
+            px.fill(0.0);
+            zeroed += 1;
         }
         zeroed
+    }
+
+    /// The same on a luminance map: `apply` leaves exactly this luminance, so an
+    /// evaluation can score a model with and without its filter from one forward pass.
+    pub fn apply_to_luminance(&self, lum: &mut Grid<f32>) {
+        let faint = self.faint(lum);
+        for (v, _) in lum.data.iter_mut().zip(&faint.data).filter(|(_, &f)| f) {
+            *v = 0.0;
+        }
     }
 }
 
@@ -173,6 +162,28 @@ mod tests {
         assert_eq!(grey.data, px);
         let mut empty = Image::new(0, 0, 3);
         assert_eq!(F.apply(&mut empty), 0);
+    }
+
+    #[test]
+    fn filtering_the_luminance_gives_the_filtered_images_luminance() {
+        let mut img = image(
+            6,
+            12,
+            &[
+                (1, 1, 0.1),
+                (1, 2, 0.12),
+                (3, 8, 0.05),
+                (3, 9, 0.6),
+                (5, 0, 0.02),
+            ],
+        );
+        // A tinted pixel: the luminance, not one channel, decides.
+        img.data[3 * (2 * 12 + 5)..3 * (2 * 12 + 5) + 3].copy_from_slice(&[0.9, 0.1, 0.1]);
+        let mut lum = img.luminance();
+        F.apply_to_luminance(&mut lum);
+        F.apply(&mut img);
+        assert_eq!(lum.data, img.luminance().data);
+        assert_eq!(lum.data.iter().filter(|&&v| v > 0.0).count(), 2);
     }
 
     #[test]

@@ -46,12 +46,12 @@ use std::f32::consts::PI;
 /// 1.0 / 1.1 / 1.15 / 1.2 / 1.3 gave 27.06 / 27.87 / 28.03 / 28.03 / 27.23 dB.
 pub const IRRADIANCE_GAIN: f32 = 1.15;
 
-/// The factor on the new floor's direct sun, `E * S / A` times the albedo. The sun comes
-/// out too bright without it (staged / re-rendered floor sun 1.1-1.7 on the dev seeds):
-/// the irradiance `E` it scales carries [`IRRADIANCE_GAIN`], the light the map lacks for
-/// the ambient, which the sun-to-ambient ratio measured on the input does not need; and a
-/// camera's highlight shoulder compresses a sunlit patch, the brightest part of the new
-/// floor, most. Chosen on 120 dev rooms (seeds 7100, 7200 and 500, `docs/staging.md`,
+/// The factor on the new floor's direct sun, `E * S / A` times the albedo: an empirical
+/// correction. Without it the sun comes out too bright on every dev seed (staged /
+/// re-rendered floor sun 1.1-1.7). `E` itself is too bright on average (floor ambient 1.02-1.19
+/// of the truth across the three seeds), but lowering [`IRRADIANCE_GAIN`] loses the glossy
+/// floors, and a camera's highlight shoulder compresses a sunlit patch, the brightest part
+/// of the new floor, most. Chosen on 120 dev rooms (seeds 7100, 7200 and 500, `docs/staging.md`,
 /// session 21): 0.65 / 0.75 / 0.8 / 0.9 / 1 gave 28.38 / 28.75 / 28.83 / 28.75 / 28.45 dB.
 pub const SUN_GAIN: f32 = 0.8;
 
